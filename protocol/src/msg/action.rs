@@ -1,0 +1,185 @@
+//! `vca_msgs/msg/ActionChunk` (policy output) and `vca_msgs/msg/Action` (what rt-core commanded).
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::ValidationError;
+use crate::message::{Message, MsgDef, check, wire_enum};
+use crate::msg::Header;
+
+wire_enum! {
+    /// What the values of an action mean.
+    pub enum ActionSpace {
+        /// Per arm: joint positions (rad), then the gripper in [0, 1]. 7 per 6-DoF arm.
+        #[default]
+        JointPositions = 0,
+        /// Per arm: end-effector position (m, robot frame), 6-D rotation (first two columns of
+        /// the rotation matrix), gripper in [0, 1]. 10 per arm.
+        EndEffectorPose = 1,
+    }
+}
+
+impl ActionSpace {
+    /// Values per arm for an arm with `joints` joints.
+    pub fn dim_per_arm(self, joints: usize) -> usize {
+        match self {
+            ActionSpace::JointPositions => joints + 1,
+            ActionSpace::EndEffectorPose => 10,
+        }
+    }
+}
+
+/// Largest chunk length accepted.
+pub const MAX_CHUNK_LEN: u32 = 4096;
+/// Largest action dimension accepted.
+pub const MAX_ACTION_DIM: u32 = 256;
+
+/// A chunk of `length` future actions predicted by the policy from the observation of tick
+/// `t_obs`. Action `i` (row `i` of [`ActionChunk::actions`]) is meant for policy tick `t_obs + i`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ActionChunk {
+    /// `stamp`: when the chunk was published; `frame_id`: `robot`.
+    pub header: Header,
+    /// Strictly increasing per worker process (restarts begin again at 0 with a new `model_id`
+    /// or header stamp; rt-core tracks it per source).
+    pub seq: u64,
+    /// Policy tick of the [`crate::msg::Proprio`] the chunk was computed from.
+    pub t_obs: u64,
+    /// Rate of the actions inside the chunk, Hz, in (0, 1000].
+    pub policy_rate_hz: f32,
+    /// Number of actions K, `1..=MAX_CHUNK_LEN`.
+    pub length: u32,
+    /// Values per action D, `1..=MAX_ACTION_DIM`.
+    pub dim: u32,
+    /// What the values mean.
+    pub action_space: ActionSpace,
+    /// `length * dim` finite values, row-major: action `i` is `actions[i*dim .. (i+1)*dim]`.
+    pub actions: Vec<f32>,
+    /// Which model produced it (config name and checkpoint hash).
+    pub model_id: String,
+    /// Wall time of the forward pass, µs.
+    pub inference_time_us: u32,
+}
+
+impl ActionChunk {
+    /// Action `i` (for policy tick `t_obs + i`), if `i < length`.
+    pub fn action(&self, i: usize) -> Option<&[f32]> {
+        let d = self.dim as usize;
+        self.actions.get(i * d..(i + 1) * d)
+    }
+}
+
+impl Message for ActionChunk {
+    const DEF: &'static MsgDef = &MsgDef {
+        name: "vca_msgs/msg/ActionChunk",
+        text: "# K future actions predicted from the observation of policy tick t_obs;\n\
+               # action i is meant for tick t_obs + i.\n\
+               uint8 SPACE_JOINT_POSITIONS=0\n\
+               uint8 SPACE_END_EFFECTOR_POSE=1\n\
+               std_msgs/Header header\n\
+               # strictly increasing per worker\n\
+               uint64 seq\n\
+               uint64 t_obs\n\
+               # Hz, (0, 1000]\n\
+               float32 policy_rate_hz\n\
+               # K, 1..4096\n\
+               uint32 length\n\
+               # D, 1..256\n\
+               uint32 dim\n\
+               uint8 action_space\n\
+               # length * dim finite values, row-major\n\
+               float32[] actions\n\
+               string model_id\n\
+               # forward pass wall time, microseconds\n\
+               uint32 inference_time_us\n",
+        deps: &[Header::DEF],
+    };
+
+    fn validate(&self) -> Result<(), ValidationError> {
+        self.header.validate()?;
+        check::range(
+            "ActionChunk.policy_rate_hz",
+            f64::from(self.policy_rate_hz),
+            f64::MIN_POSITIVE,
+            1000.0,
+        )?;
+        check::range(
+            "ActionChunk.length",
+            f64::from(self.length),
+            1.0,
+            f64::from(MAX_CHUNK_LEN),
+        )?;
+        check::range(
+            "ActionChunk.dim",
+            f64::from(self.dim),
+            1.0,
+            f64::from(MAX_ACTION_DIM),
+        )?;
+        let expected = self.length as usize * self.dim as usize;
+        check::len("ActionChunk.actions", expected, self.actions.len())?;
+        check::finite32("ActionChunk.actions", &self.actions)
+    }
+}
+
+wire_enum! {
+    /// Who produced a commanded action.
+    pub enum ActionSource {
+        /// rt-core executing (ensembled) policy chunks.
+        #[default]
+        Policy = 0,
+        /// Teleoperation: the master arms' targets.
+        Teleop = 1,
+        /// Holding position (starved, operator absent, disabled).
+        Hold = 2,
+        /// Moving to the home pose on an explicit command or at start-up.
+        Home = 3,
+        /// The simulation's scripted expert.
+        Scripted = 4,
+    }
+}
+
+/// The targets rt-core actually sent to the drives at one policy tick: what training learns.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Action {
+    /// `stamp`: when the targets were sent; `frame_id`: `robot`.
+    pub header: Header,
+    /// Policy tick the targets belong to.
+    pub t_obs: u64,
+    /// What `values` mean (joint targets unless the recording runs in end-effector space).
+    pub action_space: ActionSpace,
+    /// Who produced them.
+    pub source: ActionSource,
+    /// Finite values, layout as in [`ActionSpace`].
+    pub values: Vec<f32>,
+}
+
+impl Message for Action {
+    const DEF: &'static MsgDef = &MsgDef {
+        name: "vca_msgs/msg/Action",
+        text: "# The targets rt-core sent to the drives at one policy tick.\n\
+               uint8 SPACE_JOINT_POSITIONS=0\n\
+               uint8 SPACE_END_EFFECTOR_POSE=1\n\
+               uint8 SOURCE_POLICY=0\n\
+               uint8 SOURCE_TELEOP=1\n\
+               uint8 SOURCE_HOLD=2\n\
+               uint8 SOURCE_HOME=3\n\
+               uint8 SOURCE_SCRIPTED=4\n\
+               std_msgs/Header header\n\
+               uint64 t_obs\n\
+               uint8 action_space\n\
+               uint8 source\n\
+               # per arm: joints (rad) then gripper [0,1]; or ee position (m), 6-D rotation, gripper\n\
+               float32[] values\n",
+        deps: &[Header::DEF],
+    };
+
+    fn validate(&self) -> Result<(), ValidationError> {
+        self.header.validate()?;
+        if self.values.is_empty() {
+            return Err(ValidationError::Invalid {
+                field: "Action.values",
+                reason: "empty",
+            });
+        }
+        check::finite32("Action.values", &self.values)
+    }
+}
