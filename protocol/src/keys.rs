@@ -105,6 +105,16 @@ impl Keys {
         self.topic("worker/health")
     }
 
+    /// `vca/{robot}/diag/ping`: link diagnostics (`vca-ping`), requests.
+    pub fn diag_ping(&self) -> String {
+        self.topic("diag/ping")
+    }
+
+    /// `vca/{robot}/diag/pong`: link diagnostics (`vca-ping`), replies.
+    pub fn diag_pong(&self) -> String {
+        self.topic("diag/pong")
+    }
+
     /// `vca/{robot}/**`: everything of this robot (recorders).
     pub fn everything(&self) -> String {
         self.topic("**")

@@ -35,7 +35,12 @@ pub fn pixel_count(counts: &[u32]) -> u64 {
 
 /// Number of object pixels.
 pub fn area(counts: &[u32]) -> u64 {
-    counts.iter().skip(1).step_by(2).map(|&c| u64::from(c)).sum()
+    counts
+        .iter()
+        .skip(1)
+        .step_by(2)
+        .map(|&c| u64::from(c))
+        .sum()
 }
 
 /// Checks that `counts` covers exactly `pixels` pixels.

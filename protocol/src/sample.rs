@@ -64,8 +64,12 @@ pub fn all() -> Vec<AnyMessage> {
         .into(),
         JointState {
             header: header("robot"),
-            name: vec!["left_joint_1".into(), "left_joint_2".into(), "left_gripper".into()],
-            position: vec![0.1, -1.5707963267948966, 0.75],
+            name: vec![
+                "left_joint_1".into(),
+                "left_joint_2".into(),
+                "left_gripper".into(),
+            ],
+            position: vec![0.1, -std::f64::consts::FRAC_PI_2, 0.75],
             velocity: vec![0.0, 0.25, -0.125],
             effort: vec![1.5, -2.25, 0.0],
         }
@@ -75,7 +79,13 @@ pub fn all() -> Vec<AnyMessage> {
             t_obs: 1000,
             num_arms: 2,
             state: (0..29)
-                .map(|i| if i % 10 == 9 { 0.5 } else { i as f32 * 0.1 - 1.0 })
+                .map(|i| {
+                    if i % 10 == 9 {
+                        0.5
+                    } else {
+                        i as f32 * 0.1 - 1.0
+                    }
+                })
                 .collect(),
             joint_positions: (0..14).map(|i| f64::from(i) * 0.05 - 0.3).collect(),
             joint_velocities: (0..14).map(|i| f64::from(i) * -0.01).collect(),

@@ -1,6 +1,10 @@
 //! The protocol version, which travels beside every payload (so that the standard ROS types stay
 //! field for field): in the zenoh attachment on the bus, and in MCAP channel metadata under
 //! [`MCAP_METADATA_KEY`].
+//!
+//! The bus attachment ("envelope tag") is: ASCII `vc`, [`PROTOCOL_VERSION`] as a little-endian
+//! `u16`, then the payload's full type name in UTF-8 (e.g. `vca_msgs/msg/ActionChunk`), so that a
+//! receiver can tell the version and the type before decoding a byte of the payload.
 
 use crate::error::DecodeError;
 
@@ -11,33 +15,36 @@ pub const PROTOCOL_VERSION: u16 = 1;
 /// Key of the protocol version in MCAP channel metadata (value: the decimal version).
 pub const MCAP_METADATA_KEY: &str = "vca_protocol_version";
 
-/// Length of [`tag`].
-pub const TAG_LEN: usize = 4;
+/// Longest type name an envelope tag may carry.
+pub const MAX_TYPE_NAME_LEN: usize = 128;
 
-/// The version tag sent beside each payload: ASCII `vc`, then [`PROTOCOL_VERSION`] as a
-/// little-endian `u16`.
-pub fn tag() -> [u8; TAG_LEN] {
-    let v = PROTOCOL_VERSION.to_le_bytes();
-    [b'v', b'c', v[0], v[1]]
+/// The envelope tag for a payload of type `type_name`.
+pub fn tag(type_name: &str) -> Vec<u8> {
+    let mut out = Vec::with_capacity(4 + type_name.len());
+    out.extend_from_slice(b"vc");
+    out.extend_from_slice(&PROTOCOL_VERSION.to_le_bytes());
+    out.extend_from_slice(type_name.as_bytes());
+    out
 }
 
-/// Checks a received tag: [`DecodeError::MissingVersion`] if it is not one,
-/// [`DecodeError::UnknownVersion`] if it names another version.
-pub fn check_tag(tag: &[u8]) -> Result<(), DecodeError> {
-    match tag {
-        [b'v', b'c', lo, hi] => {
-            let got = u16::from_le_bytes([*lo, *hi]);
-            if got == PROTOCOL_VERSION {
-                Ok(())
-            } else {
-                Err(DecodeError::UnknownVersion {
-                    got,
-                    supported: PROTOCOL_VERSION,
-                })
-            }
-        }
-        _ => Err(DecodeError::MissingVersion),
+/// Checks a received envelope tag and returns the type name it declares:
+/// [`DecodeError::MissingVersion`] if it is not a tag, [`DecodeError::UnknownVersion`] if it
+/// names another version.
+pub fn check_tag(tag: &[u8]) -> Result<&str, DecodeError> {
+    let [b'v', b'c', lo, hi, name @ ..] = tag else {
+        return Err(DecodeError::MissingVersion);
+    };
+    let got = u16::from_le_bytes([*lo, *hi]);
+    if got != PROTOCOL_VERSION {
+        return Err(DecodeError::UnknownVersion {
+            got,
+            supported: PROTOCOL_VERSION,
+        });
     }
+    if name.len() > MAX_TYPE_NAME_LEN {
+        return Err(DecodeError::MissingVersion);
+    }
+    std::str::from_utf8(name).map_err(|_| DecodeError::MissingVersion)
 }
 
 #[cfg(test)]
@@ -46,12 +53,25 @@ mod tests {
 
     #[test]
     fn tags() {
-        assert_eq!(check_tag(&tag()), Ok(()));
+        let t = tag("vca_msgs/msg/Prompt");
+        assert_eq!(&t[..4], b"vc\x01\x00");
+        assert_eq!(check_tag(&t), Ok("vca_msgs/msg/Prompt"));
         assert_eq!(check_tag(b""), Err(DecodeError::MissingVersion));
-        assert_eq!(check_tag(b"xx\x01\x00"), Err(DecodeError::MissingVersion));
-        assert_eq!(check_tag(b"vc\x01\x00\x00"), Err(DecodeError::MissingVersion));
+        assert_eq!(check_tag(b"vc\x01"), Err(DecodeError::MissingVersion));
         assert_eq!(
-            check_tag(b"vc\x09\x00"),
+            check_tag(b"xx\x01\x00abc"),
+            Err(DecodeError::MissingVersion)
+        );
+        assert_eq!(
+            check_tag(b"vc\x01\x00\xff"),
+            Err(DecodeError::MissingVersion)
+        );
+        assert_eq!(
+            check_tag(&[b"vc\x01\x00".as_slice(), &[b'a'; 200]].concat()),
+            Err(DecodeError::MissingVersion)
+        );
+        assert_eq!(
+            check_tag(b"vc\x09\x00vca_msgs/msg/Prompt"),
             Err(DecodeError::UnknownVersion {
                 got: 9,
                 supported: PROTOCOL_VERSION

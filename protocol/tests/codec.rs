@@ -123,7 +123,9 @@ fn a_huge_length_field_is_refused_before_allocating() {
         ..DecodeLimits::DEFAULT
     };
     match decode::<Image>(&ok, tight) {
-        Err(DecodeError::LengthTooLarge { len: 48, max: 47, .. }) => {}
+        Err(DecodeError::LengthTooLarge {
+            len: 48, max: 47, ..
+        }) => {}
         other => panic!("{other:?}"),
     }
     let tight_strings = DecodeLimits {
@@ -213,7 +215,9 @@ fn unknown_enum_values_and_bad_bools_are_typed_errors() {
     assert_eq!(raw[pos], 0);
     raw[pos] = 9;
     match decode::<ActionChunk>(&raw, DecodeLimits::DEFAULT) {
-        Err(DecodeError::InvalidValue(m)) => assert!(m.contains("ActionSpace has no value 9"), "{m}"),
+        Err(DecodeError::InvalidValue(m)) => {
+            assert!(m.contains("ActionSpace has no value 9"), "{m}")
+        }
         other => panic!("{other:?}"),
     }
     let mut pt = encode(&Prompt {
@@ -282,7 +286,11 @@ fn schemas_name_their_dependencies_once() {
             .iter()
             .map(|d| d.name)
             .collect::<Vec<_>>(),
-        ["sensor_msgs/msg/Image", "std_msgs/msg/Header", "builtin_interfaces/msg/Time"]
+        [
+            "sensor_msgs/msg/Image",
+            "std_msgs/msg/Header",
+            "builtin_interfaces/msg/Time"
+        ]
     );
 }
 

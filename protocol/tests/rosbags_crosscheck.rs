@@ -13,7 +13,10 @@ use vca_protocol::msg::*;
 use vca_protocol::{AnyMessage, DecodeLimits, sample};
 
 fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
 }
 
 /// The Python to run the oracle with, or `None` when skipping was asked for.
@@ -39,7 +42,13 @@ fn messages() -> Vec<AnyMessage> {
     let mut all = sample::all();
     all.push(
         JointState {
-            header: Header::new(Time { sec: -5, nanosec: 1 }, ""),
+            header: Header::new(
+                Time {
+                    sec: -5,
+                    nanosec: 1,
+                },
+                "",
+            ),
             ..JointState::default()
         }
         .into(),

@@ -36,7 +36,10 @@ pub fn to_vec<T: Serialize + ?Sized>(value: &T) -> Result<Vec<u8>, EncodeError> 
 /// Decodes a whole buffer (header included) into `T`, without validation: see
 /// [`crate::decode`] for the checked entry point. Up to 3 trailing zero bytes (alignment padding
 /// some DDS implementations add) are accepted; anything more is [`DecodeError::TrailingBytes`].
-pub fn from_slice<T: DeserializeOwned>(bytes: &[u8], limits: DecodeLimits) -> Result<T, DecodeError> {
+pub fn from_slice<T: DeserializeOwned>(
+    bytes: &[u8],
+    limits: DecodeLimits,
+) -> Result<T, DecodeError> {
     let Some((header, payload)) = bytes.split_first_chunk::<4>() else {
         return Err(DecodeError::MissingHeader(bytes.len()));
     };

@@ -9,7 +9,9 @@ use crate::message::{MsgDef, check};
 /// (`builtin_interfaces/msg/Time`). Every process stamps with the system clock (synchronised
 /// across machines by chrony or PTP); rt-core's own scheduling uses a monotonic clock and only
 /// stamps messages with this one.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize,
+)]
 pub struct Time {
     /// Whole seconds.
     pub sec: i32,

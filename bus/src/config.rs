@@ -1,0 +1,287 @@
+//! The parts of the robot's TOML config every process reads: the robot's name and how to join
+//! its zenoh session. Other sections of the same file belong to other crates and are ignored
+//! here; unknown keys inside `[zenoh]` are errors.
+//!
+//! ```toml
+//! [robot]
+//! name = "bimanual_ur5"
+//!
+//! [zenoh]
+//! mode = "peer"                          # or "client" (through a zenoh router)
+//! listen = ["tcp/0.0.0.0:7447"]          # where this process accepts links
+//! connect = ["tcp/192.168.1.20:7447"]    # whom it links to
+//! multicast_scouting = false             # discovery on the LAN; off unless asked
+//! [zenoh.overrides]                      # any zenoh setting, as JSON5, by its path
+//! "transport/link/tls/root_ca_certificate" = '"/etc/vca/ca.pem"'
+//! ```
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use vca_protocol::Keys;
+
+use crate::error::ConfigError;
+
+/// How the process joins the zenoh network.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// Links directly to the other processes (default; no router needed on a LAN).
+    #[default]
+    Peer,
+    /// Links to a zenoh router only (`connect` names it).
+    Client,
+}
+
+/// The `[zenoh]` section.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ZenohSection {
+    /// Peer (default) or client.
+    #[serde(default)]
+    pub mode: Mode,
+    /// Endpoints to listen on, e.g. `tcp/0.0.0.0:7447`, `tls/0.0.0.0:7448`.
+    #[serde(default)]
+    pub listen: Vec<String>,
+    /// Endpoints to connect to. Required in client mode.
+    #[serde(default)]
+    pub connect: Vec<String>,
+    /// Multicast scouting (automatic discovery on the LAN). Off by default: a robot's processes
+    /// should find each other by configuration, not by whoever answers on the network.
+    #[serde(default)]
+    pub multicast_scouting: bool,
+    /// Raw zenoh settings (path -> JSON5 value), applied last, e.g. TLS certificates.
+    #[serde(default)]
+    pub overrides: BTreeMap<String, String>,
+}
+
+impl Default for ZenohSection {
+    fn default() -> Self {
+        ZenohSection {
+            mode: Mode::Peer,
+            listen: Vec::new(),
+            connect: Vec::new(),
+            multicast_scouting: false,
+            overrides: BTreeMap::new(),
+        }
+    }
+}
+
+#[derive(Debug, Deserialize)]
+struct RobotSection {
+    name: String,
+}
+
+#[derive(Debug, Deserialize)]
+struct File {
+    robot: RobotSection,
+    #[serde(default)]
+    zenoh: ZenohSection,
+}
+
+/// What a process needs to join the robot's bus.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BusConfig {
+    /// Key expressions of the robot named in `[robot] name`.
+    pub keys: Keys,
+    /// The `[zenoh]` section.
+    pub zenoh: ZenohSection,
+    /// File the config came from (for messages), if any.
+    pub origin: Option<PathBuf>,
+}
+
+impl BusConfig {
+    /// Reads and checks the config file at `path`.
+    pub fn load(path: &Path) -> Result<BusConfig, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
+            path: path.to_owned(),
+            source: e,
+        })?;
+        Self::parse(&text, Some(path))
+    }
+
+    /// Parses and checks config text; `origin` names its file in errors.
+    pub fn parse(text: &str, origin: Option<&Path>) -> Result<BusConfig, ConfigError> {
+        let file_name = || {
+            origin
+                .map(|p| p.display().to_string())
+                .unwrap_or_else(|| "<config>".into())
+        };
+        let file: File = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: file_name(),
+            message: e.to_string(),
+        })?;
+        let keys = Keys::new(&file.robot.name).map_err(|e| ConfigError::Invalid {
+            file: file_name(),
+            field: "robot.name",
+            message: e.to_string(),
+        })?;
+        let cfg = BusConfig {
+            keys,
+            zenoh: file.zenoh,
+            origin: origin.map(Path::to_owned),
+        };
+        cfg.check()
+            .map_err(|(field, message)| ConfigError::Invalid {
+                file: file_name(),
+                field,
+                message,
+            })?;
+        Ok(cfg)
+    }
+
+    /// A peer on loopback only, for tests and single-machine tools: listens on `listen` and
+    /// connects to `connect`.
+    pub fn loopback(
+        robot: &str,
+        listen: &[String],
+        connect: &[String],
+    ) -> Result<BusConfig, ConfigError> {
+        let keys = Keys::new(robot).map_err(|e| ConfigError::Invalid {
+            file: "<loopback>".into(),
+            field: "robot.name",
+            message: e.to_string(),
+        })?;
+        Ok(BusConfig {
+            keys,
+            zenoh: ZenohSection {
+                listen: listen.to_vec(),
+                connect: connect.to_vec(),
+                ..ZenohSection::default()
+            },
+            origin: None,
+        })
+    }
+
+    /// The zenoh configuration this describes.
+    pub fn to_zenoh(&self) -> Result<zenoh::Config, ConfigError> {
+        let file = self
+            .origin
+            .as_ref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_else(|| "<config>".into());
+        let invalid = |field: &'static str, e: zenoh::Error| ConfigError::Invalid {
+            file: file.clone(),
+            field,
+            message: e.to_string(),
+        };
+        let json_list = |v: &[String]| {
+            let quoted: Vec<String> = v.iter().map(|s| format!("{s:?}")).collect();
+            format!("[{}]", quoted.join(","))
+        };
+        let mut c = zenoh::Config::default();
+        let mode = match self.zenoh.mode {
+            Mode::Peer => "\"peer\"",
+            Mode::Client => "\"client\"",
+        };
+        c.insert_json5("mode", mode)
+            .map_err(|e| invalid("zenoh.mode", e))?;
+        c.insert_json5("listen/endpoints", &json_list(&self.zenoh.listen))
+            .map_err(|e| invalid("zenoh.listen", e))?;
+        c.insert_json5("connect/endpoints", &json_list(&self.zenoh.connect))
+            .map_err(|e| invalid("zenoh.connect", e))?;
+        let scouting = if self.zenoh.multicast_scouting {
+            "true"
+        } else {
+            "false"
+        };
+        c.insert_json5("scouting/multicast/enabled", scouting)
+            .map_err(|e| invalid("zenoh.multicast_scouting", e))?;
+        for (path, value) in &self.zenoh.overrides {
+            c.insert_json5(path, value)
+                .map_err(|e| invalid("zenoh.overrides", e))?;
+        }
+        Ok(c)
+    }
+
+    fn check(&self) -> Result<(), (&'static str, String)> {
+        if self.zenoh.mode == Mode::Client && self.zenoh.connect.is_empty() {
+            return Err((
+                "zenoh.connect",
+                "client mode needs the router's endpoint in zenoh.connect".into(),
+            ));
+        }
+        for (field, list) in [
+            ("zenoh.listen", &self.zenoh.listen),
+            ("zenoh.connect", &self.zenoh.connect),
+        ] {
+            for ep in list {
+                if let Err(e) = ep.parse::<zenoh::config::EndPoint>() {
+                    return Err((field, format!("{ep:?} is not a zenoh endpoint: {e}")));
+                }
+            }
+        }
+        if !self.zenoh.multicast_scouting
+            && self.zenoh.listen.is_empty()
+            && self.zenoh.connect.is_empty()
+        {
+            return Err((
+                "zenoh",
+                "no listen or connect endpoint and multicast scouting off: this process could \
+                 reach no one"
+                    .into(),
+            ));
+        }
+        self.to_zenoh().map(|_| ()).map_err(|e| match e {
+            ConfigError::Invalid { field, message, .. } => (field, message),
+            other => ("zenoh", other.to_string()),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+        [robot]
+        name = "bimanual_ur5"
+        other_crates_fields = 3
+
+        [zenoh]
+        listen = ["tcp/127.0.0.1:7447"]
+
+        [rt]
+        servo_rate_hz = 250
+    "#;
+
+    #[test]
+    fn parses_the_shared_file_ignoring_other_sections() {
+        let c = BusConfig::parse(GOOD, None).unwrap();
+        assert_eq!(c.keys.robot(), "bimanual_ur5");
+        assert_eq!(c.zenoh.mode, Mode::Peer);
+        assert!(!c.zenoh.multicast_scouting);
+        c.to_zenoh().unwrap();
+    }
+
+    fn err(text: &str) -> String {
+        BusConfig::parse(text, Some(Path::new("robot.toml")))
+            .unwrap_err()
+            .to_string()
+    }
+
+    #[test]
+    fn errors_name_the_file_and_field() {
+        let e = err("[robot]\nname = \"a/b\"\n[zenoh]\nlisten=[\"tcp/127.0.0.1:1\"]");
+        assert!(e.contains("robot.toml") && e.contains("robot.name"), "{e}");
+        let e = err("[robot]\nname = \"r\"\n[zenoh]\nmode = \"client\"");
+        assert!(e.contains("zenoh.connect"), "{e}");
+        let e = err("[robot]\nname = \"r\"\n[zenoh]\nlisten = [\"nonsense\"]");
+        assert!(e.contains("zenoh.listen") && e.contains("nonsense"), "{e}");
+        let e = err("[robot]\nname = \"r\"\n[zenoh]\nlisen = []");
+        assert!(e.contains("lisen"), "{e}");
+        let e = err("[zenoh]\nlisten = []");
+        assert!(e.contains("robot"), "{e}");
+        let e = err("[robot]\nname = \"r\"\n");
+        assert!(e.contains("reach no one"), "{e}");
+        let e = err("[robot]\nname = \"r\"\n[zenoh]\nmode = \"router\"");
+        assert!(e.contains("router"), "{e}");
+    }
+
+    #[test]
+    fn a_missing_file_is_named() {
+        let e = BusConfig::load(Path::new("/nonexistent/robot.toml")).unwrap_err();
+        assert!(e.to_string().contains("/nonexistent/robot.toml"), "{e}");
+    }
+}
