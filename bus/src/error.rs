@@ -55,6 +55,9 @@ pub enum BusError {
         /// Why it was rejected.
         error: DecodeError,
     },
+    /// A camera or robot name that cannot be part of a key expression.
+    #[error(transparent)]
+    InvalidName(#[from] vca_protocol::InvalidName),
     /// The subscriber's session was closed.
     #[error("the subscription is closed")]
     Closed,

@@ -3,6 +3,7 @@
 //! directions go through the full typed path (validate, encode, zenoh, envelope check, decode,
 //! validate) with the control QoS that real chunks use.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use vca_protocol::msg::{ActionChunk, Time};
@@ -68,32 +69,32 @@ pub enum PingError {
     Corrupted(u64),
 }
 
-/// Answers every ping with the same message until the session closes or `stop` resolves;
-/// returns how many it answered. Rejected pings are logged and skipped.
-pub async fn serve_pong(bus: &Bus, stop: impl Future<Output = ()>) -> Result<u64, BusError> {
-    let sub = bus.subscriber(topics::diag_ping(bus.keys())).await?;
-    let publisher = bus.publisher(topics::diag_pong(bus.keys())).await?;
+/// Answers every ping with the same message until the session closes or `stop` is set; returns
+/// how many it answered. Rejected pings are logged and skipped. Blocking: run it on a thread of
+/// its own (it waits in zenoh's channel rather than hopping through an async runtime, which
+/// would add two thread wake-ups to every round trip).
+pub fn serve_pong(bus: &Bus, stop: &AtomicBool) -> Result<u64, BusError> {
+    let sub = bus.subscriber(topics::diag_ping(bus.keys()))?;
+    let publisher = bus.publisher(topics::diag_pong(bus.keys()))?;
     let mut answered = 0u64;
-    tokio::pin!(stop);
-    loop {
-        tokio::select! {
-            _ = &mut stop => return Ok(answered),
-            r = sub.recv() => match r {
-                Ok(received) => {
-                    publisher.put(&received.msg).await?;
-                    answered += 1;
-                }
-                Err(BusError::Closed) => return Ok(answered),
-                Err(e) => tracing::warn!(%e, "ignoring a ping"),
+    while !stop.load(Ordering::Relaxed) {
+        match sub.recv_timeout(Duration::from_millis(100)) {
+            Ok(Some(received)) => {
+                publisher.put_blocking(&received.msg)?;
+                answered += 1;
             }
+            Ok(None) => {}
+            Err(BusError::Closed) => break,
+            Err(e) => tracing::warn!(%e, "ignoring a ping"),
         }
     }
+    Ok(answered)
 }
 
 /// Sends `rounds` pings of `msg` one at a time (after `warmup` unmeasured ones), each after the
 /// previous reply, and measures each round trip. Waits up to `connect_timeout` for the answering
-/// process; each reply may take up to `reply_timeout`.
-pub async fn ping(
+/// process; each reply may take up to `reply_timeout`. Blocking, like [`serve_pong`].
+pub fn ping(
     bus: &Bus,
     mut msg: ActionChunk,
     rounds: u64,
@@ -101,8 +102,8 @@ pub async fn ping(
     connect_timeout: Duration,
     reply_timeout: Duration,
 ) -> Result<RoundTrips, PingError> {
-    let publisher = bus.publisher(topics::diag_ping(bus.keys())).await?;
-    let sub = bus.subscriber(topics::diag_pong(bus.keys())).await?;
+    let publisher = bus.publisher(topics::diag_ping(bus.keys()))?;
+    let sub = bus.subscriber(topics::diag_pong(bus.keys()))?;
     let message_bytes = vca_protocol::encode(&msg).map_err(BusError::from)?.len();
 
     // Until the pong side is linked and its reply publisher matched, pings may be lost: resend
@@ -113,11 +114,11 @@ pub async fn ping(
         if Instant::now() > deadline {
             return Err(PingError::NoPeer(connect_timeout, bus.keys().diag_ping()));
         }
-        publisher.put(&msg).await?;
-        match tokio::time::timeout(Duration::from_millis(100), sub.recv()).await {
-            Ok(Ok(r)) if r.msg.seq == u64::MAX => break,
-            Ok(Err(e)) => return Err(e.into()),
-            _ => continue,
+        publisher.put_blocking(&msg)?;
+        if let Some(r) = sub.recv_timeout(Duration::from_millis(100))? {
+            if r.msg.seq == u64::MAX {
+                break;
+            }
         }
     }
 
@@ -126,19 +127,18 @@ pub async fn ping(
         msg.seq = round;
         msg.header.stamp = Time::now();
         let start = Instant::now();
-        publisher.put(&msg).await?;
+        publisher.put_blocking(&msg)?;
         let reply = loop {
-            match tokio::time::timeout(reply_timeout, sub.recv()).await {
-                Err(_) => {
+            match sub.recv_timeout(reply_timeout)? {
+                None => {
                     return Err(PingError::Timeout {
                         round,
                         timeout: reply_timeout,
                     });
                 }
-                Ok(Err(e)) => return Err(e.into()),
                 // Late replies to the probes: skip.
-                Ok(Ok(r)) if r.msg.seq != round => continue,
-                Ok(Ok(r)) => break r.msg,
+                Some(r) if r.msg.seq != round => continue,
+                Some(r) => break r.msg,
             }
         };
         let elapsed = start.elapsed();

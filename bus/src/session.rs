@@ -55,8 +55,20 @@ impl Bus {
         &self.session
     }
 
-    /// Declares a publisher on `topic`.
-    pub async fn publisher<M: Message>(&self, topic: Topic<M>) -> Result<Publisher<M>, BusError> {
+    /// [`Bus::open`] for threads without an async runtime.
+    pub fn open_blocking(config: &BusConfig) -> Result<Bus, BusError> {
+        let session = zenoh::open(config.to_zenoh()?)
+            .wait()
+            .map_err(BusError::zenoh)?;
+        Ok(Bus {
+            session,
+            keys: config.keys.clone(),
+            limits: DecodeLimits::DEFAULT,
+        })
+    }
+
+    /// Declares a publisher on `topic` (local, does not wait for the network).
+    pub fn publisher<M: Message>(&self, topic: Topic<M>) -> Result<Publisher<M>, BusError> {
         let encoding = Encoding::APPLICATION_CDR.with_schema(M::DEF.name);
         let inner = self
             .session
@@ -65,7 +77,7 @@ impl Bus {
             .congestion_control(topic.qos.congestion)
             .priority(topic.qos.priority)
             .express(topic.qos.express)
-            .await
+            .wait()
             .map_err(BusError::zenoh)?;
         Ok(Publisher {
             inner,
@@ -74,42 +86,40 @@ impl Bus {
         })
     }
 
-    /// Declares a subscriber on `topic`.
-    pub async fn subscriber<M: Message>(&self, topic: Topic<M>) -> Result<Subscriber<M>, BusError> {
+    /// Declares a subscriber on `topic` (local, does not wait for the network).
+    pub fn subscriber<M: Message>(&self, topic: Topic<M>) -> Result<Subscriber<M>, BusError> {
         Ok(Subscriber {
-            raw: self.raw_subscriber(&topic.key, topic.qos.queue).await?,
+            raw: self.raw_subscriber(&topic.key, topic.qos.queue)?,
             _message: PhantomData,
         })
     }
 
     /// Subscribes to camera `name` (or `*` for every camera), accepting raw and compressed
     /// frames; keeps only the newest frame.
-    pub async fn camera_subscriber(&self, name: &str) -> Result<CameraSubscriber, BusError> {
+    pub fn camera_subscriber(&self, name: &str) -> Result<CameraSubscriber, BusError> {
         let key = if name == "*" {
             self.keys.all_cameras()
         } else {
-            self.keys
-                .camera(name)
-                .map_err(|e| BusError::Zenoh(Box::new(e)))?
+            self.keys.camera(name)?
         };
         Ok(CameraSubscriber {
-            raw: self.raw_subscriber(&key, Queue::Latest(1)).await?,
+            raw: self.raw_subscriber(&key, Queue::Latest(1))?,
         })
     }
 
-    async fn raw_subscriber(&self, key: &str, queue: Queue) -> Result<RawSubscriber, BusError> {
+    fn raw_subscriber(&self, key: &str, queue: Queue) -> Result<RawSubscriber, BusError> {
         let builder = self.session.declare_subscriber(key.to_owned());
         let handler = match queue {
             Queue::Fifo(n) => Handler::Fifo(
                 builder
                     .with(FifoChannel::new(n.max(1)))
-                    .await
+                    .wait()
                     .map_err(BusError::zenoh)?,
             ),
             Queue::Latest(n) => Handler::Ring(
                 builder
                     .with(RingChannel::new(n.max(1)))
-                    .await
+                    .wait()
                     .map_err(BusError::zenoh)?,
             ),
         };

@@ -48,15 +48,19 @@ async fn chunks_round_trip_between_two_processes() {
     let bus = Bus::open(&BusConfig::loopback("test_robot", &[endpoint], &[]).unwrap())
         .await
         .unwrap();
-    let trips = vca_bus::ping::ping(
-        &bus,
-        sample::action_chunk(100, 14),
-        300,
-        20,
-        Duration::from_secs(20),
-        Duration::from_secs(5),
-    )
+    let pinger = bus.clone();
+    let trips = tokio::task::spawn_blocking(move || {
+        vca_bus::ping::ping(
+            &pinger,
+            sample::action_chunk(100, 14),
+            300,
+            20,
+            Duration::from_secs(20),
+            Duration::from_secs(5),
+        )
+    })
     .await
+    .unwrap()
     .unwrap();
     assert_eq!(trips.samples_us.len(), 300);
     assert!(trips.samples_us.windows(2).all(|w| w[0] <= w[1]));
@@ -86,8 +90,8 @@ async fn linked<M: vca_protocol::Message>(p: &Publisher<M>) {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_input_is_rejected_counted_and_never_delivered() {
     let (a, b) = loopback_pair().await;
-    let sub = b.subscriber(topics::chunk(b.keys())).await.unwrap();
-    let publisher = a.publisher(topics::chunk(a.keys())).await.unwrap();
+    let sub = b.subscriber(topics::chunk(b.keys())).unwrap();
+    let publisher = a.publisher(topics::chunk(a.keys())).unwrap();
     linked(&publisher).await;
 
     let good = sample::action_chunk(10, 14);
@@ -169,10 +173,9 @@ async fn bad_input_is_rejected_counted_and_never_delivered() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn camera_subscribers_keep_only_the_newest_frame() {
     let (a, b) = loopback_pair().await;
-    let sub = b.camera_subscriber("head").await.unwrap();
+    let sub = b.camera_subscriber("head").unwrap();
     let publisher = a
         .publisher(topics::camera_raw(a.keys(), "head").unwrap())
-        .await
         .unwrap();
     linked(&publisher).await;
     for i in 0..20u32 {
@@ -191,8 +194,8 @@ async fn camera_subscribers_keep_only_the_newest_frame() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn control_topics_deliver_every_message_in_order() {
     let (a, b) = loopback_pair().await;
-    let sub = b.subscriber(topics::chunk(b.keys())).await.unwrap();
-    let publisher = a.publisher(topics::chunk(a.keys())).await.unwrap();
+    let sub = b.subscriber(topics::chunk(b.keys())).unwrap();
+    let publisher = a.publisher(topics::chunk(a.keys())).unwrap();
     linked(&publisher).await;
     for seq in 0..200u64 {
         let mut c: ActionChunk = sample::action_chunk(100, 14);

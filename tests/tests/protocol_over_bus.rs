@@ -7,8 +7,8 @@ use vca_bus::{Bus, BusConfig, Topic, topics};
 use vca_protocol::{AnyMessage, Message, sample};
 
 async fn send_and_receive<M: Message>(a: &Bus, b: &Bus, topic: Topic<M>, msg: M) {
-    let sub = b.subscriber(topic.clone()).await.unwrap();
-    let publisher = a.publisher(topic).await.unwrap();
+    let sub = b.subscriber(topic.clone()).unwrap();
+    let publisher = a.publisher(topic).unwrap();
     assert!(
         publisher
             .wait_for_subscribers(Duration::from_secs(10))

@@ -5,6 +5,8 @@
 
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
@@ -50,6 +52,9 @@ struct Args {
     /// Connect to these endpoints instead of the config's (repeatable).
     #[arg(long, value_name = "ENDPOINT")]
     connect: Vec<String>,
+    /// Name prefixing each printed figure [default: zenoh_roundtrip_action_chunk_k<K>_d<D>].
+    #[arg(long)]
+    figure_name: Option<String>,
     /// Seconds to wait for the other side.
     #[arg(long, default_value_t = 15.0)]
     connect_timeout: f64,
@@ -128,7 +133,14 @@ async fn main() -> Result<()> {
             robot = bus.keys().robot(),
             "answering pings; Ctrl-C to stop"
         );
-        let answered = ping::serve_pong(&bus, shutdown_signal()).await?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let server = {
+            let (bus, stop) = (bus.clone(), stop.clone());
+            tokio::task::spawn_blocking(move || ping::serve_pong(&bus, &stop))
+        };
+        shutdown_signal().await;
+        stop.store(true, Ordering::Relaxed);
+        let answered = server.await??;
         tracing::info!(answered, "stopped");
         bus.close().await?;
         return Ok(());
@@ -144,19 +156,28 @@ async fn main() -> Result<()> {
         dim = args.dim,
         "pinging"
     );
-    let result = ping::ping(
-        &bus,
-        msg,
-        args.rounds,
-        args.warmup,
-        Duration::from_secs_f64(args.connect_timeout),
-        Duration::from_secs(2),
-    )
-    .await?;
-    let name = format!(
-        "zenoh_roundtrip_action_chunk_k{}_d{}",
-        args.chunk_len, args.dim
-    );
+    let result = {
+        let bus = bus.clone();
+        let (rounds, warmup) = (args.rounds, args.warmup);
+        let connect_timeout = Duration::from_secs_f64(args.connect_timeout);
+        tokio::task::spawn_blocking(move || {
+            ping::ping(
+                &bus,
+                msg,
+                rounds,
+                warmup,
+                connect_timeout,
+                Duration::from_secs(2),
+            )
+        })
+        .await??
+    };
+    let name = args.figure_name.clone().unwrap_or_else(|| {
+        format!(
+            "zenoh_roundtrip_action_chunk_k{}_d{}",
+            args.chunk_len, args.dim
+        )
+    });
     print!("{}", result.figures(&name));
     bus.close().await?;
     Ok(())
