@@ -1,1 +1,16 @@
-//! placeholder-free
+//! Hardware drivers of VCA-rs: CAN transports now; the CiA 402 drive master, grippers, the
+//! Dynamixel master arms and cameras build on them.
+//!
+//! # Where to start reading
+//!
+//! - [`can`]: the CAN transport layer. Start with [`can::CanFrame`] and the
+//!   [`can::CanTransport`] trait (its docs state the real-time contract every backend keeps),
+//!   then the backend you need: [`can::VirtualBus`] (in-process, deterministic, bit-rate model,
+//!   fault injection), [`can::UdpHub`] / [`can::UdpEndpoint`] (a bus shared by several processes
+//!   over loopback UDP, cannelloni format), or `can::SocketCan` (real interfaces, feature
+//!   `socketcan`).
+//!
+//! Units: times are nanoseconds (`u64`) on a [`can::Clock`] unless a `Duration` says otherwise;
+//! bit rates are bit/s; bus load is a fraction in `[0, 1]`.
+
+pub mod can;
