@@ -21,6 +21,7 @@ mod error;
 pub mod frame;
 mod ring;
 pub mod transport;
+pub mod virtual_bus;
 
 pub use clock::{Clock, ManualClock, MonotonicClock};
 pub use error::{CanError, FrameError};
@@ -29,3 +30,6 @@ pub use frame::{
     Stuffing, WireBits, classic_frame_bits, wire_bits,
 };
 pub use transport::{CanTransport, Received, TimestampSource};
+pub use virtual_bus::{
+    BusStats, EndpointConfig, FaultConfig, VirtualBus, VirtualBusConfig, VirtualEndpoint,
+};
