@@ -13,4 +13,6 @@
 //! Units: times are nanoseconds (`u64`) on a [`can::Clock`] unless a `Duration` says otherwise;
 //! bit rates are bit/s; bus load is a fraction in `[0, 1]`.
 
+#![warn(missing_docs)]
+
 pub mod can;

@@ -56,7 +56,7 @@ fn three_endpoints_fan_out_in_one_global_order() {
             ))
             .unwrap();
         }
-        clock.advance(Duration::from_micros(137 * 3 + k as u64 % 50));
+        clock.advance(Duration::from_micros(137 * 3 + u64::from(k) % 50));
     }
     clock.advance(Duration::from_millis(10));
     let seen: Vec<Vec<Received>> = eps.iter_mut().map(drain).collect();

@@ -16,11 +16,13 @@
 //! Time is in nanoseconds on a [`Clock`]: [`MonotonicClock`] for real transports,
 //! [`ManualClock`] for simulations.
 
+pub mod cannelloni;
 mod clock;
 mod error;
 pub mod frame;
 mod ring;
 pub mod transport;
+pub mod udp_bus;
 pub mod virtual_bus;
 
 pub use clock::{Clock, ManualClock, MonotonicClock};
@@ -30,6 +32,7 @@ pub use frame::{
     Stuffing, WireBits, classic_frame_bits, wire_bits,
 };
 pub use transport::{CanTransport, Received, TimestampSource};
+pub use udp_bus::{HubStats, UdpEndpoint, UdpEndpointConfig, UdpHub, UdpStats};
 pub use virtual_bus::{
     BusStats, EndpointConfig, FaultConfig, VirtualBus, VirtualBusConfig, VirtualEndpoint,
 };

@@ -24,7 +24,7 @@
 //!   and in-flight frames are discarded, every endpoint receives a bus-off error frame and
 //!   `send` fails with [`CanError::BusOff`] until [`VirtualBus::recover`].
 //! - **Time** comes from an injectable [`Clock`]. With [`MonotonicClock`] a `recv` with timeout
-//!   sleeps on a condition variable until the next modelled delivery; with [`ManualClock`] it
+//!   sleeps on a condition variable until the next modelled delivery; with [`ManualClock`](super::ManualClock) it
 //!   advances simulated time instead, so tests run in microseconds and are exactly repeatable.
 //!
 //! # Real-time behaviour
@@ -513,7 +513,7 @@ impl VirtualBus {
         Self::with_clock(config, Arc::new(MonotonicClock::new()))
     }
 
-    /// A bus on `clock` (typically a shared [`ManualClock`] in tests).
+    /// A bus on `clock` (typically a shared [`ManualClock`](super::ManualClock) in tests).
     ///
     /// # Errors
     /// As [`VirtualBus::new`].
@@ -737,7 +737,7 @@ impl CanTransport for VirtualEndpoint {
     }
 
     /// Waits for the next delivery. On a real clock it sleeps on a condition variable until the
-    /// next modelled delivery or the deadline; on a [`ManualClock`] it advances simulated time
+    /// next modelled delivery or the deadline; on a [`ManualClock`](super::ManualClock) it advances simulated time
     /// to the earlier of the two instead of sleeping. Real-time: no allocation.
     fn recv(&mut self, timeout: Duration) -> Result<Option<Received>, CanError> {
         let inner = &*self.inner;
