@@ -21,6 +21,8 @@ mod clock;
 mod error;
 pub mod frame;
 mod ring;
+#[cfg(all(feature = "socketcan", target_os = "linux"))]
+pub mod socketcan;
 pub mod transport;
 pub mod udp_bus;
 pub mod virtual_bus;
@@ -31,6 +33,8 @@ pub use frame::{
     BitRate, BusState, CanFrame, CanId, ErrorFrame, ExtendedId, FdFlags, FrameKind, StandardId,
     Stuffing, WireBits, classic_frame_bits, wire_bits,
 };
+#[cfg(all(feature = "socketcan", target_os = "linux"))]
+pub use socketcan::SocketCan;
 pub use transport::{CanTransport, Received, TimestampSource};
 pub use udp_bus::{HubStats, UdpEndpoint, UdpEndpointConfig, UdpHub, UdpStats};
 pub use virtual_bus::{
