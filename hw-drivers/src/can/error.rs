@@ -65,8 +65,9 @@ pub enum CanError {
     /// A CAN FD frame on a transport or bus configured for classic CAN only.
     #[error("CAN FD frame on a classic-only transport")]
     FdNotEnabled,
-    /// The network interface does not exist.
-    #[error("CAN interface {name:?} not found")]
+    /// The network interface does not exist, or is not a CAN interface (the kernel answers
+    /// both with `ENODEV`).
+    #[error("CAN interface {name:?} not found (or not a CAN interface)")]
     InterfaceNotFound {
         /// The interface name asked for.
         name: String,

@@ -40,3 +40,14 @@ pub use udp_bus::{HubStats, UdpEndpoint, UdpEndpointConfig, UdpHub, UdpStats};
 pub use virtual_bus::{
     BusStats, EndpointConfig, FaultConfig, VirtualBus, VirtualBusConfig, VirtualEndpoint,
 };
+
+// Every transport can be moved to the thread that drives it.
+const _: () = {
+    const fn is_send<T: Send>() {}
+    is_send::<VirtualEndpoint>();
+    is_send::<VirtualBus>();
+    is_send::<UdpEndpoint>();
+    is_send::<UdpHub>();
+    #[cfg(all(feature = "socketcan", target_os = "linux"))]
+    is_send::<SocketCan>();
+};

@@ -338,9 +338,13 @@ mod tests {
     #[test]
     fn non_can_interface_is_a_typed_error() {
         // `lo` exists everywhere but is no CAN interface: the kernel refuses either the AF_CAN
-        // socket (no CAN support, as on the development machines) or the bind.
+        // socket (no CAN support, as on the development machines) or the bind (ENODEV).
         match SocketCan::open("lo") {
-            Err(CanError::SocketCanUnsupported | CanError::Io { .. }) => {}
+            Err(
+                CanError::SocketCanUnsupported
+                | CanError::InterfaceNotFound { .. }
+                | CanError::Io { .. },
+            ) => {}
             other => panic!("expected a typed error, got {other:?}"),
         }
     }

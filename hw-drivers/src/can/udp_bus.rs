@@ -37,9 +37,9 @@
 //! Frames sent on `vcan0` (e.g. `cansend vcan0 123#DEADBEEF`) then reach every endpoint, and
 //! frames sent by endpoints appear on `vcan0` (`candump vcan0`). For a point-to-point link
 //! without a hub, connect one endpoint to cannelloni: `UdpEndpoint::connect(127.0.0.1:20000,
-//! 127.0.0.1:20001)` with `cannelloni -I vcan0 -R 127.0.0.1 -r 20000 -l 20001`. cannelloni
-//! batches frames (its `-t` timeout, default 100 ms in some versions; use `-t 0` or a small
-//! value for control traffic).
+//! 127.0.0.1:20001)` with `cannelloni -I vcan0 -R 127.0.0.1 -r 20000 -l 20001`.
+//! cannelloni buffers frames for up to its `-t` timeout (microseconds; 100,000 by default)
+//! before sending a packet: give it a small value (e.g. `-t 1000`) for control traffic.
 //!
 //! # Real-time behaviour
 //!
