@@ -5,7 +5,6 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 use vca_hw_drivers::can::{
@@ -16,21 +15,23 @@ use vca_hw_drivers::can::{
 /// Counts allocations (and reallocations) made while the current thread has counting on.
 struct CountingAlloc;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
 thread_local! {
+    /// Counting switched on for this thread.
     static COUNTING: Cell<bool> = const { Cell::new(false) };
+    /// Allocations this thread made while counting (per thread, so that tests running in
+    /// parallel cannot blame each other).
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
 }
 
 fn note_allocation() {
     if COUNTING.try_with(Cell::get).unwrap_or(false) {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
     }
 }
 
 // SAFETY: every method forwards to `System` with the caller's arguments unchanged, so the
-// `GlobalAlloc` contract is exactly `System`'s; the counting touches only an atomic and a
-// const-initialised thread-local `Cell` (which never allocates).
+// `GlobalAlloc` contract is exactly `System`'s; the counting touches only const-initialised
+// thread-local `Cell`s (which never allocate).
 unsafe impl GlobalAlloc for CountingAlloc {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         note_allocation();
@@ -61,11 +62,11 @@ static GLOBAL: CountingAlloc = CountingAlloc;
 
 /// Allocations `f` makes on this thread.
 fn allocations_in(f: impl FnOnce()) -> usize {
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = ALLOCATIONS.with(Cell::get);
     COUNTING.with(|c| c.set(true));
     f();
     COUNTING.with(|c| c.set(false));
-    ALLOCATIONS.load(Ordering::Relaxed) - before
+    ALLOCATIONS.with(Cell::get) - before
 }
 
 fn frame(id: u16, i: u32) -> CanFrame {
