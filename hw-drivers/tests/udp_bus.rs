@@ -269,3 +269,31 @@ fn udp_bus_child_process() {
     assert_eq!(echoed, 1_000);
     assert_eq!(b.stats().lost_packets, 0);
 }
+
+/// A static hub peer that never registers, speaking raw cannelloni bytes from a fixed port:
+/// what the `cannelloni` tool does when bridging a vcan interface.
+#[test]
+fn static_peer_like_the_cannelloni_tool() {
+    let tool = std::net::UdpSocket::bind(any_port()).unwrap();
+    tool.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let hub = UdpHub::bind_with_peers(any_port(), &[tool.local_addr().unwrap()]).unwrap();
+    let mut ep = UdpEndpoint::connect(any_port(), hub.local_addr()).unwrap();
+    let t = Instant::now();
+    while hub.stats().peers < 2 {
+        assert!(t.elapsed() < Duration::from_secs(5));
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    // Tool -> bus: `cansend vcan0 123#DEADBEEF` arrives as this packet.
+    let pkt = [2, 0, 0, 0, 1, 0, 0, 0x01, 0x23, 4, 0xDE, 0xAD, 0xBE, 0xEF];
+    tool.send_to(&pkt, hub.local_addr()).unwrap();
+    assert_eq!(
+        recv_or_panic(&mut ep, "from the tool"),
+        frame(0x123, &[0xDE, 0xAD, 0xBE, 0xEF])
+    );
+    // Bus -> tool: the endpoint's frame reaches the tool, with the hub's sequence number.
+    ep.send(&frame(0x181, &[0x27, 0x00])).unwrap();
+    let mut buf = [0u8; 64];
+    let (n, from) = tool.recv_from(&mut buf).unwrap();
+    assert_eq!(from, hub.local_addr());
+    assert_eq!(&buf[..n], &[2, 0, 0, 0, 1, 0, 0, 0x01, 0x81, 2, 0x27, 0x00]);
+}

@@ -10,7 +10,9 @@
 //! hub relays one packet at a time, all endpoints see all frames in the same order (the order the
 //! hub received them). The hub rewrites each relayed packet's sequence number per destination, so
 //! every receiver can count lost packets from gaps ([`UdpStats::lost_packets`]); the hub does the
-//! same for what it receives ([`HubStats::lost_packets`]).
+//! same for what it receives ([`HubStats::lost_packets`]). The hub runs inside any process
+//! (`UdpHub::bind`) or standalone: `cargo run -p vca-hw-drivers --bin vca-can-hub -- --listen
+//! 127.0.0.1:20000 [--peer ADDR]...`.
 //!
 //! A hub was chosen over UDP multicast: multicast on `127.0.0.1` did work on the development
 //! machine (`IP_MULTICAST_IF` = 127.0.0.1, `IP_MULTICAST_LOOP`, though `lo` has no `MULTICAST`
