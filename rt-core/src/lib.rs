@@ -4,5 +4,7 @@
 //! temporal ensembling and the safety limits of DESIGN.md. Builds and runs without libtorch; it
 //! depends only on `vca-protocol` and `vca-hw-drivers`.
 //!
-//! This crate is being built (issue: rt-core); its messages — `Proprio`, `Action`,
-//! `ActionChunk`, `RtStatus`, `OperatorCommand` — are settled in `vca-protocol`.
+//! Where to start reading: [`config`] (the robot config, checked at start-up: arms, drives, CAN
+//! buses and their load, rates, watchdogs, cameras, the URDF).
+
+pub mod config;
