@@ -5,6 +5,8 @@
 //! depends only on `vca-protocol` and `vca-hw-drivers`.
 //!
 //! Where to start reading: [`config`] (the robot config, checked at start-up: arms, drives, CAN
-//! buses and their load, rates, watchdogs, cameras, the URDF).
+//! buses and their load, rates, watchdogs, cameras, the URDF), then [`kinematics`] (forward and
+//! inverse kinematics on fixed-size types, the 29-D proprio features).
 
 pub mod config;
+pub mod kinematics;
