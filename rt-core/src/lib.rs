@@ -6,7 +6,12 @@
 //!
 //! Where to start reading: [`config`] (the robot config, checked at start-up: arms, drives, CAN
 //! buses and their load, rates, watchdogs, cameras, the URDF), then [`kinematics`] (forward and
-//! inverse kinematics on fixed-size types, the 29-D proprio features).
+//! inverse kinematics on fixed-size types, the 29-D proprio features), [`servo_loop`] (the loop:
+//! absolute deadlines, overruns, the grid kept) with [`rt`] (mlockall, SCHED_FIFO, pinning) and
+//! [`loop_stats`] (lock-free period histogram).
 
 pub mod config;
 pub mod kinematics;
+pub mod loop_stats;
+pub mod rt;
+pub mod servo_loop;
