@@ -143,10 +143,9 @@ pub fn all() -> Vec<AnyMessage> {
         .into(),
         RtStatus {
             header: header("robot"),
-            state: RtState::Running,
+            state: RtState::Executing,
             servo_tick: 250_000,
             policy_tick: 50_000,
-            starved: false,
             chunk_latency_ticks: 12,
             chunk_age_ms: 180.5,
             chunks_accepted: 2048,

@@ -9,8 +9,9 @@ use crate::msg::Header;
 
 wire_enum! {
     /// rt-core's lifecycle state. The states mean hardware conditions (as in ros2_control):
-    /// `Init` no communication, `Disabled` feedback read but no commands accepted, `Running` and
-    /// `Holding` powered and commanded.
+    /// `Init` no communication, `Disabled` feedback read but no commands accepted, the others
+    /// powered and commanded. `Idle`, `Executing` and `Starved` are told apart by what the chunks
+    /// do, not by prompts (rt-core never sees prompts).
     pub enum RtState {
         /// Starting: configuring the buses and drives.
         #[default]
@@ -19,16 +20,18 @@ wire_enum! {
         Disabled = 1,
         /// Bringing the drives to CiA 402 "operation enabled".
         Enabling = 2,
+        /// Enabled, holding: no chunk commands motion (commanded speed below the threshold).
+        Idle = 3,
+        /// Chunks command motion.
+        Executing = 4,
+        /// The chunks ran out while commanding motion: holding smoothly, waiting for a chunk.
+        Starved = 5,
         /// Moving to the home pose (explicit command or start-up).
-        Homing = 3,
-        /// Executing action chunks.
-        Running = 4,
-        /// Enabled and holding position (no chunk, starved, or operator absent).
-        Holding = 5,
-        /// A drive or bus fault; cleared only by an explicit clear-fault command.
-        Fault = 6,
-        /// Latched e-stop (quick stop issued); cleared only by an explicit clear-fault command.
-        EStop = 7,
+        Homing = 6,
+        /// A drive or bus fault; all axes quick-stopped; cleared only by a clear-fault command.
+        Fault = 7,
+        /// Latched e-stop (quick stop issued); cleared only by a clear-fault command.
+        EStop = 8,
     }
 }
 
@@ -236,8 +239,6 @@ pub struct RtStatus {
     pub servo_tick: u64,
     /// Current policy tick (the `t_obs` of the newest Proprio).
     pub policy_tick: u64,
-    /// No stored chunk covers the current tick: holding and waiting for one.
-    pub starved: bool,
     /// Policy ticks between the newest accepted chunk's `t_obs` and its arrival; -1 before the
     /// first chunk.
     pub chunk_latency_ticks: i64,
@@ -274,11 +275,12 @@ impl Message for RtStatus {
                uint8 STATE_INIT=0\n\
                uint8 STATE_DISABLED=1\n\
                uint8 STATE_ENABLING=2\n\
-               uint8 STATE_HOMING=3\n\
-               uint8 STATE_RUNNING=4\n\
-               uint8 STATE_HOLDING=5\n\
-               uint8 STATE_FAULT=6\n\
-               uint8 STATE_ESTOP=7\n\
+               uint8 STATE_IDLE=3\n\
+               uint8 STATE_EXECUTING=4\n\
+               uint8 STATE_STARVED=5\n\
+               uint8 STATE_HOMING=6\n\
+               uint8 STATE_FAULT=7\n\
+               uint8 STATE_ESTOP=8\n\
                uint8 ESTOP_NONE=0\n\
                uint8 ESTOP_OPERATOR=1\n\
                uint8 ESTOP_DRIVE_FAULT=2\n\
@@ -291,7 +293,6 @@ impl Message for RtStatus {
                uint8 state\n\
                uint64 servo_tick\n\
                uint64 policy_tick\n\
-               bool starved\n\
                # -1 before the first chunk\n\
                int64 chunk_latency_ticks\n\
                float32 chunk_age_ms\n\
