@@ -1,5 +1,5 @@
-//! Hardware drivers of VCA-rs: CAN transports now; the CiA 402 drive master, grippers, the
-//! Dynamixel master arms and cameras build on them.
+//! Hardware drivers of VCA-rs: CAN transports and the CANopen CiA 402 drive master (with the
+//! gripper); the Dynamixel master arms and cameras build on them.
 //!
 //! # Where to start reading
 //!
@@ -9,6 +9,10 @@
 //!   fault injection), [`can::UdpHub`] / [`can::UdpEndpoint`] (a bus shared by several processes
 //!   over loopback UDP, cannelloni format), or `can::SocketCan` (real interfaces, feature
 //!   `socketcan`).
+//! - [`canopen`]: the CiA 301/402 master on any transport. Start with [`canopen::cia402`] (the
+//!   pure drive state machine), then [`canopen::BusMaster`] (start-up and the cyclic path);
+//!   [`canopen::sdo`], [`canopen::pdo`], [`canopen::nmt`] and [`canopen::emcy`] hold the
+//!   protocol pieces, [`canopen::JointScale`] the unit conversion.
 //!
 //! Units: times are nanoseconds (`u64`) on a [`can::Clock`] unless a `Duration` says otherwise;
 //! bit rates are bit/s; bus load is a fraction in `[0, 1]`.
@@ -16,3 +20,4 @@
 #![warn(missing_docs)]
 
 pub mod can;
+pub mod canopen;
