@@ -1,0 +1,109 @@
+//! Joint dynamics of a simulated drive: tracks the position setpoint under velocity and
+//! acceleration limits, with an encoder that quantises the reported position.
+//!
+//! Each step (fixed `dt`) the joint picks the velocity that reaches the setpoint soonest while it
+//! can still brake to rest there (`v <= sqrt(2 a |e|)`, and no overshoot within one step),
+//! clamps it to the velocity limit, and moves its velocity towards it by at most `a dt`. So by
+//! construction `|v| <= v_max` and `|dv/dt| <= a_max`; the drive records the largest values it
+//! actually used so tests can check.
+
+/// Limits of a joint, in drive counts.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointLimits {
+    /// Largest speed, counts/s (> 0).
+    pub max_velocity: f64,
+    /// Largest acceleration and deceleration, counts/s^2 (> 0).
+    pub max_acceleration: f64,
+}
+
+/// The simulated joint's state.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointSim {
+    /// Position, counts (continuous).
+    pub position: f64,
+    /// Velocity, counts/s.
+    pub velocity: f64,
+    /// Acceleration of the last step, counts/s^2.
+    pub acceleration: f64,
+    /// Setpoint, counts.
+    pub setpoint: f64,
+    /// Limits.
+    pub limits: JointLimits,
+    /// Encoder resolution: reported positions are multiples of this many counts (>= 1).
+    pub quantum: f64,
+    /// Largest |velocity| ever used, counts/s.
+    pub max_speed_seen: f64,
+    /// Largest |acceleration| ever used, counts/s^2.
+    pub max_acceleration_seen: f64,
+}
+
+impl JointSim {
+    /// A joint at rest at `position`.
+    pub fn new(position: f64, limits: JointLimits, quantum: f64) -> Self {
+        Self {
+            position,
+            velocity: 0.0,
+            acceleration: 0.0,
+            setpoint: position,
+            limits,
+            quantum: quantum.max(1.0),
+            max_speed_seen: 0.0,
+            max_acceleration_seen: 0.0,
+        }
+    }
+
+    /// Advances by `dt` seconds.
+    pub fn step(&mut self, dt: f64) {
+        let a = self.limits.max_acceleration;
+        let err = self.setpoint - self.position;
+        let want = err.signum()
+            * (2.0 * a * err.abs())
+                .sqrt()
+                .min(err.abs() / dt)
+                .min(self.limits.max_velocity);
+        let dv = (want - self.velocity).clamp(-a * dt, a * dt);
+        let v = self.velocity + dv;
+        self.acceleration = dv / dt;
+        self.position += 0.5 * (self.velocity + v) * dt;
+        self.velocity = v;
+        self.max_speed_seen = self.max_speed_seen.max(v.abs());
+        self.max_acceleration_seen = self.max_acceleration_seen.max(self.acceleration.abs());
+    }
+
+    /// Sets the setpoint to where the joint comes to rest when braking at full deceleration
+    /// now (used when the drive is not enabled, or in fault).
+    pub fn brake(&mut self) {
+        let v = self.velocity;
+        self.setpoint = self.position + v * v.abs() / (2.0 * self.limits.max_acceleration);
+    }
+
+    /// Position as the encoder reports it, counts.
+    pub fn encoder_counts(&self) -> i32 {
+        ((self.position / self.quantum).round() * self.quantum)
+            .clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reaches_a_far_setpoint_within_limits() {
+        let limits = JointLimits {
+            max_velocity: 10_000.0,
+            max_acceleration: 50_000.0,
+        };
+        let mut j = JointSim::new(0.0, limits, 4.0);
+        j.setpoint = 20_000.0;
+        for _ in 0..40_000 {
+            j.step(1e-4);
+        }
+        assert!((j.position - 20_000.0).abs() < 1.0, "{}", j.position);
+        assert!(j.velocity.abs() < 1.0);
+        assert!(j.max_speed_seen <= 10_000.0 + 1e-9);
+        assert!(j.max_speed_seen > 9_999.0, "never reached the speed limit");
+        assert!(j.max_acceleration_seen <= 50_000.0 * (1.0 + 1e-9));
+        assert_eq!(j.encoder_counts() % 4, 0);
+    }
+}
