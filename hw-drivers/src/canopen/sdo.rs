@@ -362,7 +362,9 @@ fn decode_initiate(b: &[u8; 8]) -> (ObjectAddr, bool, Option<u32>, [u8; 4]) {
     let expedited = b[0] & 0x02 != 0;
     let indicated = b[0] & 0x01 != 0;
     let mut data = [0; 4];
-    data.copy_from_slice(&b[4..8]);
+    if expedited {
+        data.copy_from_slice(&b[4..8]);
+    }
     let size = match (expedited, indicated) {
         (true, true) => Some(4 - u32::from((b[0] >> 2) & 0x03)),
         (false, true) => Some(word(b)),
