@@ -1,7 +1,8 @@
 //! Simulated CiA 402 drives: the device side of the protocol the master speaks.
 //!
 //! A [`SimDrive`] is one node: an [`ObjectDictionary`] with the objects the master uses (plus
-//! 0x1000, 0x1001, 0x1008 device name, 0x1017, 0x1018, 0x603F), NMT states, an SDO server
+//! 0x1000, 0x1001, 0x1008 device name, 0x1017, 0x1018, 0x603F, and a writable string
+//! [`APPLICATION_LABEL`]), NMT states, an SDO server
 //! (expedited and segmented, aborts for unknown objects, read-only objects and wrong lengths),
 //! PDOs whose COB-IDs, transmission types and mappings are read from the dictionary (so they are
 //! exactly what SDO writes to 0x1400/0x1600/0x1800/0x1A00 made them), SYNC-driven TPDOs,
@@ -25,6 +26,9 @@ use vca_hw_drivers::canopen::{AbortCode, Emcy, NodeId, ObjectAddr, cob, obj};
 use crate::dynamics::{JointLimits, JointSim};
 use crate::faults::{DriveFaults, error_register_for};
 use crate::od::{Access, ObjectDictionary};
+
+/// A writable visible string (manufacturer-specific area): an application label.
+pub const APPLICATION_LABEL: u16 = 0x2001;
 
 /// Configuration of one simulated drive.
 #[derive(Clone, Debug, PartialEq)]
@@ -203,6 +207,8 @@ impl SimDrive {
         od.add(obj::ERROR_REGISTER, 0, Ro, false, 1, 0);
         od.add(obj::CYCLE_PERIOD, 0, Rw, false, 4, 0);
         od.add_string(obj::DEVICE_NAME, 0, Const, &c.device_name);
+        // Manufacturer-specific, writable string (exercises segmented downloads).
+        od.add_string(APPLICATION_LABEL, 0, Rw, "unnamed axis");
         od.add(obj::PRODUCER_HEARTBEAT, 0, Rw, false, 2, 0);
         od.add(obj::IDENTITY, 0, Const, false, 1, 4);
         od.add(obj::IDENTITY, 1, Ro, false, 4, c.vendor_id);
