@@ -154,6 +154,8 @@ pub struct SimDrive {
     state: State,
     last_controlword: u16,
     joint: JointSim,
+    /// The joint follows CSP targets (otherwise it was told to brake).
+    following: bool,
     faults: DriveFaults,
     sdo: Option<Transfer>,
     /// RPDO payloads received, applied at the next SYNC (synchronous transmission types).
@@ -187,6 +189,7 @@ impl SimDrive {
             state: State::NotReadyToSwitchOn,
             last_controlword: 0,
             joint,
+            following: false,
             faults: DriveFaults::default(),
             sdo: None,
             rpdo_pending: [None; 4],
@@ -576,7 +579,8 @@ impl SimDrive {
         }
     }
 
-    /// Sets the joint's setpoint: the CSP target while enabled in CSP, else brake to rest.
+    /// Sets the joint's target: the CSP target while enabled in CSP (interpolated over the
+    /// interpolation period 0x60C2), else brake to rest.
     fn follow(&mut self) {
         let csp = self.od.get_u32(obj::MODES_OF_OPERATION_DISPLAY, 0) as u8 as i8 == obj::MODE_CSP;
         if self.state == State::OperationEnabled && csp {
@@ -584,10 +588,22 @@ impl SimDrive {
             if let Some((lo, hi)) = self.config.range {
                 t = t.clamp(lo, hi);
             }
-            self.joint.setpoint = t;
-        } else {
+            if !self.following || t != self.joint.target {
+                self.joint.set_target(t, self.interpolation_period_s());
+            }
+            self.following = true;
+        } else if self.following || self.state.is_fault() {
             self.joint.brake();
+            self.following = false;
         }
+    }
+
+    /// 0x60C2 in seconds (4 ms if unset or invalid).
+    fn interpolation_period_s(&self) -> f64 {
+        let v = f64::from(self.od.get_u32(obj::INTERPOLATION_PERIOD, 1) as u8);
+        let e = i32::from(self.od.get_u32(obj::INTERPOLATION_PERIOD, 2) as u8 as i8);
+        let p = v * 10f64.powi(e);
+        if p > 0.0 && p < 1.0 { p } else { 0.004 }
     }
 
     fn abort(&mut self, addr: ObjectAddr, code: AbortCode, out: &mut Vec<CanFrame>) {
@@ -653,10 +669,10 @@ impl SimDrive {
             self.od
                 .set_u32(obj::MODES_OF_OPERATION_DISPLAY, 0, u32::from(mode as u8));
         }
-        if (0x1400..=0x1403).contains(&addr.index) || (0x1800..=0x1803).contains(&addr.index) {
-            if addr.sub == 1 && value & 0x7FFF_F800 != 0 {
-                return Err(AbortCode::INVALID_VALUE);
-            }
+        let comm =
+            (0x1400..=0x1403).contains(&addr.index) || (0x1800..=0x1803).contains(&addr.index);
+        if comm && addr.sub == 1 && value & 0x7FFF_F800 != 0 {
+            return Err(AbortCode::INVALID_VALUE); // a COB-ID must be 11-bit (bit 31: invalid)
         }
         self.od.set(addr, data);
         self.after_write(addr, out);

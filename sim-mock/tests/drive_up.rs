@@ -159,9 +159,9 @@ fn fourteen_axes_on_two_buses_drive_up_and_run_10_s_at_250_hz() {
         // The joints followed: feedback near the last command (lag of a few cycles).
         for (i, a) in r.master.axes().iter().enumerate() {
             let want = target(i, cycles - 1, b[j][i], i == 6);
-            let tol = if i == 6 { 0.05 } else { 0.05 };
+            // The joint lags the moving target by about two cycles (<= 1 rad/s * 8 ms).
             assert!(
-                (a.feedback().position - want).abs() < tol,
+                (a.feedback().position - want).abs() < 0.01,
                 "axis {i}: {} vs {want}",
                 a.feedback().position
             );
@@ -170,8 +170,11 @@ fn fourteen_axes_on_two_buses_drive_up_and_run_10_s_at_250_hz() {
 }
 
 fn lossy_run(drop_probability: f64, seed: u64) {
-    let mut config = MasterConfig::default();
-    config.heartbeat_timeout_ns = 400_000_000; // 8 heartbeats in a row must be lost
+    // 8 heartbeats in a row must be lost to call a drive lost.
+    let config = MasterConfig {
+        heartbeat_timeout_ns: 400_000_000,
+        ..Default::default()
+    };
     let nodes: Vec<u8> = (1..=7).collect();
     let mut r = rig_with(&nodes, &nodes, config, seed);
     r.start();
@@ -228,4 +231,48 @@ fn one_percent_frame_loss() {
 #[test]
 fn ten_percent_frame_loss() {
     lossy_run(0.10, 12);
+}
+
+#[test]
+fn simulated_joints_respect_their_limits_on_a_step_command() {
+    let mut r = rig(MasterConfig::default());
+    r.start();
+    let start = first_cycle(&r);
+    let b = bases(&r);
+    // A 1 rad step on every joint (the gripper: fully open): far beyond what one cycle allows.
+    let step: Vec<f64> = b
+        .iter()
+        .enumerate()
+        .map(|(i, &x)| if i == 6 { 1.0 } else { x + 1.0 })
+        .collect();
+    for k in 0..500 {
+        let t0 = start + k * PERIOD_NS;
+        r.master.transport_mut().idle_until(t0).unwrap();
+        r.master.write_targets(&step).unwrap();
+        r.master.send_sync().unwrap();
+        r.master.read_feedback(t0 + DEADLINE_NS).unwrap();
+    }
+    check_limits(&r);
+    for (a, d) in r
+        .master
+        .axes()
+        .iter()
+        .zip(r.master.transport().sims().drives())
+    {
+        let j = d.joint();
+        assert!(
+            j.max_speed_seen > 0.99 * j.limits.max_velocity,
+            "node {}: the speed limit was reached",
+            d.node().get()
+        );
+        assert!(j.max_acceleration_seen > 0.99 * j.limits.max_acceleration);
+        let want = step[usize::from(d.node().get()) - 1];
+        assert!(
+            (a.feedback().position - want).abs() < 1e-3,
+            "node {} arrived",
+            d.node().get()
+        );
+        // The feedback velocity never exceeded the limit either.
+        assert!(f64::from(a.feedback().velocity_counts.abs()) <= j.limits.max_velocity + 1.0);
+    }
 }
