@@ -353,7 +353,8 @@ mod tests {
         use Command as C;
         use Event as E;
         use State as S;
-        let table: [(S, E, Option<(S, u8)>); 24] = [
+        type Row = (S, E, Option<(S, u8)>);
+        let table: [Row; 24] = [
             (
                 S::NotReadyToSwitchOn,
                 E::Initialised,

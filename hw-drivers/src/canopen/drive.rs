@@ -182,6 +182,18 @@ impl Axis {
         }
     }
 
+    /// An axis outside any [`BusMaster`](super::BusMaster) (for tools and benchmarks of the
+    /// cyclic codec): default SDO timing, no heartbeat check, no configuration plan.
+    pub fn detached(node: NodeId, kind: AxisKind) -> Self {
+        Self::new(
+            node,
+            kind,
+            SdoClient::new(node, 50_000_000, 2),
+            0,
+            Vec::new(),
+        )
+    }
+
     /// The node id.
     pub fn node(&self) -> NodeId {
         self.node
@@ -385,7 +397,7 @@ pub(crate) fn configuration_plan(
     plan.push(PlanStep::Write(SdoWrite::new(
         obj::MODES_OF_OPERATION,
         0,
-        obj::MODE_CSP as u8 as u32,
+        u32::from(obj::MODE_CSP as u8),
         1,
     )));
     plan.push(PlanStep::Read(
