@@ -956,3 +956,122 @@ impl<T: CanTransport> SimBus<T> {
         self.poll()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn drive() -> (SimDrive, Vec<CanFrame>) {
+        let mut d = SimDrive::new(SimDriveConfig::joint(NodeId::new(4).unwrap(), 1234.0));
+        let mut out = Vec::new();
+        d.tick(1, &mut out);
+        d.tick(2_000_000, &mut out);
+        assert_eq!(out.len(), 1, "boot-up");
+        assert_eq!((out[0].id().as_raw(), out[0].data()), (0x704, &[0u8][..]));
+        out.clear();
+        (d, out)
+    }
+
+    fn sdo(d: &mut SimDrive, out: &mut Vec<CanFrame>, req: Request) -> Response {
+        out.clear();
+        d.handle(&req.to_frame(d.node()), 3_000_000, out);
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].id().as_raw(), 0x584);
+        Response::decode(out[0].data()).unwrap()
+    }
+
+    fn write(
+        d: &mut SimDrive,
+        out: &mut Vec<CanFrame>,
+        index: u16,
+        sub: u8,
+        value: u32,
+        len: u32,
+    ) -> Response {
+        let req = Request::InitiateDownload {
+            addr: ObjectAddr::new(index, sub),
+            expedited: true,
+            size: Some(len),
+            data: value.to_le_bytes(),
+        };
+        sdo(d, out, req)
+    }
+
+    #[test]
+    fn broadcast_nmt_and_node_addressing() {
+        let (mut d, mut out) = drive();
+        d.handle(&NmtCommand::Start.to_frame(None), 3, &mut out);
+        assert_eq!(d.nmt(), SimNmt::Operational);
+        d.handle(
+            &NmtCommand::Stop.to_frame(Some(NodeId::new(5).unwrap())),
+            3,
+            &mut out,
+        );
+        assert_eq!(d.nmt(), SimNmt::Operational, "addressed to another node");
+        d.handle(&NmtCommand::Stop.to_frame(Some(d.node())), 3, &mut out);
+        assert_eq!(d.nmt(), SimNmt::Stopped);
+        // Stopped: SDO is not served.
+        d.handle(
+            &Request::InitiateUpload {
+                addr: ObjectAddr::new(0x1000, 0),
+            }
+            .to_frame(d.node()),
+            3,
+            &mut out,
+        );
+        assert!(out.is_empty());
+    }
+
+    #[test]
+    fn tpdo_layout_follows_the_mapping_written_by_sdo() {
+        let (mut d, mut out) = drive();
+        let ok = |r: Response| assert!(matches!(r, Response::InitiateDownload { .. }), "{r:?}");
+        // TPDO3 (disabled by default): position actual then statusword, on 0x390, every SYNC.
+        ok(write(&mut d, &mut out, 0x1802, 1, 0x8000_0390, 4));
+        ok(write(&mut d, &mut out, 0x1A02, 0, 0, 1));
+        ok(write(&mut d, &mut out, 0x1A02, 1, 0x6064_0020, 4));
+        ok(write(&mut d, &mut out, 0x1A02, 2, 0x6041_0010, 4));
+        ok(write(&mut d, &mut out, 0x1A02, 0, 2, 1));
+        ok(write(&mut d, &mut out, 0x1802, 2, 1, 1));
+        ok(write(&mut d, &mut out, 0x1802, 1, 0x390, 4));
+        // Refused: mapping while valid, a non-mappable object, too many bits.
+        let aborted = |r: Response| match r {
+            Response::Abort { code, .. } => code,
+            other => panic!("expected an abort, got {other:?}"),
+        };
+        assert_eq!(
+            aborted(write(&mut d, &mut out, 0x1A02, 0, 0, 1)),
+            AbortCode::DEVICE_STATE
+        );
+        ok(write(&mut d, &mut out, 0x1A03, 1, 0x1000_0020, 4)); // device type: not mappable
+        assert_eq!(
+            aborted(write(&mut d, &mut out, 0x1A03, 0, 1, 1)),
+            AbortCode::NOT_MAPPABLE
+        );
+        for s in 1..=3 {
+            ok(write(&mut d, &mut out, 0x1A03, s, 0x6064_0020, 4));
+        }
+        assert_eq!(
+            aborted(write(&mut d, &mut out, 0x1A03, 0, 3, 1)),
+            AbortCode::PDO_TOO_LONG
+        );
+        assert_eq!(
+            aborted(write(&mut d, &mut out, 0x1802, 1, 0x0000_0900, 4)),
+            AbortCode::INVALID_VALUE
+        );
+        d.handle(&NmtCommand::Start.to_frame(None), 3, &mut out);
+        out.clear();
+        d.handle(
+            &CanFrame::standard(0x080, &[]).unwrap(),
+            4_000_000,
+            &mut out,
+        );
+        let f = out
+            .iter()
+            .find(|f| f.id().as_raw() == 0x390)
+            .expect("TPDO3");
+        let mut want = 1234i32.to_le_bytes().to_vec();
+        want.extend_from_slice(&0x0240u16.to_le_bytes()); // switch on disabled + remote
+        assert_eq!(f.data(), &want[..]);
+    }
+}

@@ -350,6 +350,25 @@ fn emcy_fault_then_explicit_reset_then_enabled_again() {
     let (emcy, n) = r.master.axes()[1].last_emcy();
     assert_eq!((emcy.unwrap().code, n), (0, 2), "error reset EMCY");
     assert!((d.joint().position - before).abs() < 50.0, "nothing jumped");
+    // The recovery was one-off: a second fault stays until the next explicit recover.
+    r.master
+        .transport_mut()
+        .sims_mut()
+        .inject_fault(2, codes::FOLLOWING_ERROR);
+    for _ in 0..50 {
+        let h = holding(&r);
+        let rep = cycle(&mut r, t0, &h);
+        assert_eq!(
+            rep.faulted,
+            1 << 1,
+            "a fault was reset without an operator command"
+        );
+        t0 += PERIOD_NS;
+    }
+    assert_eq!(
+        r.master.axes()[1].last_emcy().0.unwrap().name(),
+        "following error"
+    );
 }
 
 #[test]
