@@ -230,7 +230,10 @@ fn one_percent_frame_loss() {
 
 #[test]
 fn ten_percent_frame_loss() {
-    lossy_run(0.10, 12);
+    // Checked with seeds 100..110 too; two are kept for CI time.
+    for seed in [12, 13] {
+        lossy_run(0.10, seed);
+    }
 }
 
 #[test]

@@ -509,3 +509,91 @@ fn a_configuration_that_overloads_the_bus_is_refused() {
         Err(ConfigError::DuplicateNode(_))
     ));
 }
+
+#[test]
+fn nmt_stop_and_reset_node_are_noticed_and_the_master_heartbeat_runs() {
+    use vca_hw_drivers::canopen::NmtCommand;
+    use vca_sim_mock::SimNmt;
+    let mut r = started();
+    let mut t0 = r.now().div_ceil(PERIOD_NS) * PERIOD_NS + PERIOD_NS;
+    let _ = r.rpdos();
+    let since = r.now();
+    for _ in 0..100 {
+        let h = holding(&r);
+        assert_eq!(cycle(&mut r, t0, &h).received, 14);
+        t0 += PERIOD_NS;
+    }
+    // The master's heartbeat (id 127) every 100 ms: 4 in 400 ms.
+    let mut beats = 0;
+    while let Some(f) = vca_hw_drivers::can::CanTransport::try_recv(&mut r.monitor).unwrap() {
+        if f.frame.id().as_raw() == 0x77F && f.timestamp_ns >= since {
+            assert_eq!(f.frame.data(), &[0x05]);
+            beats += 1;
+        }
+    }
+    assert!((4..=5).contains(&beats), "{beats} master heartbeats");
+    // Stopped: node 3 sends no more PDOs; the loss shows per cycle.
+    r.master.nmt(NmtCommand::Stop, Some(node(3))).unwrap();
+    let h = holding(&r);
+    cycle(&mut r, t0, &h);
+    t0 += PERIOD_NS;
+    assert_eq!(
+        r.master.transport().sims().drives()[2].nmt(),
+        SimNmt::Stopped
+    );
+    let h = holding(&r);
+    let rep = cycle(&mut r, t0, &h);
+    t0 += PERIOD_NS;
+    assert_eq!((rep.received, rep.complete & (1 << 2)), (12, 0));
+    // Reset node: the boot-up in operation means its configuration is gone: lost.
+    r.master.nmt(NmtCommand::ResetNode, Some(node(3))).unwrap();
+    let h = holding(&r);
+    let rep = cycle(&mut r, t0, &h);
+    assert_eq!(rep.lost, 1 << 2);
+    assert_eq!(
+        r.master.transport().sims().drives()[2].nmt(),
+        SimNmt::PreOperational
+    );
+    // The other drives keep going.
+    assert_eq!(rep.received, 12);
+}
+
+const SEEDS: [u64; 8] = [99, 1, 2, 3, 4, 5, 6, 7];
+
+#[test]
+fn start_up_survives_ten_percent_frame_loss_by_retrying() {
+    for seed in SEEDS {
+        start_up_under_loss(seed);
+    }
+}
+
+fn start_up_under_loss(seed: u64) {
+    let nodes: Vec<u8> = (1..=7).collect();
+    // About 250 SDO transfers, each failing an attempt with p = 1 - 0.9^2 = 0.19: with the
+    // default 2 retries about one transfer per start-up would fail; 8 retries make it ~1e-4.
+    let config = MasterConfig {
+        sdo_retries: 8,
+        ..Default::default()
+    };
+    let mut r = rig_with(&nodes, &nodes, config, seed);
+    r.set_faults(vca_hw_drivers::can::FaultConfig {
+        drop_probability: 0.10,
+        ..Default::default()
+    });
+    r.start();
+    assert!(
+        r.bus.stats().dropped > 20,
+        "frames were lost: {}",
+        r.bus.stats().dropped
+    );
+    assert!(r.master.axes().iter().all(|a| a.is_enabled()));
+    for d in r.master.transport().sims().drives() {
+        assert_eq!(
+            d.od().get_u32(0x1A01, 2),
+            0x6077_0010,
+            "node {}: TPDO2 mapped",
+            d.node().get()
+        );
+        assert_eq!(d.od().get_u32(0x6061, 0), 8);
+    }
+}

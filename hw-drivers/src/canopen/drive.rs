@@ -149,6 +149,8 @@ pub struct Axis {
     pub(crate) lost: bool,
     /// TPDOs missing at the end of a cycle, total.
     pub(crate) tpdo_lost: u64,
+    /// When NMT start was last sent to this node, ns.
+    pub(crate) nmt_start_ns: u64,
 }
 
 impl Axis {
@@ -179,6 +181,7 @@ impl Axis {
             got2: false,
             lost: false,
             tpdo_lost: 0,
+            nmt_start_ns: 0,
         }
     }
 

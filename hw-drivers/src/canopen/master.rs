@@ -13,8 +13,9 @@
 //!    parallel (one SDO channel each): check 0x1000 (CiA 402) and read 0x1018:01, heartbeat
 //!    producer time 0x1017, RPDO1/TPDO1/TPDO2 communication and mapping (synchronous), 0x1006
 //!    and 0x60C2 = servo period, 0x6060 = CSP checked through 0x6061, read 0x6064.
-//! 3. **Enabling**: NMT start; SYNC every servo period; each RPDO carries the controlword
-//!    towards operation enabled and, as target, the drive's actual position.
+//! 3. **Enabling**: NMT start (sent again to a node whose heartbeat still reports
+//!    pre-operational: NMT is unconfirmed); SYNC every servo period; each RPDO carries the
+//!    controlword towards operation enabled and, as target, the drive's actual position.
 //! 4. **Operational**: every axis operation enabled; the cyclic path may run.
 //!
 //! # Cyclic path (real-time safe: no allocation, no wait beyond the deadline given)
@@ -589,6 +590,7 @@ impl<T: CanTransport> BusMaster<T> {
                     for i in 0..self.axes.len() {
                         let node = self.axes[i].node;
                         self.send(&NmtCommand::Start.to_frame(Some(node)))?;
+                        self.axes[i].nmt_start_ns = now;
                         self.axes[i].startup = AxisStartup::Enabling;
                         self.axes[i].heartbeat.arm(now);
                     }
@@ -636,6 +638,18 @@ impl<T: CanTransport> BusMaster<T> {
                         state: a.feedback.state,
                         timeout_ms: self.config.enable_timeout_ns / 1_000_000,
                     });
+                }
+                // NMT is unconfirmed: a node whose heartbeat still says pre-operational after
+                // the start was sent did not get it (a lost frame); send it again.
+                for a in &mut self.axes {
+                    let hb = &a.heartbeat;
+                    if hb.last_state() == Some(NmtState::PreOperational)
+                        && hb.last_ns() > a.nmt_start_ns
+                    {
+                        a.nmt_start_ns = now;
+                        let f = NmtCommand::Start.to_frame(Some(a.node));
+                        self.transport.send(&f)?;
+                    }
                 }
                 if self.sync_ns == 0 || now >= self.sync_ns + self.config.servo_period_ns {
                     for i in 0..self.axes.len() {
