@@ -53,7 +53,9 @@ fn drive_up_and_cycle(hub: SocketAddr) {
     let cycles = 125;
     for k in 0..cycles {
         while clock.now_ns() < t0 {
-            std::thread::sleep(Duration::from_nanos((t0 - clock.now_ns()).min(1_000_000)));
+            std::thread::sleep(Duration::from_nanos(
+                t0.saturating_sub(clock.now_ns()).min(1_000_000),
+            ));
         }
         let targets: Vec<f64> = (0..7)
             .map(|i| common::target(i, k, bases[i], nodes[i] == GRIPPER_NODE))
@@ -116,7 +118,7 @@ fn drive_up_across_the_udp_bus_with_drives_in_a_thread() {
 fn drive_up_across_the_udp_bus_with_drives_in_another_process() {
     let hub = UdpHub::bind(any()).unwrap();
     let addr = hub.local_addr();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_vca-sim-drives"))
+    let child = Command::new(env!("CARGO_BIN_EXE_vca-sim-drives"))
         .args([
             "--hub",
             &addr.to_string(),
@@ -130,7 +132,8 @@ fn drive_up_across_the_udp_bus_with_drives_in_another_process() {
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let mut child = KillOnDrop(child);
+    let mut out = BufReader::new(child.0.stdout.take().unwrap());
     let deadline = Instant::now() + Duration::from_secs(10);
     let mut line = String::new();
     while line.trim() != "ready" {
@@ -141,8 +144,16 @@ fn drive_up_across_the_udp_bus_with_drives_in_another_process() {
         );
     }
     drive_up_and_cycle(addr);
-    child.kill().unwrap();
-    child.wait().unwrap();
+}
+
+/// Kills the child process however the test ends.
+struct KillOnDrop(std::process::Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
 }
 
 #[test]

@@ -9,6 +9,7 @@
 //! flags (defaults: nodes 1..=7, the last one a gripper, bus `arm0`). Run one process per bus
 //! (one bus per arm). Prints one `ready` line once its endpoint is registered with the hub.
 
+use std::io::Write;
 use std::net::SocketAddr;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -142,18 +143,23 @@ fn run(a: &Args) -> Result<(), String> {
         drives.push(SimDrive::new(c));
     }
     let mut sims = SimBus::new(Arc::new(MonotonicClock::new()), drives, vec![endpoint]);
-    println!(
+    // Output errors (a closed pipe) must not stop the drives.
+    let mut stdout = std::io::stdout();
+    let _ = writeln!(
+        stdout,
         "vca-sim-drives: bus {}: nodes {:?} (grippers {:?}) on hub {hub_addr}",
         a.bus, a.nodes, grippers
     );
-    println!("ready");
+    let _ = writeln!(stdout, "ready");
+    let _ = stdout.flush();
     let started = Instant::now();
     while a.duration.is_none_or(|d| started.elapsed() < d) {
         sims.wait_and_poll(Duration::from_micros(200))
             .map_err(|e| format!("bus: {e}"))?;
     }
     let s = sims.stats();
-    println!(
+    let _ = writeln!(
+        stdout,
         "vca-sim-drives: bus {}: received {} frames, sent {}, send errors {}",
         a.bus, s.received, s.sent, s.send_errors
     );
