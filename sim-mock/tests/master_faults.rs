@@ -597,3 +597,30 @@ fn start_up_under_loss(seed: u64) {
         assert_eq!(d.od().get_u32(0x6061, 0), 8);
     }
 }
+
+#[test]
+fn a_failed_start_up_can_be_restarted() {
+    let mut r = rig(MasterConfig::default());
+    r.master
+        .transport_mut()
+        .sims_mut()
+        .drive_mut(2)
+        .unwrap()
+        .faults_mut()
+        .absent = true;
+    let e = r.master.run_startup(Duration::from_secs(5)).unwrap_err();
+    assert!(
+        matches!(e, StartupError::Sdo(SdoError::Timeout { node: n, .. }) if n == node(2)),
+        "{e}"
+    );
+    r.master
+        .transport_mut()
+        .sims_mut()
+        .drive_mut(2)
+        .unwrap()
+        .faults_mut()
+        .absent = false;
+    r.master.restart();
+    r.start();
+    assert!(r.master.axes().iter().all(|a| a.is_enabled()));
+}

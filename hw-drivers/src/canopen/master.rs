@@ -25,6 +25,39 @@
 //! the deadline passed; EMCY, heartbeats and SDO answers are handled on the way). Each cycle
 //! expects two TPDOs per axis; [`FeedbackStats`] accounts for every one (received, missing,
 //! late, duplicated), with `expected == received + lost` at all times.
+//!
+//! # On a real bus
+//!
+//! The same code drives real drives on SocketCAN (`ip link set can0 up type can bitrate
+//! 1000000` first); rt-core schedules the three cyclic calls on its absolute-deadline tick:
+//!
+//! ```no_run
+//! # #[cfg(all(feature = "socketcan", target_os = "linux"))]
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! use std::sync::Arc;
+//! use std::time::Duration;
+//! use vca_hw_drivers::can::{Clock, MonotonicClock, SocketCan};
+//! use vca_hw_drivers::canopen::{AxisKind, BusMaster, GripperScale, JointScale, MasterConfig, NodeId};
+//!
+//! let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
+//! let mut axes = Vec::new();
+//! for n in 1..=6 {
+//!     axes.push((NodeId::new(n)?, AxisKind::Joint(JointScale::new(4096, 100.0, false, 0.0)?)));
+//! }
+//! axes.push((NodeId::new(7)?, AxisKind::Gripper(GripperScale::new(0, 10_000)?)));
+//! let mut master = BusMaster::new(SocketCan::open("can0")?, clock.clone(), MasterConfig::default(), &axes)?;
+//! master.run_startup(Duration::from_secs(5))?;
+//! let targets: Vec<f64> = master.axes().iter().map(|a| a.feedback().position).collect();
+//! // Every servo tick (4 ms):
+//! master.write_targets(&targets)?;
+//! master.send_sync()?;
+//! let report = master.read_feedback(master.last_sync_ns() + 3_500_000)?;
+//! assert!(report.all_good());
+//! # Ok(())
+//! # }
+//! # #[cfg(not(all(feature = "socketcan", target_os = "linux")))]
+//! # fn main() {}
+//! ```
 
 use std::time::Duration;
 
@@ -697,6 +730,11 @@ impl<T: CanTransport> BusMaster<T> {
     /// Forgets the start-up progress; the next [`BusMaster::step_startup`] begins again with
     /// reset communication.
     pub fn restart(&mut self) {
+        for a in &mut self.axes {
+            // Drop any transfer in flight: its answer would be taken for the new plan's.
+            a.sdo = SdoClient::new(a.node, self.config.sdo_timeout_ns, self.config.sdo_retries);
+            a.startup = AxisStartup::Idle;
+        }
         self.phase = MasterPhase::Idle;
         self.cycle_open = false;
         self.accounting = false;
