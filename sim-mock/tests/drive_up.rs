@@ -153,6 +153,12 @@ fn fourteen_axes_on_two_buses_drive_up_and_run_10_s_at_250_hz() {
             (stats.lost, stats.late, stats.duplicates, stats.malformed),
             (0, 0, 0, 0)
         );
+        // Cross-check from the device side: the drives sent what the master counted, plus the
+        // TPDOs of the start-up's enabling cycles.
+        let drives = r.master.transport().sims().drives();
+        let sent: u64 = drives.iter().map(|d| d.counters().tpdos).sum();
+        let startup_cycles = drives[0].counters().syncs - cycles;
+        assert_eq!(sent, (cycles + startup_cycles) * 14);
         let load = r.bus.stats().load();
         assert!(load > 0.3 && load < 0.7, "bus load {load}");
         check_limits(r);

@@ -157,6 +157,31 @@ impl Drop for KillOnDrop {
 }
 
 #[test]
+fn vca_sim_drives_can_host_the_hub_itself() {
+    // A free port (taken back from the OS; a race with other processes is unlikely here).
+    let addr = std::net::UdpSocket::bind(any())
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_vca-sim-drives"))
+        .args(["--listen", &addr.to_string(), "--duration-s", "30"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut child = KillOnDrop(child);
+    let mut out = BufReader::new(child.0.stdout.take().unwrap());
+    let mut line = String::new();
+    while line.trim() != "ready" {
+        line.clear();
+        assert!(
+            out.read_line(&mut line).unwrap() > 0,
+            "vca-sim-drives did not start"
+        );
+    }
+    drive_up_and_cycle(addr);
+}
+
+#[test]
 fn sim_drives_help_names_the_flags() {
     let out = Command::new(env!("CARGO_BIN_EXE_vca-sim-drives"))
         .arg("--help")

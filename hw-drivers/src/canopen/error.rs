@@ -134,6 +134,9 @@ pub enum CyclicError {
         /// Targets given.
         got: usize,
     },
+    /// There is no axis with this index.
+    #[error("no axis {0}")]
+    NoSuchAxis(usize),
     /// A target cannot be converted (NaN, out of range); nothing was sent.
     #[error("axis {axis} ({node}): target rejected: {source}")]
     Target {

@@ -747,12 +747,13 @@ impl<T: CanTransport> BusMaster<T> {
     /// operation enabled: it then holds its actual position. Real-time safe.
     ///
     /// # Errors
-    /// [`CyclicError::Target`] for a value that cannot be converted (NaN, out of range).
+    /// [`CyclicError::NoSuchAxis`], [`CyclicError::Target`] for a value that cannot be
+    /// converted (NaN, out of range).
     pub fn set_target(&mut self, axis: usize, value: f64) -> Result<bool, CyclicError> {
-        let a = self.axes.get_mut(axis).ok_or(CyclicError::TargetCount {
-            expected: axis + 1,
-            got: axis,
-        })?;
+        let a = self
+            .axes
+            .get_mut(axis)
+            .ok_or(CyclicError::NoSuchAxis(axis))?;
         let counts = a
             .kind
             .to_counts(value)
