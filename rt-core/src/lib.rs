@@ -6,3 +6,11 @@
 //!
 //! This crate is being built (issue: rt-core); its messages — `Proprio`, `Action`,
 //! `ActionChunk`, `RtStatus`, `OperatorCommand` — are settled in `vca-protocol`.
+//!
+//! Start reading at [`chunk`]: [`chunk::ChunkExecutor`] takes chunks (`on_chunk`, policy ticks)
+//! and gives one target per servo tick (`target`), aggregated by an [`chunk::Aggregator`] (ACT's
+//! temporal ensembling by default); [`safety::Limiter::enforce`] then bounds the command. Both are
+//! pure and clock-free (ticks are integers passed in) and real-time safe after construction.
+
+pub mod chunk;
+pub mod safety;
