@@ -164,6 +164,10 @@ fn a_gap_longer_than_the_chunk_starves_holds_smoothly_and_recovers() {
     let mut starved_ticks = Vec::new();
     let mut first_after = None;
     let mut last_target: Option<Vec<f64>> = None;
+    // While holding, each joint brakes, and returns to the held target at most once: no
+    // oscillation (velocity sign changes per joint).
+    let mut reversals = [0u32; DIM];
+    let mut prev_vel = [0.0f64; DIM];
     // The last chunk before the gap arrives at tick 100 (t_obs 98, covering 98..=197); none
     // until tick 300.
     let mut arrive = stream(101..300);
@@ -171,13 +175,20 @@ fn a_gap_longer_than_the_chunk_starves_holds_smoothly_and_recovers() {
         match target {
             None => {
                 starved_ticks.push(s);
+                for j in 0..DIM {
+                    if arm.vel[j] * prev_vel[j] < 0.0 {
+                        reversals[j] += 1;
+                    }
+                }
                 if s == 299 * u64::from(SUB) + 4 {
                     assert!(arm.speed() < 1e-9, "at rest while starved: {}", arm.speed());
                 }
             }
             Some(t) => last_target = Some(t.to_vec()),
         }
+        prev_vel = arm.vel;
     });
+    assert!(reversals.iter().all(|r| *r <= 1), "{reversals:?}");
     assert_eq!(starved_ticks.first(), Some(&(198 * u64::from(SUB))));
     assert_eq!(starved_ticks.len(), 102 * SUB as usize);
     assert!(exec.is_starved());
