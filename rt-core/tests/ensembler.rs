@@ -2,6 +2,9 @@
 //! (`ACTTemporalEnsembler.update`, re-implemented here from its description) and a direct
 //! reference loop over fuzzed streams with gaps and late chunks.
 
+// Joint-indexed parallel arrays (position, velocity, limits) read clearer by index.
+#![allow(clippy::needless_range_loop)]
+
 mod common;
 
 use common::{Lcg, chunk, reference_ensemble};
@@ -100,7 +103,8 @@ impl LeRobotEnsembler {
             for (i, row) in self.ensembled.iter_mut().enumerate() {
                 let c = self.count[i];
                 for (j, v) in row.iter_mut().enumerate() {
-                    *v = (*v * self.cumsum[c - 1] + actions[i][j] * self.weights[c]) / self.cumsum[c];
+                    *v = (*v * self.cumsum[c - 1] + actions[i][j] * self.weights[c])
+                        / self.cumsum[c];
                 }
                 self.count[i] = (c + 1).min(k);
             }
@@ -121,7 +125,9 @@ fn matches_lerobot_online_ensembler() {
         let e = TemporalEnsembler::new(m);
         let mut lerobot = LeRobotEnsembler::new(m, K);
         for tick in 0..200u64 {
-            let values: Vec<f32> = (0..K * 3).map(|_| (rng.next_f64() * 2.0 - 1.0) as f32).collect();
+            let values: Vec<f32> = (0..K * 3)
+                .map(|_| (rng.next_f64() * 2.0 - 1.0) as f32)
+                .collect();
             let c = ActionChunk {
                 actions: values.clone(),
                 ..chunk(tick, tick, K as u32, 3, |_, _| 0.0)

@@ -1,6 +1,9 @@
 //! The chunk executor through inference gaps, starvation, late chunks, rejections,
 //! interpolation and blend-in, with the limiter in the loop where motion matters.
 
+// Joint-indexed parallel arrays (position, velocity, limits) read clearer by index.
+#![allow(clippy::needless_range_loop)]
+
 mod common;
 
 use common::{chunk, reference_ensemble};
@@ -141,15 +144,21 @@ fn a_300_ms_inference_gap_mid_stream_does_not_stop_the_motion() {
     // No chunk for 300 ms (15 policy ticks) beyond the usual 100 ms: arrivals at 100 and 120
     // only (none at 105, 110, 115).
     let mut min_speed_in_gap = f64::INFINITY;
-    run(&mut exec, &mut arm, 0..200, stream(101..120), |s, target, arm| {
-        let target = target.expect("never starved");
-        for (j, v) in target.iter().enumerate() {
-            assert!((v - traj_at(s, j)).abs() < 1e-5, "servo tick {s} joint {j}");
-        }
-        if (500..600).contains(&s) {
-            min_speed_in_gap = min_speed_in_gap.min(arm.speed());
-        }
-    });
+    run(
+        &mut exec,
+        &mut arm,
+        0..200,
+        stream(101..120),
+        |s, target, arm| {
+            let target = target.expect("never starved");
+            for (j, v) in target.iter().enumerate() {
+                assert!((v - traj_at(s, j)).abs() < 1e-5, "servo tick {s} joint {j}");
+            }
+            if (500..600).contains(&s) {
+                min_speed_in_gap = min_speed_in_gap.min(arm.speed());
+            }
+        },
+    );
     assert!(!exec.is_starved());
     assert_eq!(exec.status().starvations, 0);
     // The arm kept moving through the gap (the trajectory's peak joint speed there is about
@@ -171,23 +180,29 @@ fn a_gap_longer_than_the_chunk_starves_holds_smoothly_and_recovers() {
     // The last chunk before the gap arrives at tick 100 (t_obs 98, covering 98..=197); none
     // until tick 300.
     let mut arrive = stream(101..300);
-    run(&mut exec, &mut arm, 0..300, &mut arrive, |s, target, arm| {
-        match target {
-            None => {
-                starved_ticks.push(s);
-                for j in 0..DIM {
-                    if arm.vel[j] * prev_vel[j] < 0.0 {
-                        reversals[j] += 1;
+    run(
+        &mut exec,
+        &mut arm,
+        0..300,
+        &mut arrive,
+        |s, target, arm| {
+            match target {
+                None => {
+                    starved_ticks.push(s);
+                    for j in 0..DIM {
+                        if arm.vel[j] * prev_vel[j] < 0.0 {
+                            reversals[j] += 1;
+                        }
+                    }
+                    if s == 299 * u64::from(SUB) + 4 {
+                        assert!(arm.speed() < 1e-9, "at rest while starved: {}", arm.speed());
                     }
                 }
-                if s == 299 * u64::from(SUB) + 4 {
-                    assert!(arm.speed() < 1e-9, "at rest while starved: {}", arm.speed());
-                }
+                Some(t) => last_target = Some(t.to_vec()),
             }
-            Some(t) => last_target = Some(t.to_vec()),
-        }
-        prev_vel = arm.vel;
-    });
+            prev_vel = arm.vel;
+        },
+    );
     assert!(reversals.iter().all(|r| *r <= 1), "{reversals:?}");
     assert_eq!(starved_ticks.first(), Some(&(198 * u64::from(SUB))));
     assert_eq!(starved_ticks.len(), 102 * SUB as usize);
@@ -204,18 +219,28 @@ fn a_gap_longer_than_the_chunk_starves_holds_smoothly_and_recovers() {
     }
     // Chunks return at 300: no jump, then the trajectory again.
     let mut tracking_error = 0.0;
-    run(&mut exec, &mut arm, 300..500, &mut arrive, |s, target, arm| {
-        let t = target.expect("recovered");
-        if first_after.is_none() {
-            first_after = Some(t.to_vec());
-        }
-        if s >= 450 * u64::from(SUB) {
-            for j in 0..DIM {
-                tracking_error = f64::max(tracking_error, (arm.pos[j] - traj_at(s, j)).abs());
+    run(
+        &mut exec,
+        &mut arm,
+        300..500,
+        &mut arrive,
+        |s, target, arm| {
+            let t = target.expect("recovered");
+            if first_after.is_none() {
+                first_after = Some(t.to_vec());
             }
-        }
-    });
-    assert_eq!(first_after.unwrap(), held, "the blend-in starts at the held target");
+            if s >= 450 * u64::from(SUB) {
+                for j in 0..DIM {
+                    tracking_error = f64::max(tracking_error, (arm.pos[j] - traj_at(s, j)).abs());
+                }
+            }
+        },
+    );
+    assert_eq!(
+        first_after.unwrap(),
+        held,
+        "the blend-in starts at the held target"
+    );
     assert!(tracking_error < 1e-5, "{tracking_error}");
     assert!(!exec.is_starved());
     assert_eq!(exec.status().starvations, 1);
@@ -228,7 +253,9 @@ fn a_chunk_120_ms_late_is_aligned_by_t_obs() {
     let mut exec = executor(TemporalEnsembler::default(), cfg);
     let a = chunk(0, 0, K as u32, DIM as u32, traj);
     // A different plan, observed at 20, arriving at 26 (120 ms late at 50 Hz).
-    let b = chunk(1, 20, K as u32, DIM as u32, |t, j| traj(t, j) + 0.01 * (t - 20) as f32);
+    let b = chunk(1, 20, K as u32, DIM as u32, |t, j| {
+        traj(t, j) + 0.01 * (t - 20) as f32
+    });
     exec.on_chunk(&a, 0).unwrap();
     for s in 0..26 * u64::from(SUB) {
         exec.target(s).unwrap();
@@ -245,7 +272,10 @@ fn a_chunk_120_ms_late_is_aligned_by_t_obs() {
         let target = exec.target(s).unwrap();
         for j in 0..DIM {
             let expected = e0[j] + (e1[j] - e0[j]) * k as f64 / f64::from(SUB);
-            assert!((target[j] - expected).abs() < 1e-9, "servo tick {s} joint {j}");
+            assert!(
+                (target[j] - expected).abs() < 1e-9,
+                "servo tick {s} joint {j}"
+            );
         }
     }
     // Latest-only executes b's action 6 at tick 26: actions 0..=5 are never replayed.
@@ -295,13 +325,14 @@ fn bad_chunks_are_rejected_and_counted() {
     nan.actions[5 * DIM + 3] = f32::NAN;
     assert_eq!(
         exec.on_chunk(&nan, 43),
-        Err(Rejection::NonFinite {
-            index: 5 * DIM + 3
-        })
+        Err(Rejection::NonFinite { index: 5 * DIM + 3 })
     );
     let mut inf = good(13, 41);
     inf.actions[0] = f32::NEG_INFINITY;
-    assert_eq!(exec.on_chunk(&inf, 43), Err(Rejection::NonFinite { index: 0 }));
+    assert_eq!(
+        exec.on_chunk(&inf, 43),
+        Err(Rejection::NonFinite { index: 0 })
+    );
     let wrong_dim = chunk(14, 41, K as u32, 12, traj);
     assert_eq!(
         exec.on_chunk(&wrong_dim, 43),

@@ -6,14 +6,16 @@
 //!
 //! `PROPTEST_CASES` raises the number of cases (default 256 here, to keep the suite fast).
 
+// Joint-indexed parallel arrays (position, velocity, limits) read clearer by index.
+#![allow(clippy::needless_range_loop)]
+
 mod common;
 
 use common::chunk;
 use proptest::prelude::*;
 use vca_protocol::msg::ActionSpace;
 use vca_rt_core::chunk::{
-    Aggregator, ChunkExecutor, ExecutorConfig, InboxConfig, LatestOnly, RtcBlend,
-    TemporalEnsembler,
+    Aggregator, ChunkExecutor, ExecutorConfig, InboxConfig, LatestOnly, RtcBlend, TemporalEnsembler,
 };
 use vca_rt_core::safety::{JointLimits, Limiter};
 
@@ -187,9 +189,19 @@ fn check<A: Aggregator>(a: A, joints: &[Joint], events: &[Event]) -> Result<(), 
                         l.max
                     );
                 } else if pos[j] > l.max {
-                    prop_assert!(next[j] <= pos[j] + tol_x, "tick {} joint {} moved out", s, j);
+                    prop_assert!(
+                        next[j] <= pos[j] + tol_x,
+                        "tick {} joint {} moved out",
+                        s,
+                        j
+                    );
                 } else {
-                    prop_assert!(next[j] >= pos[j] - tol_x, "tick {} joint {} moved out", s, j);
+                    prop_assert!(
+                        next[j] >= pos[j] - tol_x,
+                        "tick {} joint {} moved out",
+                        s,
+                        j
+                    );
                 }
                 if next[j] >= l.min - tol_x && next[j] <= l.max + tol_x {
                     inside[j] = true;

@@ -3,13 +3,15 @@
 //! buffers, for each aggregator, counted by a global allocator that counts only on the
 //! measuring thread.
 
+// Joint-indexed parallel arrays (position, velocity, limits) read clearer by index.
+#![allow(clippy::needless_range_loop)]
+
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use vca_protocol::msg::{ActionChunk, ActionSpace};
 use vca_rt_core::chunk::{
-    Aggregator, ChunkExecutor, ExecutorConfig, InboxConfig, LatestOnly, RtcBlend,
-    TemporalEnsembler,
+    Aggregator, ChunkExecutor, ExecutorConfig, InboxConfig, LatestOnly, RtcBlend, TemporalEnsembler,
 };
 use vca_rt_core::safety::{JointLimits, Limiter};
 
@@ -99,7 +101,9 @@ fn run<A: Aggregator>(aggregator: A) -> usize {
         length: K as u32,
         dim: DIM as u32,
         action_space: ActionSpace::JointPositions,
-        actions: (0..K * DIM).map(|i| ((i % 97) as f32 * 0.01).sin()).collect(),
+        actions: (0..K * DIM)
+            .map(|i| ((i % 97) as f32 * 0.01).sin())
+            .collect(),
         model_id: "act".into(),
         ..ActionChunk::default()
     };
@@ -111,7 +115,7 @@ fn run<A: Aggregator>(aggregator: A) -> usize {
     let n = allocations_in(|| {
         let mut seq = 0;
         for p in 0..1000u64 {
-            if p < 600 || p >= 800 {
+            if !(600..800).contains(&p) {
                 seq += 1;
                 good.seq = seq;
                 good.t_obs = p.saturating_sub(3);

@@ -327,7 +327,8 @@ impl<const K: usize, const D: usize, const S: usize> Inbox<K, D, S> {
             });
         }
         let rate = f64::from(chunk.policy_rate_hz);
-        if !((rate - cfg.policy_rate_hz).abs() <= 1e-3 * cfg.policy_rate_hz) {
+        let rate_ok = (rate - cfg.policy_rate_hz).abs() <= 1e-3 * cfg.policy_rate_hz;
+        if !rate_ok {
             return Err(Rejection::WrongRate);
         }
         if chunk.t_obs > now {
@@ -478,7 +479,7 @@ impl<const K: usize, const D: usize, const S: usize> Inbox<K, D, S> {
 
     /// The rejection counters in `RtStatus`'s shape.
     pub fn rejections(&self) -> RejectionCounters {
-        self.counters.rejected.clone()
+        self.counters.rejected
     }
 
     /// Number of stored chunks, `0..=S`.

@@ -355,7 +355,7 @@ mod tests {
         // The target moves at 1 rad/s from where the joint is; after the first step (no previous
         // desired value), tracking is exact.
         for k in 1..100 {
-            let d = k as f64 * DT;
+            let d = f64::from(k) * DT;
             let next = lim.enforce(&[x], &[v], &[d], DT)[0];
             if k > 2 {
                 assert!((next - d).abs() < 1e-12, "k {k}: {next} vs {d}");
