@@ -435,3 +435,38 @@ fn a_far_chunk_is_blended_in_over_n_ticks() {
     assert!((t - 0.51).abs() < 1e-7, "{t}");
     assert_eq!(exec.status().blend_left, 0);
 }
+
+#[test]
+fn rtc_keeps_the_previous_plan_through_the_inference_delay() {
+    let mut cfg = config();
+    cfg.blend_in_ticks = 0;
+    let rtc = vca_rt_core::chunk::RtcBlend {
+        delay_ticks: 6,
+        horizon_ticks: 4,
+    };
+    let mut exec = executor(rtc, cfg);
+    let a = chunk(0, 0, K as u32, DIM as u32, traj);
+    let b = chunk(1, 20, K as u32, DIM as u32, |t, j| traj(t, j) + 0.2);
+    exec.on_chunk(&a, 0).unwrap();
+    exec.on_chunk(&b, 22).unwrap();
+    let sub = u64::from(SUB);
+    for p in 22..40u64 {
+        let t = exec.target(p * sub).unwrap().to_vec();
+        // Weight of b: 0 while p - 20 < 6, then 1/5 .. 4/5, then 1.
+        let w = vca_rt_core::chunk::RtcBlend::weight(&rtc, 20, p);
+        let expected_w = match p - 20 {
+            r if r < 6 => 0.0,
+            r if r < 10 => (r - 5) as f64 / 5.0,
+            _ => 1.0,
+        };
+        assert_eq!(w, expected_w);
+        for j in 0..DIM {
+            let (pa, pb) = (f64::from(traj(p, j)), f64::from(traj(p, j) + 0.2));
+            let expected = pa * (1.0 - w) + pb * w;
+            assert!((t[j] - expected).abs() < 1e-9, "tick {p} joint {j}");
+        }
+        for k in 1..sub {
+            exec.target(p * sub + k).unwrap();
+        }
+    }
+}
