@@ -198,7 +198,10 @@ impl<A: Aggregator, const K: usize, const D: usize, const S: usize> ChunkExecuto
         let (p, phase) = (servo_tick / n, servo_tick % n);
         if self.cached_tick != Some(p) {
             self.have0 = self.aggregator.aggregate(&self.inbox, p, &mut self.a0);
-            self.have1 = self.have0 && self.aggregator.aggregate(&self.inbox, p + 1, &mut self.a1);
+            self.have1 = self.have0
+                && self
+                    .aggregator
+                    .aggregate(&self.inbox, p.saturating_add(1), &mut self.a1);
             self.cached_tick = Some(p);
         }
         if !self.have0 {

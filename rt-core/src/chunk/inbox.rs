@@ -194,12 +194,13 @@ impl<const K: usize, const D: usize> StoredChunk<K, D> {
 
     /// The tick of the last action, `t_obs + len - 1`.
     pub fn last_tick(&self) -> u64 {
-        self.t_obs + self.len as u64 - 1
+        self.t_obs
+            .saturating_add((self.len as u64).saturating_sub(1))
     }
 
     /// Whether the chunk has an action for policy tick `tick`.
     pub fn covers(&self, tick: u64) -> bool {
-        tick >= self.t_obs && tick <= self.last_tick()
+        self.len > 0 && tick >= self.t_obs && tick <= self.last_tick()
     }
 
     /// The action meant for policy tick `tick` (`dim` values), if the chunk covers it.
@@ -360,7 +361,8 @@ impl<const K: usize, const D: usize, const S: usize> Inbox<K, D, S> {
                 });
             }
         }
-        let last_tick = chunk.t_obs + u64::from(chunk.length) - 1;
+        // No overflow: `t_obs <= now`, and a tick near `u64::MAX` saturates.
+        let last_tick = chunk.t_obs.saturating_add(u64::from(chunk.length) - 1);
         if last_tick < now {
             return Err(Rejection::Stale { last_tick, now });
         }
