@@ -15,6 +15,11 @@
 //! - `stream_<aggregator>_{mean,p99,max}`: a chunk every policy tick over 20,000 servo ticks,
 //!   each tick timed alone (includes `on_chunk` on the ticks it arrives; the clock's own cost,
 //!   tens of ns, included; max is noisy on a shared machine).
+//!
+//! Instructions per worst-case tick (deterministic, unlike ns): `VCA_TICK_WORST_ONLY=N` runs only
+//! the set-up and `N` worst-case ticks of the temporal ensembler, so that two runs under
+//! callgrind give `(Ir(N) - Ir(0)) / N`:
+//! `VCA_TICK_WORST_ONLY=2000 valgrind --tool=callgrind target/release/deps/tick-* --bench`.
 
 // Joint-indexed parallel arrays (position, velocity, limits) read clearer by index.
 #![allow(clippy::needless_range_loop)]
@@ -95,6 +100,25 @@ fn full<A: Aggregator>(a: A) -> Exec<A> {
     exec
 }
 
+/// One worst-case servo tick on `exec` (full ring): the first servo tick of policy tick 98 or
+/// 99 (alternating, so the cache always misses), interpolation and the limiter.
+fn worst_tick<A: Aggregator>(
+    exec: &mut Exec<A>,
+    lim: &mut Limiter<DIM>,
+    flip: &mut bool,
+    pos: &mut [f64; DIM],
+    vel: &mut [f64; DIM],
+) {
+    *flip = !*flip;
+    let s = if *flip { 99 * SUB } else { 98 * SUB };
+    let desired: [f64; DIM] = exec.target(black_box(s)).unwrap().try_into().unwrap();
+    let next = lim.enforce(pos, vel, &desired, DT);
+    for j in 0..DIM {
+        vel[j] = (next[j] - pos[j]) / DT;
+    }
+    *pos = next;
+}
+
 fn bench<A: Aggregator>(name: &str, a: A) {
     let mut exec = full(a);
     assert_eq!(exec.inbox().len(), K);
@@ -104,16 +128,7 @@ fn bench<A: Aggregator>(name: &str, a: A) {
     // Alternate between the first servo ticks of policy ticks 98 and 99, so every call misses
     // the cache and aggregates twice.
     let mut flip = false;
-    let worst = time_per_call(|| {
-        flip = !flip;
-        let s = if flip { 99 * SUB } else { 98 * SUB };
-        let desired: [f64; DIM] = exec.target(black_box(s)).unwrap().try_into().unwrap();
-        let next = lim.enforce(&pos, &vel, &desired, DT);
-        for j in 0..DIM {
-            vel[j] = (next[j] - pos[j]) / DT;
-        }
-        pos = next;
-    });
+    let worst = time_per_call(|| worst_tick(&mut exec, &mut lim, &mut flip, &mut pos, &mut vel));
     let mut k = 0;
     let substep = time_per_call(|| {
         k = k % (SUB - 1) + 1;
@@ -167,6 +182,19 @@ fn stream<A: Aggregator>(name: &str, a: A) {
 fn main() {
     // `cargo test --benches` runs bench targets with `--bench` absent: keep that quick.
     if !std::env::args().any(|a| a == "--bench") {
+        return;
+    }
+    if let Some(n) = std::env::var("VCA_TICK_WORST_ONLY")
+        .ok()
+        .and_then(|s| s.parse::<u64>().ok())
+    {
+        let mut exec = full(TemporalEnsembler::default());
+        let mut lim = limiter();
+        let (mut pos, mut vel, mut flip) = ([0.0; DIM], [0.0; DIM], false);
+        for _ in 0..n {
+            worst_tick(&mut exec, &mut lim, &mut flip, &mut pos, &mut vel);
+        }
+        black_box(pos);
         return;
     }
     let rtc = RtcBlend {

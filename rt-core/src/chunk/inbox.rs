@@ -377,10 +377,14 @@ impl<const K: usize, const D: usize, const S: usize> Inbox<K, D, S> {
         if let Some(index) = chunk.actions.iter().position(|v| !v.is_finite()) {
             return Err(Rejection::NonFinite { index });
         }
-        for (index, v) in chunk.actions.iter().enumerate() {
-            let j = index % dim;
-            if *v < cfg.lower[j] || *v > cfg.upper[j] {
-                return Err(Rejection::OutOfRange { index });
+        for (row, values) in chunk.actions.chunks_exact(dim).enumerate() {
+            let bounds = cfg.lower.iter().zip(&cfg.upper);
+            for (j, (v, (lo, hi))) in values.iter().zip(bounds).enumerate() {
+                if v < lo || v > hi {
+                    return Err(Rejection::OutOfRange {
+                        index: row * dim + j,
+                    });
+                }
             }
         }
         Ok(source)
@@ -505,7 +509,14 @@ impl<const K: usize, const D: usize, const S: usize> Inbox<K, D, S> {
 
     /// The stored chunks, oldest first.
     pub fn iter(&self) -> impl DoubleEndedIterator<Item = &StoredChunk<K, D>> + '_ {
-        (0..self.count).map(move |i| &self.slots[(self.tail + i) % S])
+        // The ring as two contiguous runs (no division per element).
+        let end = self.tail + self.count;
+        let (first, second) = if end <= S {
+            (&self.slots[self.tail..end], &self.slots[..0])
+        } else {
+            (&self.slots[self.tail..], &self.slots[..end - S])
+        };
+        first.iter().chain(second)
     }
 
     /// Whether any stored chunk has an action for policy tick `tick`.
