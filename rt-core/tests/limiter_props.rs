@@ -177,7 +177,8 @@ fn check<A: Aggregator>(a: A, joints: &[Joint], events: &[Event]) -> Result<(), 
                     acc,
                     l.max_acceleration
                 );
-                let tol_x = 1e-9;
+                // Exact: inside stays inside, outside never moves further out.
+                let tol_x = 0.0;
                 if inside[j] {
                     prop_assert!(
                         next[j] >= l.min - tol_x && next[j] <= l.max + tol_x,

@@ -315,7 +315,15 @@ impl<const N: usize> Limiter<N> {
                 None => {}
             }
             intervened |= bound.is_some();
-            out[j] = x + new_vel * dt;
+            let next = x + new_vel * dt;
+            // A joint inside its range stays inside exactly: the stopping-distance window keeps
+            // it there up to rounding, and the clamp removes the rounding (a change of the order
+            // of 1e-16 rad, far below any velocity or acceleration bound's resolution).
+            out[j] = if x >= l.min && x <= l.max {
+                next.clamp(l.min, l.max)
+            } else {
+                next
+            };
         }
         self.prev_desired = *desired;
         self.has_prev = true;
