@@ -296,12 +296,13 @@ fn bad_chunks_are_rejected_and_counted() {
     let good = |seq, t_obs| chunk(seq, t_obs, K as u32, DIM as u32, traj);
     exec.on_chunk(&good(10, 40), 42).unwrap();
 
+    // (Not newer than t_obs 40: with a newer t_obs these would be a worker restart.)
     assert_eq!(
-        exec.on_chunk(&good(10, 41), 43),
+        exec.on_chunk(&good(10, 40), 43),
         Err(Rejection::Duplicate { seq: 10 })
     );
     assert_eq!(
-        exec.on_chunk(&good(9, 41), 43),
+        exec.on_chunk(&good(9, 40), 43),
         Err(Rejection::OutOfOrder { seq: 9, last: 10 })
     );
     // Observed before the newest stored chunk.

@@ -1,8 +1,8 @@
 //! Property: whatever arrives (inconsistent lengths, dimensions, rates, ticks near `u64::MAX`,
 //! NaN, repeated or decreasing sequence numbers), the inbox never panics, rejects with exactly
 //! one counter per chunk, and keeps its invariants: at most `S` chunks, oldest first in
-//! non-decreasing `t_obs`, every stored value finite, each source's accepted `seq` strictly
-//! increasing.
+//! non-decreasing `t_obs`, every stored value finite and in bounds, each source's accepted `seq`
+//! strictly increasing except at a restart (which needs a strictly newer `t_obs`).
 //!
 //! `PROPTEST_CASES` raises the number of cases (default 256 here).
 
@@ -91,7 +91,7 @@ proptest! {
         cfg.upper[2] = 1.0;
         let mut inbox: Inbox<16, 4, 6> = Inbox::new(cfg);
         let mut now = start;
-        let mut last_seq = [None::<u64>; 3];
+        let mut last = [None::<(u64, u64)>; 3];
         for a in &arrivals {
             now = now.saturating_add(a.advance);
             let t_obs = if a.huge_t_obs { u64::MAX } else { now.saturating_sub(a.t_obs_back) };
@@ -119,10 +119,15 @@ proptest! {
             prop_assert_eq!(after, before + 1, "exactly one counter per chunk");
             if let Ok(accepted) = result {
                 let src = a.source as usize;
-                if let Some(last) = last_seq[src] {
-                    prop_assert!(a.seq > last);
+                if let Some((seq, t)) = last[src] {
+                    prop_assert_eq!(accepted.restart, a.seq <= seq);
+                    if accepted.restart {
+                        prop_assert!(t_obs > t);
+                    }
+                } else {
+                    prop_assert!(!accepted.restart);
                 }
-                last_seq[src] = Some(a.seq);
+                last[src] = Some((a.seq, t_obs));
                 prop_assert!(accepted.last_tick >= now);
                 prop_assert!(now - t_obs <= 20);
                 prop_assert_eq!(accepted.latency_ticks, now - t_obs);

@@ -11,7 +11,7 @@
 //!
 //! **Real-time safety**: [`Inbox::new`] allocates the ring (once). Every other method is
 //! real-time safe: no allocation, no locks, no system calls, bounded time (`O(K * D)` for
-//! [`Inbox::accept`], `O(1)` for the rest).
+//! [`Inbox::accept`], `O(S)` at most for the rest).
 
 use vca_protocol::msg::{ActionChunk, ActionSpace, RejectionCounters};
 
@@ -37,11 +37,18 @@ pub struct InboxConfig<const D: usize> {
     pub lower: [f32; D],
     /// Per-dimension upper bound for action values (rad, 1 for a gripper); as `lower`.
     pub upper: [f32; D],
+    /// Take a chunk whose `seq` is not above its source's last one as a **restart** of that
+    /// source (accepted, counted in [`InboxCounters::restarts`]) when its `t_obs` is strictly
+    /// newer than the source's last accepted `t_obs`. A worker's `seq` and `t_obs` both increase
+    /// within one run, so a replayed, duplicated or reordered chunk (never newer) is still
+    /// rejected, while a worker restarted with the same `model_id` (its `seq` back at 0) is not
+    /// locked out. With `false`, only [`Inbox::forget_sources`] lets it back in.
+    pub accept_restarts: bool,
 }
 
 impl<const D: usize> InboxConfig<D> {
     /// A configuration for `dim` values per action in `action_space` at `policy_rate_hz`, with a
-    /// maximum age of 50 ticks (1 s at 50 Hz) and no value bounds.
+    /// maximum age of 50 ticks (1 s at 50 Hz), no value bounds, and restarts accepted.
     pub fn new(dim: usize, action_space: ActionSpace, policy_rate_hz: f64) -> Self {
         Self {
             dim,
@@ -50,6 +57,7 @@ impl<const D: usize> InboxConfig<D> {
             max_age_ticks: 50,
             lower: [f32::NEG_INFINITY; D],
             upper: [f32::INFINITY; D],
+            accept_restarts: true,
         }
     }
 }
@@ -95,12 +103,14 @@ pub enum Rejection {
         /// Flat index into `actions`.
         index: usize,
     },
-    /// The same `seq` as the last accepted chunk of this source (counted as `duplicate`).
+    /// The same `seq` as the last accepted chunk of this source, not observed later (counted as
+    /// `duplicate`).
     Duplicate {
         /// The repeated sequence number.
         seq: u64,
     },
-    /// A `seq` below the last accepted one of this source, or a `t_obs` before the newest stored
+    /// A `seq` below the last accepted one of this source without a newer `t_obs` (else it is
+    /// a restart, see [`InboxConfig::accept_restarts`]), or a `t_obs` before the newest stored
     /// chunk's (counted as `out_of_order`).
     OutOfOrder {
         /// The chunk's sequence number.
@@ -138,6 +148,8 @@ pub struct Accepted {
     pub first_tick: u64,
     /// The tick of its last action, `t_obs + length - 1`.
     pub last_tick: u64,
+    /// The chunk restarted its source's sequence numbers (see [`InboxConfig::accept_restarts`]).
+    pub restart: bool,
 }
 
 /// One preallocated chunk slot: up to `K` actions of up to `D` values, reset in place.
@@ -220,6 +232,8 @@ struct Source {
     key: u64,
     /// Last accepted `seq`.
     last_seq: u64,
+    /// `t_obs` of the last accepted chunk.
+    last_t_obs: u64,
     /// Value of `Inbox::accepted` when this source last had a chunk accepted (for eviction).
     last_used: u64,
     /// Entry in use.
@@ -233,6 +247,8 @@ pub struct InboxCounters {
     pub accepted: u64,
     /// Chunks evicted from a full ring while they still covered ticks ahead.
     pub evicted_live: u64,
+    /// Accepted chunks that restarted their source's sequence numbers.
+    pub restarts: u64,
     /// Rejections, by reason, as published in `RtStatus`.
     pub rejected: RejectionCounters,
 }
@@ -297,7 +313,7 @@ impl<const K: usize, const D: usize, const S: usize> Inbox<K, D, S> {
     pub fn accept(&mut self, chunk: &ActionChunk, now: u64) -> Result<Accepted, Rejection> {
         let result = self.check(chunk, now);
         match result {
-            Ok(source) => Ok(self.store(chunk, now, source)),
+            Ok((source, restart)) => Ok(self.store(chunk, now, source, restart)),
             Err(rejection) => {
                 self.count_rejection(rejection);
                 Err(rejection)
@@ -305,8 +321,9 @@ impl<const K: usize, const D: usize, const S: usize> Inbox<K, D, S> {
         }
     }
 
-    /// All checks; on success the index of the chunk's source entry.
-    fn check(&self, chunk: &ActionChunk, now: u64) -> Result<usize, Rejection> {
+    /// All checks; on success the index of the chunk's source entry and whether the chunk
+    /// restarts that source.
+    fn check(&self, chunk: &ActionChunk, now: u64) -> Result<(usize, bool), Rejection> {
         let cfg = &self.config;
         let (length, dim) = (chunk.length as usize, chunk.dim as usize);
         if chunk.length == 0 || chunk.actions.len() != length.saturating_mul(dim) {
@@ -342,11 +359,13 @@ impl<const K: usize, const D: usize, const S: usize> Inbox<K, D, S> {
         let key = fnv1a(chunk.model_id.as_bytes());
         let source = self.source_slot(key);
         let entry = &self.sources[source];
-        if entry.used && entry.key == key {
-            if chunk.seq == entry.last_seq {
+        let mut restart = false;
+        if entry.used && entry.key == key && chunk.seq <= entry.last_seq {
+            if cfg.accept_restarts && chunk.t_obs > entry.last_t_obs {
+                restart = true;
+            } else if chunk.seq == entry.last_seq {
                 return Err(Rejection::Duplicate { seq: chunk.seq });
-            }
-            if chunk.seq < entry.last_seq {
+            } else {
                 return Err(Rejection::OutOfOrder {
                     seq: chunk.seq,
                     last: entry.last_seq,
@@ -387,7 +406,7 @@ impl<const K: usize, const D: usize, const S: usize> Inbox<K, D, S> {
                 }
             }
         }
-        Ok(source)
+        Ok((source, restart))
     }
 
     /// The entry of source `key`, or the one to (re)use for it: a free one, else the least
@@ -409,7 +428,7 @@ impl<const K: usize, const D: usize, const S: usize> Inbox<K, D, S> {
     }
 
     /// Copies an accepted chunk into the slot after the newest.
-    fn store(&mut self, chunk: &ActionChunk, now: u64, source: usize) -> Accepted {
+    fn store(&mut self, chunk: &ActionChunk, now: u64, source: usize, restart: bool) -> Accepted {
         let index = if self.count == S {
             // Full: overwrite the oldest.
             let oldest = self.tail;
@@ -433,9 +452,13 @@ impl<const K: usize, const D: usize, const S: usize> Inbox<K, D, S> {
             row[..dim].copy_from_slice(values);
         }
         self.counters.accepted += 1;
+        if restart {
+            self.counters.restarts += 1;
+        }
         self.sources[source] = Source {
             key: fnv1a(chunk.model_id.as_bytes()),
             last_seq: chunk.seq,
+            last_t_obs: chunk.t_obs,
             last_used: self.counters.accepted,
             used: true,
         };
@@ -445,6 +468,7 @@ impl<const K: usize, const D: usize, const S: usize> Inbox<K, D, S> {
             latency_ticks: now - chunk.t_obs,
             first_tick: now.max(chunk.t_obs),
             last_tick: slot.last_tick(),
+            restart,
         }
     }
 
@@ -594,11 +618,40 @@ mod tests {
             Err(Rejection::Duplicate { seq: 0 })
         );
         assert_eq!(
-            inbox.accept(&chunk(4, 1, 8, 0.0), 1),
+            inbox.accept(&chunk(4, 0, 8, 0.0), 1),
             Err(Rejection::OutOfOrder { seq: 4, last: 5 })
         );
         inbox.forget_sources();
         inbox.accept(&chunk(4, 1, 8, 0.0), 1).unwrap();
+    }
+
+    #[test]
+    fn a_restarted_source_is_not_locked_out() {
+        let mut inbox = inbox();
+        inbox.accept(&chunk(7, 10, 8, 0.0), 10).unwrap();
+        // Same seq or lower, not newer: a duplicate / reordered chunk.
+        assert_eq!(
+            inbox.accept(&chunk(7, 10, 8, 0.0), 11),
+            Err(Rejection::Duplicate { seq: 7 })
+        );
+        assert_eq!(
+            inbox.accept(&chunk(3, 9, 8, 0.0), 11),
+            Err(Rejection::OutOfOrder { seq: 3, last: 7 })
+        );
+        // seq back at 0 with a newer observation: the worker restarted.
+        let a = inbox.accept(&chunk(0, 12, 8, 0.0), 12).unwrap();
+        assert!(a.restart);
+        assert_eq!(inbox.counters().restarts, 1);
+        inbox.accept(&chunk(1, 13, 8, 0.0), 13).unwrap();
+        // Without restarts, only forget_sources lets it back in.
+        let mut cfg = InboxConfig::new(2, ActionSpace::JointPositions, 50.0);
+        cfg.accept_restarts = false;
+        let mut strict: Inbox<8, 4, 3> = Inbox::new(cfg);
+        strict.accept(&chunk(7, 10, 8, 0.0), 10).unwrap();
+        assert_eq!(
+            strict.accept(&chunk(0, 12, 8, 0.0), 12),
+            Err(Rejection::OutOfOrder { seq: 0, last: 7 })
+        );
     }
 
     #[test]
