@@ -2,16 +2,24 @@
 //!
 //! Executes action chunks on the arms over CAN at the servo rate, through inference gaps, with
 //! temporal ensembling and the safety limits of DESIGN.md. Builds and runs without libtorch; it
-//! depends only on `vca-protocol` and `vca-hw-drivers`.
+//! depends only on `vca-protocol` and `vca-hw-drivers`. Its messages (`Proprio`, `Action`,
+//! `ActionChunk`, `RtStatus`, `OperatorCommand`) are settled in `vca-protocol`.
 //!
-//! Where to start reading: [`config`] (the robot config, checked at start-up: arms, drives, CAN
-//! buses and their load, rates, watchdogs, cameras, the URDF), then [`kinematics`] (forward and
-//! inverse kinematics on fixed-size types, the 29-D proprio features), [`servo_loop`] (the loop:
-//! absolute deadlines, overruns, the grid kept) with [`rt`] (mlockall, SCHED_FIFO, pinning) and
-//! [`loop_stats`] (lock-free period histogram).
+//! Where to start reading:
+//! - [`chunk`]: [`chunk::ChunkExecutor`] takes chunks (`on_chunk`, policy ticks) and gives one
+//!   target per servo tick (`target`), aggregated by an [`chunk::Aggregator`] (ACT's temporal
+//!   ensembling by default); [`safety::Limiter::enforce`] then bounds the command. Both are pure
+//!   and clock-free (ticks are integers passed in) and real-time safe after construction.
+//! - [`servo_loop`]: the loop (absolute deadlines, overruns counted, the grid kept), with [`rt`]
+//!   (mlockall, SCHED_FIFO, pinning) and [`loop_stats`] (lock-free period histogram).
+//! - [`config`]: the robot config, checked at start-up (arms, drives, CAN buses and their load,
+//!   rates, watchdogs, cameras, the URDF); [`kinematics`]: forward and inverse kinematics on
+//!   fixed-size types and the 29-D proprio features.
 
+pub mod chunk;
 pub mod config;
 pub mod kinematics;
 pub mod loop_stats;
 pub mod rt;
+pub mod safety;
 pub mod servo_loop;
