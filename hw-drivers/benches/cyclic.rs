@@ -4,7 +4,7 @@
 //! rad / rad/s. The transport is left out (see `udp_bus` and the virtual bus for it).
 //!
 //! Output: `name value unit` lines. Run with
-//! `CARGO_TARGET_DIR=/work/wt-canopen/target cargo bench -p vca-hw-drivers --bench cyclic`.
+//! `cargo bench -p vca-hw-drivers --bench cyclic`.
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -74,6 +74,17 @@ fn main() {
         black_box(&frames);
         sum
     };
+    // Instruction counts: `VCA_CYCLIC_CYCLES=N valgrind --tool=callgrind <bench binary>` runs
+    // exactly N cycles and nothing else; (Ir(N) - Ir(0)) / N is the cost of one cycle.
+    if let Some(n) = std::env::var("VCA_CYCLIC_CYCLES")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
+        for k in 0..n {
+            black_box(cycle(k, &mut axes));
+        }
+        return;
+    }
     for k in 0..WARMUP {
         black_box(cycle(k, &mut axes));
     }
