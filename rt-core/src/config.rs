@@ -122,15 +122,15 @@ fn one() -> i8 {
     1
 }
 
-/// A position-controlled gripper drive, commanded in [0, 1] (0 open, 1 closed).
+/// A position-controlled gripper drive, commanded by its opening in [0, 1] (0 closed, 1 open).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GripperConfig {
     /// CANopen node id on the arm's bus, 1..=127.
     pub node_id: u8,
-    /// Drive position (counts) when fully open (command 0).
+    /// Drive position (counts) when fully open (opening 1).
     pub counts_open: i32,
-    /// Drive position (counts) when fully closed (command 1).
+    /// Drive position (counts) when fully closed (opening 0).
     pub counts_closed: i32,
     /// Largest opening speed, 1/s (full strokes per second).
     pub velocity_max: f64,

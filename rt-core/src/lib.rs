@@ -10,7 +10,8 @@
 //!   target per servo tick (`target`), aggregated by an [`chunk::Aggregator`] (ACT's temporal
 //!   ensembling by default); [`safety::Limiter::enforce`] then bounds the command. Both are pure
 //!   and clock-free (ticks are integers passed in) and real-time safe after construction.
-//! - [`servo_loop`]: the loop (absolute deadlines, overruns counted, the grid kept), with [`rt`]
+//! - [`controller`]: the servo cycle over the CAN masters (executor, limiter, hand-off to the
+//!   bus side); [`servo_loop`]: the loop (absolute deadlines, overruns counted, the grid kept), with [`rt`]
 //!   (mlockall, SCHED_FIFO, pinning) and [`loop_stats`] (lock-free period histogram).
 //! - [`config`]: the robot config, checked at start-up (arms, drives, CAN buses and their load,
 //!   rates, watchdogs, cameras, the URDF); [`kinematics`]: forward and inverse kinematics on
@@ -18,6 +19,7 @@
 
 pub mod chunk;
 pub mod config;
+pub mod controller;
 pub mod kinematics;
 pub mod loop_stats;
 pub mod rt;

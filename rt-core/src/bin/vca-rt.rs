@@ -1,0 +1,493 @@
+//! `vca-rt`: the real-time controller. Reads the robot config, brings every drive on every CAN
+//! bus to CiA 402 operation enabled (cyclic synchronous position), then runs the servo loop on a
+//! real-time thread, executing the action chunks that arrive on zenoh through inference gaps,
+//! and publishes Proprio, the commanded Action, JointState and RtStatus.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use clap::Parser;
+use vca_bus::{Bus, BusConfig, topics};
+use vca_hw_drivers::can::{CanTransport, Clock, MonotonicClock, UdpEndpoint};
+use vca_hw_drivers::canopen::{
+    AxisKind, BusMaster, GripperScale, JointScale, MasterConfig, NodeId,
+};
+use vca_protocol::msg::*;
+use vca_rt_core::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
+use vca_rt_core::config::RobotConfig;
+use vca_rt_core::controller::{self, Controller, DIM_CAPACITY, MAX_AXES, Snapshot};
+use vca_rt_core::kinematics::{ArmKinematics, arm_features, relative_features};
+use vca_rt_core::rt::RtRequest;
+use vca_rt_core::safety::{JointLimits, Limiter};
+use vca_rt_core::servo_loop;
+
+#[derive(Debug, Parser)]
+#[command(
+    version,
+    about = "The VCA-rs real-time controller: drives on CAN, chunks from zenoh",
+    long_about = "The VCA-rs real-time controller.\n\n\
+        Brings every drive of the robot config to CiA 402 operation enabled (cyclic synchronous \
+        position), then runs the servo loop at rates.servo_hz on a real-time thread (SCHED_FIFO \
+        and mlockall where permitted, a warning where not), following the action chunks \
+        published on vca/<robot>/chunk and holding position when they run out. Publishes \
+        Proprio and the commanded Action at the policy rate, JointState, and RtStatus at 5 Hz; \
+        takes OperatorCommand (enable, disable, e-stop, clear fault).\n\n\
+        A CAN bus is named in the config by its interface: `can0` (SocketCAN) or \
+        `udp:HOST:PORT` (the simulated drives' UDP bus, see vca-sim-drives)."
+)]
+struct Args {
+    /// Robot config (TOML).
+    #[arg(long, value_name = "FILE")]
+    config: PathBuf,
+    /// SCHED_FIFO priority of the servo thread (0: ordinary scheduling).
+    #[arg(long, default_value_t = 50)]
+    rt_priority: i32,
+    /// Pin the servo thread to this CPU.
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// Do not lock memory (mlockall).
+    #[arg(long)]
+    no_mlock: bool,
+    /// Stop after this many seconds (default: until Ctrl-C or SIGTERM).
+    #[arg(long)]
+    duration_s: Option<f64>,
+    /// Seconds to wait for every drive to reach operation enabled.
+    #[arg(long, default_value_t = 20.0)]
+    startup_timeout_s: f64,
+}
+
+fn open_transport(interface: &str) -> Result<Box<dyn CanTransport + Send>> {
+    if let Some(addr) = interface.strip_prefix("udp:") {
+        let remote = addr
+            .parse()
+            .with_context(|| format!("interface {interface:?}: {addr:?} is not HOST:PORT"))?;
+        let ep = UdpEndpoint::connect("127.0.0.1:0".parse()?, remote)
+            .with_context(|| format!("joining the UDP CAN bus at {addr}"))?;
+        return Ok(Box::new(ep));
+    }
+    #[cfg(all(feature = "socketcan", target_os = "linux"))]
+    {
+        let s = vca_hw_drivers::can::SocketCan::open(interface)
+            .with_context(|| format!("opening SocketCAN interface {interface}"))?;
+        Ok(Box::new(s))
+    }
+    #[cfg(not(all(feature = "socketcan", target_os = "linux")))]
+    bail!("interface {interface:?}: this build has no SocketCAN; use udp:HOST:PORT")
+}
+
+/// The masters, one per bus, in arm order, with the index range of their axes.
+fn start_buses(
+    cfg: &RobotConfig,
+    timeout: Duration,
+) -> Result<Vec<BusMaster<Box<dyn CanTransport + Send>>>> {
+    let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
+    let mut masters = Vec::new();
+    for bus in &cfg.buses {
+        let arms: Vec<_> = cfg.arms.iter().filter(|a| a.bus == bus.name).collect();
+        if arms.is_empty() {
+            continue;
+        }
+        let mut axes = Vec::new();
+        for arm in &arms {
+            for j in &arm.joint {
+                let scale = JointScale::new(j.counts_per_rev, j.gear_ratio, j.sign < 0, j.offset)
+                    .with_context(|| format!("joint {}", j.name))?;
+                axes.push((NodeId::new(j.node_id)?, AxisKind::Joint(scale)));
+            }
+            let g = &arm.gripper;
+            let scale = GripperScale::new(g.counts_closed, g.counts_open)
+                .with_context(|| format!("gripper of arm {}", arm.name))?;
+            axes.push((NodeId::new(g.node_id)?, AxisKind::Gripper(scale)));
+        }
+        let transport = open_transport(&bus.interface)?;
+        let master_cfg = MasterConfig {
+            servo_period_ns: 1_000_000_000 / u64::from(cfg.rates.servo_hz),
+            drive_heartbeat_ms: u16::try_from(cfg.watchdogs.drive_heartbeat_ms / 4)
+                .unwrap_or(u16::MAX)
+                .max(1),
+            heartbeat_timeout_ns: u64::from(cfg.watchdogs.drive_heartbeat_ms) * 1_000_000,
+            ..MasterConfig::default()
+        };
+        let mut master = BusMaster::new(transport, clock.clone(), master_cfg, &axes)
+            .with_context(|| format!("bus {}", bus.name))?;
+        tracing::info!(bus = %bus.name, interface = %bus.interface, drives = axes.len(), "starting drives");
+        master.run_startup(timeout).with_context(|| {
+            format!("bus {}: bringing the drives to operation enabled", bus.name)
+        })?;
+        masters.push(master);
+    }
+    Ok(masters)
+}
+
+fn limits(cfg: &RobotConfig) -> Result<Limiter<MAX_AXES>> {
+    let mut l = [JointLimits::new(-1.0, 1.0, 1.0, 1.0); MAX_AXES];
+    let mut i = 0;
+    for arm in &cfg.arms {
+        for j in &arm.joint {
+            l[i] = JointLimits::new(
+                j.position_min,
+                j.position_max,
+                j.velocity_max,
+                j.acceleration_max,
+            );
+            i += 1;
+        }
+        let g = &arm.gripper;
+        l[i] = JointLimits::gripper(g.velocity_max, g.velocity_max * 20.0);
+        i += 1;
+    }
+    Ok(Limiter::new(l)?)
+}
+
+fn executor(cfg: &RobotConfig, initial: &[f64]) -> controller::Executor {
+    let dim = cfg.action_dim();
+    let mut inbox = InboxConfig::<DIM_CAPACITY>::new(
+        dim,
+        cfg.policy.action_space,
+        f64::from(cfg.rates.policy_hz),
+    );
+    inbox.max_age_ticks =
+        u64::from(cfg.watchdogs.chunk_max_age_ms) * u64::from(cfg.rates.policy_hz) / 1000;
+    let mut i = 0;
+    for arm in &cfg.arms {
+        for j in &arm.joint {
+            inbox.lower[i] = j.position_min as f32;
+            inbox.upper[i] = j.position_max as f32;
+            i += 1;
+        }
+        inbox.lower[i] = 0.0;
+        inbox.upper[i] = 1.0;
+        i += 1;
+    }
+    let exec = ExecutorConfig::new(inbox, cfg.substeps());
+    controller::Executor::new(
+        exec,
+        TemporalEnsembler::new(cfg.policy.ensembling_coefficient),
+        initial,
+    )
+}
+
+/// Builds the messages of one snapshot.
+struct Publishing {
+    kinematics: Vec<ArmKinematics>,
+    joints_per_arm: Vec<usize>,
+    names: Vec<String>,
+}
+
+impl Publishing {
+    fn proprio(&self, s: &Snapshot) -> Proprio {
+        let mut state = Vec::with_capacity(29);
+        let mut tools = Vec::new();
+        let mut first = 0;
+        for (kin, &n) in self.kinematics.iter().zip(&self.joints_per_arm) {
+            let tool = kin.forward(&s.position[first..first + n]);
+            let gripper = s.position[first + n].clamp(0.0, 1.0);
+            state.extend(arm_features(&tool, gripper).iter().map(|&v| v as f32));
+            tools.push(tool);
+            first += n + 1;
+        }
+        if tools.len() == 2 {
+            state.extend(
+                relative_features(&tools[0], &tools[1])
+                    .iter()
+                    .map(|&v| v as f32),
+            );
+        }
+        Proprio {
+            header: Header::new(Time::now(), "robot"),
+            t_obs: s.policy_tick,
+            num_arms: self.kinematics.len() as u8,
+            state,
+            joint_positions: s.position[..s.axes].to_vec(),
+            joint_velocities: s.velocity[..s.axes].to_vec(),
+        }
+    }
+}
+
+async fn shutdown(duration: Option<f64>) {
+    let timer = async {
+        match duration {
+            Some(s) => tokio::time::sleep(Duration::from_secs_f64(s)).await,
+            None => std::future::pending().await,
+        }
+    };
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .expect("installing a SIGTERM handler");
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = term.recv() => {}
+        _ = timer => {}
+    }
+}
+
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
+async fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "info,zenoh=warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let args = Args::parse();
+    let cfg = RobotConfig::load(&args.config)?;
+    let bus_cfg = BusConfig::load(&args.config)?;
+    let kinematics = cfg
+        .arms
+        .iter()
+        .map(|a| ArmKinematics::from_config(&cfg, a))
+        .collect::<Result<Vec<_>, _>>()?;
+    if cfg.arms.iter().map(|a| a.joint.len() + 1).sum::<usize>() > MAX_AXES {
+        bail!("more than {MAX_AXES} axes");
+    }
+
+    let timeout = Duration::from_secs_f64(args.startup_timeout_s);
+    let masters = tokio::task::block_in_place(|| start_buses(&cfg, timeout))?;
+    let positions: Vec<f64> = masters
+        .iter()
+        .flat_map(|m| m.axes().iter().map(|a| a.feedback().position))
+        .collect();
+    tracing::info!(axes = positions.len(), "all drives operation enabled");
+
+    let (handoff, ends) = controller::handoff();
+    let period_ns = 1_000_000_000 / u64::from(cfg.rates.servo_hz);
+    let controller = Controller::new(
+        masters,
+        executor(&cfg, &positions),
+        limits(&cfg)?,
+        cfg.substeps(),
+        period_ns,
+        handoff,
+    );
+    let request = RtRequest {
+        lock_memory: !args.no_mlock,
+        fifo_priority: (args.rt_priority > 0).then_some(args.rt_priority),
+        cpu: args.cpu,
+    };
+    let servo = servo_loop::spawn(
+        "vca-servo",
+        request,
+        Duration::from_nanos(period_ns),
+        controller,
+    )?;
+
+    let bus = Bus::open(&bus_cfg).await?;
+    let keys = bus.keys().clone();
+    let chunks = bus.subscriber(topics::chunk(&keys))?;
+    let commands = bus.subscriber(topics::command(&keys))?;
+    let health = bus.subscriber(topics::worker_health(&keys))?;
+    let proprio_pub = bus.publisher(topics::proprio(&keys))?;
+    let action_pub = bus.publisher(topics::action(&keys))?;
+    let joints_pub = bus.publisher(topics::joints(&keys))?;
+    let status_pub = bus.publisher(topics::status(&keys))?;
+
+    let chunk_tx = ends.chunks.clone();
+    tokio::spawn(async move {
+        loop {
+            match chunks.recv().await {
+                Ok(r) => {
+                    if chunk_tx.try_send(Box::new(r.msg)).is_err() {
+                        tracing::warn!("servo thread's chunk queue full: chunk dropped");
+                    }
+                }
+                Err(vca_bus::BusError::Closed) => break,
+                Err(e) => tracing::warn!(%e, "chunk rejected"),
+            }
+        }
+    });
+    // When the operator's console and the ml-worker were last heard from (for RtStatus; the
+    // watchdogs that act on them are rt-core's safety work still to land).
+    let heard = Arc::new(std::sync::Mutex::new((None::<Instant>, None::<Instant>)));
+    {
+        let heard = heard.clone();
+        tokio::spawn(async move {
+            loop {
+                match health.recv().await {
+                    Ok(_) => {
+                        heard.lock().unwrap_or_else(|p| p.into_inner()).1 = Some(Instant::now())
+                    }
+                    Err(vca_bus::BusError::Closed) => break,
+                    Err(e) => tracing::warn!(%e, "worker health rejected"),
+                }
+            }
+        });
+    }
+    let command_tx = ends.commands.clone();
+    let heard_cmd = heard.clone();
+    tokio::spawn(async move {
+        loop {
+            match commands.recv().await {
+                Ok(r) => {
+                    heard_cmd.lock().unwrap_or_else(|p| p.into_inner()).0 = Some(Instant::now());
+                    if r.msg.command != CommandKind::Heartbeat {
+                        tracing::info!(command = ?r.msg.command, "operator command");
+                    }
+                    let _ = command_tx.try_send(r.msg.command);
+                }
+                Err(vca_bus::BusError::Closed) => break,
+                Err(e) => tracing::warn!(%e, "command rejected"),
+            }
+        }
+    });
+
+    let publishing = Publishing {
+        kinematics,
+        joints_per_arm: cfg.arms.iter().map(|a| a.joint.len()).collect(),
+        names: cfg
+            .arms
+            .iter()
+            .flat_map(|a| {
+                a.joint
+                    .iter()
+                    .map(|j| j.name.clone())
+                    .chain([format!("{}_gripper", a.name)])
+            })
+            .collect(),
+    };
+    let stop = shutdown(args.duration_s);
+    tokio::pin!(stop);
+    let mut last_status = Instant::now() - Duration::from_secs(1);
+    let mut latest: Option<Snapshot> = None;
+    let mut loop_window = servo.stats().snapshot();
+    let mut ticker = tokio::time::interval(Duration::from_millis(2));
+    loop {
+        tokio::select! {
+            _ = &mut stop => break,
+            _ = ticker.tick() => {}
+        }
+        while ends.chunks_back.try_recv().is_ok() {}
+        while let Ok(s) = ends.snapshots.try_recv() {
+            proprio_pub.put(&publishing.proprio(&s)).await?;
+            action_pub
+                .put(&Action {
+                    header: Header::new(Time::now(), "robot"),
+                    t_obs: s.policy_tick,
+                    action_space: ActionSpace::JointPositions,
+                    source: ActionSource::Policy,
+                    values: s.command[..s.axes].iter().map(|&v| v as f32).collect(),
+                })
+                .await?;
+            joints_pub
+                .put(&JointState {
+                    header: Header::new(Time::now(), "robot"),
+                    name: publishing.names.clone(),
+                    position: s.position[..s.axes].to_vec(),
+                    velocity: s.velocity[..s.axes].to_vec(),
+                    effort: vec![],
+                })
+                .await?;
+            latest = Some(s);
+        }
+        if let Some(s) = latest.filter(|_| last_status.elapsed() >= Duration::from_millis(200)) {
+            last_status = Instant::now();
+            let now = servo.stats().snapshot();
+            let window = now.since(&loop_window);
+            loop_window = now;
+            let sum = window.summary();
+            let (operator, worker) = *heard.lock().unwrap_or_else(|p| p.into_inner());
+            let fresh = |t: Option<Instant>, ms: u32| {
+                t.is_some_and(|t| t.elapsed() < Duration::from_millis(u64::from(ms)))
+            };
+            let mut joints = Vec::with_capacity(s.axes);
+            let mut axis = 0;
+            for (b, arm_bus) in cfg.arms.iter().map(|a| a.bus.as_str()).enumerate() {
+                let bus_index = cfg
+                    .buses
+                    .iter()
+                    .position(|x| x.name == arm_bus)
+                    .unwrap_or(b);
+                let arm = &cfg.arms[b];
+                let ids = arm
+                    .joint
+                    .iter()
+                    .map(|j| j.node_id)
+                    .chain([arm.gripper.node_id]);
+                for node_id in ids {
+                    joints.push(JointHealth {
+                        name: publishing.names[axis].clone(),
+                        bus: bus_index as u8,
+                        node_id,
+                        enabled: s.enabled[axis],
+                        fault: s.fault[axis],
+                        statusword: s.statusword[axis],
+                        fault_code: 0,
+                        position: s.position[axis] as f32,
+                        following_error: (s.command[axis] - s.position[axis]) as f32,
+                        torque_permille: f32::from(s.torque_permille[axis]),
+                        feedback_age_ms: (s.feedback_age_ns[axis] as f64 / 1e6) as f32,
+                    });
+                    axis += 1;
+                }
+            }
+            let buses = cfg
+                .buses
+                .iter()
+                .enumerate()
+                .take(s.buses)
+                .map(|(b, bus)| {
+                    let [cycles, _expected, received, _lost] = s.bus_feedback[b];
+                    let est = cfg.bus_load(&bus.name).expect("bus of the config");
+                    let bits_per_frame =
+                        f64::from(est.bits_per_cycle) / f64::from(est.frames_per_cycle);
+                    // Frames this master saw since start: per cycle SYNC + one RPDO per axis
+                    // sent, and the TPDOs received; over the time those cycles took.
+                    let axes_on_bus = (est.frames_per_cycle - 1) / 3;
+                    let frames = cycles * (1 + u64::from(axes_on_bus)) + received;
+                    let seconds = cycles as f64 / f64::from(cfg.rates.servo_hz);
+                    let measured = if seconds > 0.0 {
+                        frames as f64 * bits_per_frame / seconds / f64::from(bus.bitrate) * 100.0
+                    } else {
+                        0.0
+                    };
+                    BusLoad {
+                        name: bus.name.clone(),
+                        configured_load_percent: est.load_percent as f32,
+                        measured_load_percent: measured as f32,
+                        tx_frames: cycles * (1 + u64::from(axes_on_bus)),
+                        rx_frames: received,
+                        // The master counts lost feedback, not CAN error frames.
+                        error_frames: 0,
+                        bus_off: s.bus_off[b],
+                    }
+                })
+                .collect();
+            status_pub
+                .put(&RtStatus {
+                    header: Header::new(Time::now(), "robot"),
+                    state: s.state,
+                    servo_tick: s.servo_tick,
+                    policy_tick: s.policy_tick,
+                    chunk_latency_ticks: s.chunk_latency_ticks.map_or(-1, |t| t as i64),
+                    chunk_age_ms: s.chunk_age_ticks.map_or(-1.0, |t| {
+                        (t as f64 * 1000.0 / f64::from(cfg.rates.policy_hz)) as f32
+                    }),
+                    chunks_accepted: s.chunks_accepted,
+                    starvation_events: s.starvation_events,
+                    rejected: s.rejected,
+                    limit_interventions: s.limit_interventions,
+                    joints,
+                    loop_stats: LoopStats {
+                        period_target_us: (period_ns / 1000) as f32,
+                        period_p50_us: sum.p50_us as f32,
+                        period_p99_us: sum.p99_us as f32,
+                        period_max_us: sum.max_us as f32,
+                        overruns: window.overruns,
+                        window: sum.samples as u32,
+                    },
+                    buses,
+                    estop_source: s.estop,
+                    estop_reason: String::new(),
+                    operator_present: fresh(operator, cfg.watchdogs.operator_heartbeat_ms),
+                    worker_alive: fresh(worker, cfg.watchdogs.worker_heartbeat_ms),
+                })
+                .await?;
+        }
+    }
+    tracing::info!("stopping the servo loop");
+    let (_, controller) = servo.stop().context("the servo thread panicked")?;
+    tracing::info!(state = ?controller.state(), "stopped; the drives hold their last target");
+    bus.close().await?;
+    Ok(())
+}

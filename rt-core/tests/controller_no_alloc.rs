@@ -1,0 +1,196 @@
+//! The servo cycle allocates and frees nothing: a counting global allocator (per thread) around
+//! 600 cycles of [`Controller::cycle`] over a real CiA 402 master on the UDP CAN bus, with seven
+//! simulated drives on another thread, chunks arriving through the hand-off, commands, and
+//! snapshots going out.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use vca_hw_drivers::can::{CanTransport, Clock, MonotonicClock, UdpEndpoint, UdpHub};
+use vca_hw_drivers::canopen::{
+    AxisKind, BusMaster, GripperScale, JointScale, MasterConfig, NodeId,
+};
+use vca_protocol::msg::{ActionChunk, ActionSpace, CommandKind, Header, RtState, Time};
+use vca_rt_core::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
+use vca_rt_core::controller::{self, Controller, MAX_AXES};
+use vca_rt_core::safety::{JointLimits, Limiter};
+use vca_rt_core::servo_loop::Cycle;
+use vca_sim_mock::{SimBus, SimDrive, SimDriveConfig};
+
+struct Counting;
+
+thread_local! {
+    static CALLS: Cell<u64> = const { Cell::new(0) };
+}
+
+// SAFETY: defers to the system allocator; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        CALLS.with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        CALLS.with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        CALLS.with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn calls() -> u64 {
+    CALLS.with(Cell::get)
+}
+
+fn any() -> SocketAddr {
+    "127.0.0.1:0".parse().unwrap()
+}
+
+fn chunk(seq: u64, t_obs: u64, base: &[f64]) -> Box<ActionChunk> {
+    let (len, dim) = (20u32, 7u32);
+    let mut actions = Vec::new();
+    for a in 0..len {
+        for (i, b) in base.iter().enumerate().take(7) {
+            let v = if i == 6 {
+                0.5
+            } else {
+                b + 0.002 * f64::from(a)
+            };
+            actions.push(v as f32);
+        }
+    }
+    Box::new(ActionChunk {
+        header: Header::new(Time::now(), "robot"),
+        seq,
+        t_obs,
+        policy_rate_hz: 50.0,
+        length: len,
+        dim,
+        action_space: ActionSpace::JointPositions,
+        actions,
+        model_id: "no-alloc".into(),
+        inference_time_us: 0,
+    })
+}
+
+#[test]
+fn the_servo_cycle_neither_allocates_nor_frees() {
+    let before = calls();
+    drop(std::hint::black_box(vec![0u8; 8]));
+    assert!(calls() > before, "the counter sees this thread");
+
+    let hub = UdpHub::bind(any()).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let sims = {
+        let (stop, ep) = (
+            stop.clone(),
+            UdpEndpoint::connect(any(), hub.local_addr()).unwrap(),
+        );
+        std::thread::spawn(move || {
+            let drives = (1..=7u8)
+                .map(|n| {
+                    let node = NodeId::new(n).unwrap();
+                    SimDrive::new(if n == 7 {
+                        SimDriveConfig::gripper(node)
+                    } else {
+                        SimDriveConfig::joint(node, 0.0)
+                    })
+                })
+                .collect();
+            let mut bus = SimBus::new(Arc::new(MonotonicClock::new()), drives, vec![ep]);
+            while !stop.load(Ordering::Relaxed) {
+                bus.wait_and_poll(Duration::from_micros(200)).unwrap();
+            }
+        })
+    };
+    let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
+    let axes: Vec<(NodeId, AxisKind)> = (1..=7u8)
+        .map(|n| {
+            let kind = if n == 7 {
+                AxisKind::Gripper(GripperScale::new(0, 10_000).unwrap())
+            } else {
+                AxisKind::Joint(JointScale::new(4096, 100.0, false, 0.0).unwrap())
+            };
+            (NodeId::new(n).unwrap(), kind)
+        })
+        .collect();
+    let ep: Box<dyn CanTransport + Send> =
+        Box::new(UdpEndpoint::connect(any(), hub.local_addr()).unwrap());
+    let mut master = BusMaster::new(ep, clock, MasterConfig::default(), &axes).unwrap();
+    master.run_startup(Duration::from_secs(10)).unwrap();
+    let start: Vec<f64> = master
+        .axes()
+        .iter()
+        .map(|a| a.feedback().position)
+        .collect();
+
+    let mut limits = [JointLimits::new(-1.0, 1.0, 1.0, 1.0); MAX_AXES];
+    for l in limits.iter_mut().take(6) {
+        *l = JointLimits::new(-3.0, 3.0, 1.5, 15.0);
+    }
+    limits[6] = JointLimits::gripper(2.0, 40.0);
+    let inbox = InboxConfig::new(7, ActionSpace::JointPositions, 50.0);
+    let executor = controller::Executor::new(
+        ExecutorConfig::new(inbox, 5),
+        TemporalEnsembler::new(0.01),
+        &start,
+    );
+    let (handoff, ends) = controller::handoff();
+    let mut ctl = Controller::new(
+        vec![master],
+        executor,
+        Limiter::new(limits).unwrap(),
+        5,
+        4_000_000,
+        handoff,
+    );
+
+    // Chunks and commands are made (allocated) here, on this thread, before counting starts;
+    // the cycle only moves the boxes back and forth.
+    let prepared: Vec<Box<ActionChunk>> = (0..12).map(|i| chunk(i + 1, i * 10, &start)).collect();
+    let mut prepared = prepared.into_iter();
+    let mut allocations = 0;
+    let mut snapshots = 0;
+    for tick in 0..600u64 {
+        if tick % 50 == 0 {
+            if let Some(c) = prepared.next() {
+                ends.chunks.try_send(c).unwrap();
+            }
+        }
+        if tick == 590 {
+            ends.commands.try_send(CommandKind::Heartbeat).unwrap();
+        }
+        let t = std::time::Instant::now();
+        let before = calls();
+        assert!(ctl.cycle(tick, 0));
+        allocations += calls() - before;
+        while ends.snapshots.try_recv().is_ok() {
+            snapshots += 1;
+        }
+        // Keep the period roughly (the drives run in real time).
+        if let Some(rest) = Duration::from_millis(4).checked_sub(t.elapsed()) {
+            std::thread::sleep(rest);
+        }
+    }
+    assert_eq!(allocations, 0, "the servo cycle called the allocator");
+    assert_eq!(snapshots, 120);
+    let returned = std::iter::from_fn(|| ends.chunks_back.try_recv().ok()).count();
+    assert_eq!(
+        returned, 12,
+        "every chunk went back to the bus side to be freed"
+    );
+    assert_ne!(ctl.state(), RtState::EStop);
+    stop.store(true, Ordering::Relaxed);
+    sims.join().unwrap();
+}

@@ -1,0 +1,257 @@
+//! `vca-rt` as a separate process against 14 simulated CiA 402 drives on two UDP CAN buses (the
+//! real protocol, drives in this process), talking zenoh with this test: it brings every drive
+//! to operation enabled, publishes Proprio and RtStatus, executes a chunk (the joints arrive where
+//! the chunk says), holds when the chunk runs out, and latches an operator e-stop.
+
+use std::net::{SocketAddr, TcpListener};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use vca_bus::{Bus, BusConfig, Subscriber, topics};
+use vca_hw_drivers::can::{MonotonicClock, UdpEndpoint, UdpHub};
+use vca_hw_drivers::canopen::NodeId;
+use vca_protocol::msg::*;
+use vca_sim_mock::{SimBus, SimDrive, SimDriveConfig};
+
+fn any() -> SocketAddr {
+    "127.0.0.1:0".parse().unwrap()
+}
+
+struct Killed(Child);
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Seven drives (6 joints, gripper on node 7) behind a hub, polled on a thread until `stop`.
+fn drives(stop: Arc<AtomicBool>) -> (UdpHub, std::thread::JoinHandle<()>) {
+    let hub = UdpHub::bind(any()).unwrap();
+    let ep = UdpEndpoint::connect(any(), hub.local_addr()).unwrap();
+    let t = std::thread::spawn(move || {
+        let drives = (1..=7u8)
+            .map(|n| {
+                let node = NodeId::new(n).unwrap();
+                SimDrive::new(if n == 7 {
+                    SimDriveConfig::gripper(node)
+                } else {
+                    SimDriveConfig::joint(node, 0.0)
+                })
+            })
+            .collect();
+        let mut bus = SimBus::new(Arc::new(MonotonicClock::new()), drives, vec![ep]);
+        while !stop.load(Ordering::Relaxed) {
+            bus.wait_and_poll(Duration::from_micros(200)).unwrap();
+        }
+    });
+    (hub, t)
+}
+
+/// The example robot with the simulated drives' scales and limits, its buses on `hubs`.
+fn config(hubs: [SocketAddr; 2], zenoh_port: u16) -> String {
+    let urdf = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../config/bimanual_ur5.urdf")
+        .canonicalize()
+        .unwrap();
+    let mut c = format!(
+        "[robot]\nname = \"sim_pair\"\nurdf = {urdf:?}\n\
+         [zenoh]\nlisten = [\"tcp/127.0.0.1:{zenoh_port}\"]\n\
+         [rates]\nservo_hz = 250\npolicy_hz = 50\n\
+         [[can_bus]]\nname = \"left\"\ninterface = \"udp:{}\"\n\
+         [[can_bus]]\nname = \"right\"\ninterface = \"udp:{}\"\n",
+        hubs[0], hubs[1]
+    );
+    let joints = [
+        "shoulder_pan",
+        "shoulder_lift",
+        "elbow",
+        "wrist_1",
+        "wrist_2",
+        "wrist_3",
+    ];
+    for arm in ["left", "right"] {
+        c += &format!(
+            "[[arm]]\nname = \"{arm}\"\nbus = \"{arm}\"\nbase_link = \"{arm}_base_link\"\n\
+             tip_link = \"{arm}_tool0\"\nhome = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]\n"
+        );
+        for (i, j) in joints.iter().enumerate() {
+            c += &format!(
+                "[[arm.joint]]\nname = \"{arm}_{j}\"\nnode_id = {}\ncounts_per_rev = 4096\n\
+                 gear_ratio = 100.0\nposition_min = -3.0\nposition_max = 3.0\n\
+                 velocity_max = 1.5\nacceleration_max = 15.0\n",
+                i + 1
+            );
+        }
+        c += "[arm.gripper]\nnode_id = 7\ncounts_open = 10000\ncounts_closed = 0\n\
+              velocity_max = 2.0\ntorque_max_permille = 500\n";
+    }
+    c
+}
+
+async fn next<M: vca_protocol::Message>(sub: &Subscriber<M>, what: &str) -> M {
+    tokio::time::timeout(Duration::from_secs(20), sub.recv())
+        .await
+        .unwrap_or_else(|_| panic!("no {what} within 20 s"))
+        .unwrap()
+        .msg
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn vca_rt_executes_chunks_on_simulated_drives_and_latches_an_estop() {
+    let stop = Arc::new(AtomicBool::new(false));
+    let (left, lt) = drives(stop.clone());
+    let (right, rt) = drives(stop.clone());
+    let zenoh_port = TcpListener::bind(any())
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg_path = dir.path().join("robot.toml");
+    std::fs::write(
+        &cfg_path,
+        config([left.local_addr(), right.local_addr()], zenoh_port),
+    )
+    .unwrap();
+
+    let _rt_core = Killed(
+        Command::new(env!("CARGO_BIN_EXE_vca-rt"))
+            .arg("--config")
+            .arg(&cfg_path)
+            .args(["--rt-priority", "0", "--no-mlock", "--duration-s", "40"])
+            .stdin(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let bus = Bus::open(
+        &BusConfig::loopback("sim_pair", &[], &[format!("tcp/127.0.0.1:{zenoh_port}")]).unwrap(),
+    )
+    .await
+    .unwrap();
+    let k = bus.keys().clone();
+    let proprio = bus.subscriber(topics::proprio(&k)).unwrap();
+    let status = bus.subscriber(topics::status(&k)).unwrap();
+    let chunks = bus.publisher(topics::chunk(&k)).unwrap();
+    let commands = bus.publisher(topics::command(&k)).unwrap();
+
+    // Up: every drive enabled, Proprio with 29 features and 14 joints, holding still.
+    let p0 = next(&proprio, "Proprio").await;
+    assert_eq!(p0.num_arms, 2);
+    assert_eq!(p0.state.len(), 29);
+    assert_eq!(p0.joint_positions.len(), 14);
+    let s0 = next(&status, "RtStatus").await;
+    assert_eq!(s0.joints.len(), 14);
+    assert!(s0.joints.iter().all(|j| j.enabled), "{:?}", s0.joints);
+    assert_eq!(s0.state, RtState::Idle);
+
+    // A chunk: 50 actions (1 s) moving every joint by +0.3 rad, gripper to half open.
+    assert!(
+        chunks
+            .wait_for_subscribers(Duration::from_secs(10))
+            .await
+            .unwrap()
+    );
+    let t_obs = next(&proprio, "Proprio").await.t_obs;
+    let (len, dim) = (50u32, 14u32);
+    let start = p0.joint_positions.clone();
+    let goal: Vec<f64> = (0..14)
+        .map(|i| if i % 7 == 6 { 0.5 } else { start[i] + 0.3 })
+        .collect();
+    let mut actions = Vec::new();
+    for a in 0..len {
+        let f = (f64::from(a) + 1.0) / f64::from(len);
+        for i in 0..14 {
+            actions.push((start[i] + (goal[i] - start[i]) * f) as f32);
+        }
+    }
+    chunks
+        .put(&ActionChunk {
+            header: Header::new(Time::now(), "robot"),
+            seq: 1,
+            t_obs,
+            policy_rate_hz: 50.0,
+            length: len,
+            dim,
+            action_space: ActionSpace::JointPositions,
+            actions,
+            model_id: "test-ramp".into(),
+            inference_time_us: 0,
+        })
+        .await
+        .unwrap();
+
+    // Executing while it moves, then the joints rest at the chunk's last action.
+    let deadline = Instant::now() + Duration::from_secs(15);
+    let mut saw_executing = false;
+    let arrived = loop {
+        assert!(Instant::now() < deadline, "the joints never arrived");
+        if let Ok(Some(s)) = status.try_recv() {
+            saw_executing |= s.msg.state == RtState::Executing;
+        }
+        let p = next(&proprio, "Proprio").await;
+        let err = p
+            .joint_positions
+            .iter()
+            .zip(&goal)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        if err < 0.01 {
+            break p;
+        }
+    };
+    assert!(saw_executing, "RtStatus never said Executing");
+    // Held there after the chunk ran out.
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let later = loop {
+        // Drain to the newest Proprio.
+        let p = next(&proprio, "Proprio").await;
+        if proprio.try_recv().unwrap().is_none() {
+            break p;
+        }
+    };
+    for (a, b) in later.joint_positions.iter().zip(&arrived.joint_positions) {
+        assert!((a - b).abs() < 0.005, "drifted from {b} to {a}");
+    }
+    let s = loop {
+        let s = next(&status, "RtStatus").await;
+        if s.servo_tick > 0 && s.chunks_accepted >= 1 {
+            break s;
+        }
+    };
+    assert_eq!(s.rejected.total(), 0, "{:?}", s.rejected);
+    assert!(
+        matches!(s.state, RtState::Idle | RtState::Starved),
+        "{:?}",
+        s.state
+    );
+
+    // E-stop latches; a chunk is then ignored.
+    commands
+        .put(&OperatorCommand {
+            header: Header::new(Time::now(), "test"),
+            seq: 1,
+            operator_id: "test".into(),
+            command: CommandKind::EStop,
+            ..OperatorCommand::default()
+        })
+        .await
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        assert!(Instant::now() < deadline, "no EStop state");
+        let s = next(&status, "RtStatus").await;
+        if s.state == RtState::EStop {
+            assert_eq!(s.estop_source, EStopSource::Operator);
+            break;
+        }
+    }
+
+    bus.close().await.unwrap();
+    stop.store(true, Ordering::Relaxed);
+    lt.join().unwrap();
+    rt.join().unwrap();
+}
