@@ -801,6 +801,19 @@ mod tests {
         assert!((57.0..63.0).contains(&load.load_percent), "{load:?}");
     }
 
+    #[test]
+    fn the_simulated_robot_config_is_valid() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/sim.toml");
+        let c = RobotConfig::load(&path).unwrap();
+        assert_eq!(c.keys.robot(), "sim_pair");
+        assert!(c.buses.iter().all(|b| b.interface.starts_with("udp:")));
+        assert!(
+            c.arms
+                .iter()
+                .all(|a| a.joint.iter().all(|j| j.counts_per_rev == 4096))
+        );
+    }
+
     /// The example config with one edit; returns the error text.
     fn refused(from: &str, to: &str) -> String {
         let text = std::fs::read_to_string(example()).unwrap();
