@@ -7,7 +7,7 @@
 //! `VCA_SKIP_PY_ORACLES=1` says to skip it on purpose.
 
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::sync::Arc;
 use std::time::Duration;
@@ -16,26 +16,9 @@ use vca_hw_drivers::can::{Clock, MonotonicClock, UdpEndpoint, UdpHub};
 use vca_hw_drivers::canopen::cia402::State;
 use vca_hw_drivers::canopen::{AxisKind, BusMaster, JointScale, MasterConfig, MasterPhase, NodeId};
 
-fn oracle_python() -> Option<PathBuf> {
-    if std::env::var_os("VCA_SKIP_PY_ORACLES").is_some_and(|v| v == "1") {
-        eprintln!("VCA_SKIP_PY_ORACLES=1: skipping the canopen interop check");
-        return None;
-    }
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
-    let python = std::env::var_os("VCA_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root.join(".venv/bin/python"));
-    assert!(
-        python.exists(),
-        "no Python at {}: run scripts/setup-python, set VCA_PYTHON, or VCA_SKIP_PY_ORACLES=1",
-        python.display()
-    );
-    Some(python)
-}
-
 #[test]
 fn our_master_drives_canopen_local_nodes_to_operation_enabled() {
-    let Some(python) = oracle_python() else {
+    let Some(python) = vca_test_support::oracle_python("the canopen interop check") else {
         return;
     };
     let hub = UdpHub::bind("127.0.0.1:0".parse().unwrap()).unwrap();

@@ -8,28 +8,11 @@
 
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use vca_hw_drivers::can::{CanFrame, CanId, CanTransport, FdFlags, UdpEndpoint, UdpHub};
-
-fn oracle_python() -> Option<PathBuf> {
-    if std::env::var_os("VCA_SKIP_PY_ORACLES").is_some_and(|v| v == "1") {
-        eprintln!("VCA_SKIP_PY_ORACLES=1: skipping the python-can interop check");
-        return None;
-    }
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
-    let python = std::env::var_os("VCA_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root.join(".venv/bin/python"));
-    assert!(
-        python.exists(),
-        "no Python at {}: run scripts/setup-python, set VCA_PYTHON, or VCA_SKIP_PY_ORACLES=1",
-        python.display()
-    );
-    Some(python)
-}
 
 fn frames() -> Vec<CanFrame> {
     let mut v = vec![
@@ -75,7 +58,7 @@ fn expected_echo(f: &CanFrame) -> CanFrame {
 
 #[test]
 fn python_can_and_our_udp_bus_agree_on_every_frame_kind() {
-    let Some(python) = oracle_python() else {
+    let Some(python) = vca_test_support::oracle_python("the python-can interop check") else {
         return;
     };
     let hub = UdpHub::bind("127.0.0.1:0".parse().unwrap()).unwrap();

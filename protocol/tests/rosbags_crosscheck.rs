@@ -19,24 +19,6 @@ fn workspace_root() -> PathBuf {
         .to_path_buf()
 }
 
-/// The Python to run the oracle with, or `None` when skipping was asked for.
-fn oracle_python() -> Option<PathBuf> {
-    if std::env::var_os("VCA_SKIP_PY_ORACLES").is_some_and(|v| v == "1") {
-        eprintln!("VCA_SKIP_PY_ORACLES=1: skipping the rosbags cross-check");
-        return None;
-    }
-    let python = std::env::var_os("VCA_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace_root().join(".venv/bin/python"));
-    assert!(
-        python.exists(),
-        "no Python for the rosbags cross-check at {}: run scripts/setup-python, set VCA_PYTHON, \
-         or set VCA_SKIP_PY_ORACLES=1 to skip it deliberately",
-        python.display()
-    );
-    Some(python)
-}
-
 /// Samples of every type plus edge cases for alignment: empty strings, empty sequences, a box.
 fn messages() -> Vec<AnyMessage> {
     let mut all = sample::all();
@@ -80,7 +62,7 @@ fn messages() -> Vec<AnyMessage> {
 
 #[test]
 fn rosbags_reads_and_writes_every_message_type_like_we_do() {
-    let Some(python) = oracle_python() else {
+    let Some(python) = vca_test_support::oracle_python("the rosbags cross-check") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();

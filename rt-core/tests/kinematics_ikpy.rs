@@ -17,22 +17,6 @@ fn root() -> PathBuf {
         .to_path_buf()
 }
 
-fn oracle_python() -> Option<PathBuf> {
-    if std::env::var_os("VCA_SKIP_PY_ORACLES").is_some_and(|v| v == "1") {
-        eprintln!("VCA_SKIP_PY_ORACLES=1: skipping the ikpy cross-check");
-        return None;
-    }
-    let python = std::env::var_os("VCA_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root().join(".venv/bin/python"));
-    assert!(
-        python.exists(),
-        "no Python at {}: run scripts/setup-python, set VCA_PYTHON, or VCA_SKIP_PY_ORACLES=1",
-        python.display()
-    );
-    Some(python)
-}
-
 /// Deterministic pseudo-random numbers in [0, 1) (SplitMix64).
 struct Rng(u64);
 impl Rng {
@@ -54,7 +38,7 @@ fn matrix(t: &nalgebra::Isometry3<f64>) -> Vec<Vec<f64>> {
 
 #[test]
 fn ikpy_agrees_with_our_forward_and_inverse_kinematics() {
-    let Some(python) = oracle_python() else {
+    let Some(python) = vca_test_support::oracle_python("the ikpy cross-check") else {
         return;
     };
     let cfg = RobotConfig::load(&root().join("config/robot.toml")).unwrap();

@@ -10,25 +10,8 @@
 
 use std::io::{BufRead, BufReader};
 use std::net::UdpSocket;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
-
-fn oracle_python() -> Option<PathBuf> {
-    if std::env::var_os("VCA_SKIP_PY_ORACLES").is_some_and(|v| v == "1") {
-        eprintln!("VCA_SKIP_PY_ORACLES=1: skipping the canopen interop check");
-        return None;
-    }
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
-    let python = std::env::var_os("VCA_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root.join(".venv/bin/python"));
-    assert!(
-        python.exists(),
-        "no Python at {}: run scripts/setup-python, set VCA_PYTHON, or VCA_SKIP_PY_ORACLES=1",
-        python.display()
-    );
-    Some(python)
-}
 
 struct Killed(Child);
 impl Drop for Killed {
@@ -40,7 +23,7 @@ impl Drop for Killed {
 
 #[test]
 fn canopen_as_master_drives_our_simulated_drives() {
-    let Some(python) = oracle_python() else {
+    let Some(python) = vca_test_support::oracle_python("the canopen interop check") else {
         return;
     };
     let port = UdpSocket::bind("127.0.0.1:0")
