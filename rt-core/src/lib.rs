@@ -15,10 +15,15 @@
 //! - [`config`]: the robot config, checked at start-up (arms, drives, CAN buses and their load,
 //!   rates, watchdogs, cameras, the URDF); [`kinematics`]: forward and inverse kinematics on
 //!   fixed-size types and the 29-D proprio features.
+//! - [`lifecycle`]: the state machine (Disabled, Enabling, Homing, Idle, Executing, Starved,
+//!   latched Fault and EStop): per tick, whether the drives are enabled and where the command
+//!   comes from; pure and clock-free like the rest, with the watchdogs and the workspace,
+//!   arm-distance and contact checks of [`safety`] as its inputs.
 
 pub mod chunk;
 pub mod config;
 pub mod kinematics;
+pub mod lifecycle;
 pub mod loop_stats;
 pub mod rt;
 pub mod safety;
