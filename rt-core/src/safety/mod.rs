@@ -2,7 +2,10 @@
 //!
 //! [`limiter`]: per-joint position (stopping-distance), velocity and acceleration limits with one
 //! verb, [`Limiter::enforce`]. Real-time safe.
+//! [`watchdog`]: deadline watchdogs on ns timestamps (drive feedback and heartbeat, ml-worker,
+//! operator, chunk age). Real-time safe.
 
 pub mod limiter;
+pub mod watchdog;
 
 pub use limiter::{JointLimits, Limiter, LimiterCounters, LimitsError};
