@@ -4,7 +4,10 @@
 //! verb, [`Limiter::enforce`]. Real-time safe.
 //! [`watchdog`]: deadline watchdogs on ns timestamps (drive feedback and heartbeat, ml-worker,
 //! operator, chunk age). Real-time safe.
+//! [`arm_distance`]: the two arms as capsule chains kept a minimum clearance apart (handovers
+//! closer), one verb, [`arm_distance::ArmDistanceGuard::enforce`]. Real-time safe.
 
+pub mod arm_distance;
 pub mod limiter;
 pub mod watchdog;
 
