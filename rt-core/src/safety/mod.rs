@@ -6,9 +6,12 @@
 //! operator, chunk age). Real-time safe.
 //! [`arm_distance`]: the two arms as capsule chains kept a minimum clearance apart (handovers
 //! closer), one verb, [`arm_distance::ArmDistanceGuard::enforce`]. Real-time safe.
+//! [`workspace`]: a Cartesian box and the table plane for the tool and points along the arm,
+//! one verb, [`workspace::WorkspaceLimiter::enforce`] (scale back or hold). Real-time safe.
 
 pub mod arm_distance;
 pub mod limiter;
 pub mod watchdog;
+pub mod workspace;
 
 pub use limiter::{JointLimits, Limiter, LimiterCounters, LimitsError};
