@@ -39,7 +39,7 @@
 //!   contact, a safety limit that cannot be kept, internal) -> `EStop` with its [`EStopSource`]
 //!   latched (the first cause is kept; `Fault -> EStop` escalates). Both are left only by
 //!   [`CommandKind::ClearFault`], which is refused while any cause is still present, and then go
-//!   to `Disabled` (the operator enables again).
+//!   to `Disabled` (the operator enables again; `Init` when the drives are not communicating).
 //!
 //! Commands that do not apply are refused with a [`Refused`] (returned and counted); heartbeat,
 //! class and episode commands are not the lifecycle's and are [`CommandOutcome::Ignored`].
@@ -526,8 +526,14 @@ impl Lifecycle {
                 S::Fault | S::EStop => match blocker(&self.last) {
                     Some(b) => refuse(RefusalReason::CauseStillPresent(b)),
                     None => {
+                        // Back to where the drives are: disabled, or not yet communicating.
+                        let to = if self.last.drives.communicating {
+                            S::Disabled
+                        } else {
+                            S::Init
+                        };
                         self.estop_source = EStopSource::None;
-                        self.go(S::Disabled, Cause::Command(kind));
+                        self.go(to, Cause::Command(kind));
                         Ok(())
                     }
                 },

@@ -645,6 +645,12 @@ fn clear_fault_only_when_the_cause_is_gone() {
         assert_eq!(out.state, RtState::Disabled);
         assert_eq!(out.estop_source, E::None);
     }
+    // An e-stop before the drives communicate clears back to Init.
+    let mut l = Lifecycle::new(config()).unwrap();
+    ok(&mut l, CommandKind::EStop);
+    assert_eq!(l.tick(&TickInput::default()).state, RtState::EStop);
+    ok(&mut l, CommandKind::ClearFault);
+    assert_eq!(l.tick(&TickInput::default()).state, RtState::Init);
     // The first e-stop source is latched; a later one does not overwrite it.
     let mut l = in_state(RtState::Executing);
     ok(&mut l, CommandKind::EStop);
