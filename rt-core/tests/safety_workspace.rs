@@ -171,7 +171,7 @@ fn invalid_settings_are_refused() {
     let e = WorkspaceLimiter::new(left(), WorkspaceConfig::new(b, 0.0)).unwrap_err();
     assert!(matches!(e, WorkspaceError::Bounds { axis: 1, .. }), "{e}");
     let mut c = WorkspaceConfig::new(bounds(), 0.0);
-    c.bisection_steps = 0;
+    c.search_steps = 0;
     assert_eq!(
         WorkspaceLimiter::new(left(), c).unwrap_err(),
         WorkspaceError::Steps(0)

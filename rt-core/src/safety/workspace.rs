@@ -8,11 +8,13 @@
 //! current and the commanded (desired) joint angles:
 //! - commanded inside: passed unchanged;
 //! - current inside, commanded outside: **scaled back** along the joint-space straight line from
-//!   current to commanded, to the farthest fraction `s` found inside by a fixed number of
-//!   bisection steps ([`WorkspaceConfig::bisection_steps`]; `s` in per mille in the verdict).
-//!   The bisection keeps its lower end inside, so the returned command is always inside; at
-//!   servo rates a step is small enough that the path to it stays inside too. `s = 0` is a
-//!   hold (the current angles);
+//!   current to commanded, to the farthest fraction `s` found inside. The search brackets the
+//!   boundary between `s = 0` (inside) and `s = 1` (outside) and narrows the bracket by false
+//!   position on the signed excess (Illinois variant; bisection where a secant step would not
+//!   narrow it), at most [`WorkspaceConfig::search_steps`] times, stopping early once the inside
+//!   end is within [`BOUNDARY_TOLERANCE`] of the boundary. The inside end is returned, so the
+//!   command is always inside; at servo rates a step is small enough that the path to it stays
+//!   inside too. `s` is in per mille in the verdict; `s = 0` is a hold (the current angles);
 //! - current outside already (after a disturbance, or a start outside): a command that does not
 //!   increase the violation passes (the arm may move back in), one that increases it is held.
 //!   An arm outside by more than [`WorkspaceConfig::unkeepable_violation`] is reported
@@ -24,13 +26,17 @@
 //! Units: joint angles rad, positions and lengths m (robot frame, z up).
 //!
 //! **Real-time safety**: [`WorkspaceLimiter::enforce`] is real-time safe: no allocation, no
-//! locks, bounded time (`bisection_steps + 2` evaluations of at most `n` forward kinematics
-//! each). [`WorkspaceLimiter::new`] validates the settings.
+//! locks, bounded time (at most `search_steps + 2` evaluations of the chain points, `O(n^2)`
+//! forward-kinematics steps each; typically 3 to 5 when scaling back).
+//! [`WorkspaceLimiter::new`] validates the settings.
 
 use nalgebra::Vector3;
 
 use super::arm_distance::{MAX_POINTS, chain_points};
 use crate::kinematics::{ArmKinematics, MAX_JOINTS};
+
+/// The scale-back stops searching once the command is this close inside the boundary, m.
+pub const BOUNDARY_TOLERANCE: f64 = 1e-4;
 
 /// An axis-aligned box in the robot frame, m.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -42,9 +48,10 @@ pub struct Aabb {
 }
 
 impl Aabb {
-    /// How far `p` is outside the box, m (0 inside; NaN for a NaN point).
+    /// How far `p` is outside the box, m: positive outside, negative inside (minus the distance
+    /// to the nearest face); NaN for a NaN point.
     pub fn excess(&self, p: &Vector3<f64>) -> f64 {
-        let mut e: f64 = 0.0;
+        let mut e = f64::NEG_INFINITY;
         for k in 0..3 {
             let below = self.min[k] - p[k];
             let above = p[k] - self.max[k];
@@ -69,15 +76,16 @@ pub struct WorkspaceConfig {
     /// First chain point checked: points `0..n` are the joint origins (base to wrist), `n` the
     /// tool point; `n` (or more) checks the tool point only.
     pub first_point: usize,
-    /// Bisection steps of the scale-back (resolution `2^-steps` of the step), 1..=30.
-    pub bisection_steps: u32,
+    /// Most narrowing steps of the scale-back's boundary search, 1..=30 (bisection alone would
+    /// reach a resolution of `2^-steps` of the step).
+    pub search_steps: u32,
     /// Violation above which the limit counts as not kept, m.
     pub unkeepable_violation: f64,
 }
 
 impl WorkspaceConfig {
     /// The box `bounds` over a table at `table_z` (2 cm clearance), checking the elbow, the wrist
-    /// joints and the tool (points 2.. of a 6-joint arm), 12 bisection steps, not kept beyond
+    /// joints and the tool (points 2.. of a 6-joint arm), 12 search steps, not kept beyond
     /// 2 cm outside.
     pub fn new(bounds: Aabb, table_z: f64) -> Self {
         Self {
@@ -85,7 +93,7 @@ impl WorkspaceConfig {
             table_z,
             table_clearance: 0.02,
             first_point: 2,
-            bisection_steps: 12,
+            search_steps: 12,
             unkeepable_violation: 0.02,
         }
     }
@@ -107,8 +115,8 @@ pub enum WorkspaceError {
     /// A length that must be finite (and >= 0 where it is a clearance) is not.
     #[error("workspace {0} must be finite and >= 0 (table_z finite)")]
     Length(&'static str),
-    /// Bisection steps outside 1..=30.
-    #[error("workspace bisection_steps {0} is outside 1..=30")]
+    /// Search steps outside 1..=30.
+    #[error("workspace search_steps {0} is outside 1..=30")]
     Steps(u32),
 }
 
@@ -200,8 +208,8 @@ impl WorkspaceLimiter {
                 return Err(WorkspaceError::Length(name));
             }
         }
-        if !(1..=30).contains(&config.bisection_steps) {
-            return Err(WorkspaceError::Steps(config.bisection_steps));
+        if !(1..=30).contains(&config.search_steps) {
+            return Err(WorkspaceError::Steps(config.search_steps));
         }
         Ok(Self {
             kin,
@@ -223,6 +231,13 @@ impl WorkspaceLimiter {
     /// How far (m) the worst checked point at `q` (rad) is outside the workspace: 0 inside, NaN
     /// when `q` is not finite. Real-time safe.
     pub fn violation(&self, q: &[f64; MAX_JOINTS]) -> f64 {
+        let w = self.excess(q);
+        if w.is_nan() { w } else { w.max(0.0) }
+    }
+
+    /// The signed excess of the worst checked point at `q`, m: positive outside, negative inside
+    /// (minus the distance of the point nearest to a limit), NaN when not finite.
+    fn excess(&self, q: &[f64; MAX_JOINTS]) -> f64 {
         let c = &self.config;
         let floor = c.table_z + c.table_clearance;
         let excess = |p: &Vector3<f64>| {
@@ -235,26 +250,20 @@ impl WorkspaceLimiter {
             }
         };
         let n = self.kin.joints();
-        let worst = if c.first_point >= n {
-            excess(&self.kin.forward(&q[..n]).translation.vector)
-        } else {
-            let mut pts = [Vector3::zeros(); MAX_POINTS];
-            let count = chain_points(&self.kin, q, &mut pts);
-            let mut w: f64 = 0.0;
-            for p in &pts[c.first_point..count] {
-                let e = excess(p);
-                if e.is_nan() {
-                    return f64::NAN;
-                }
-                w = w.max(e);
-            }
-            w
-        };
-        if worst.is_nan() {
-            f64::NAN
-        } else {
-            worst.max(0.0)
+        if c.first_point >= n {
+            return excess(&self.kin.forward(&q[..n]).translation.vector);
         }
+        let mut pts = [Vector3::zeros(); MAX_POINTS];
+        let count = chain_points(&self.kin, q, &mut pts);
+        let mut w = f64::NEG_INFINITY;
+        for p in &pts[c.first_point..count] {
+            let e = excess(p);
+            if e.is_nan() {
+                return f64::NAN;
+            }
+            w = w.max(e);
+        }
+        w
     }
 
     /// The command that keeps the arm in the workspace: `desired` (rad), scaled back toward
@@ -311,13 +320,44 @@ impl WorkspaceLimiter {
             }
             q
         };
+        // Bracket [lo, hi]: excess(lo) <= 0 (inside), excess(hi) > 0 (outside). `w_lo`, `w_hi`
+        // are the excesses the secant uses (Illinois halves a stale end's); `e_lo` is the true
+        // excess at `lo`.
         let (mut lo, mut hi) = (0.0f64, 1.0f64);
-        for _ in 0..self.config.bisection_steps {
-            let mid = 0.5 * (lo + hi);
-            if self.violation(&at(mid)) == 0.0 {
-                lo = mid;
+        let mut e_lo = self.excess(current);
+        let (mut w_lo, mut w_hi) = (e_lo, self.excess(desired));
+        let mut last_side = 0i8;
+        for _ in 0..self.config.search_steps {
+            if -e_lo <= BOUNDARY_TOLERANCE {
+                break;
+            }
+            // False position: where the secant through the bracket's ends crosses zero.
+            let secant = lo + (hi - lo) * w_lo / (w_lo - w_hi);
+            let s = if secant > lo && secant < hi {
+                secant
             } else {
-                hi = mid;
+                0.5 * (lo + hi)
+            };
+            let e = self.excess(&at(s));
+            if e <= 0.0 {
+                lo = s;
+                e_lo = e;
+                w_lo = e;
+                // Illinois: the same end moved twice, halve the other end's weight.
+                if last_side == 1 {
+                    w_hi *= 0.5;
+                }
+                last_side = 1;
+            } else {
+                // Outside, or NaN (never taken as inside).
+                hi = s;
+                if !e.is_nan() {
+                    w_hi = e;
+                }
+                if last_side == -1 {
+                    w_lo *= 0.5;
+                }
+                last_side = -1;
             }
         }
         let permille = (lo * 1000.0).floor() as u16;
