@@ -3,8 +3,6 @@
 //! simulated drives on another thread, chunks arriving through the hand-off, commands, and
 //! snapshots going out.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -21,36 +19,12 @@ use vca_rt_core::safety::{JointLimits, Limiter};
 use vca_rt_core::servo_loop::Cycle;
 use vca_sim_mock::{SimBus, SimDrive, SimDriveConfig};
 
-struct Counting;
-
-thread_local! {
-    static CALLS: Cell<u64> = const { Cell::new(0) };
-}
-
-// SAFETY: defers to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        CALLS.with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        CALLS.with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        CALLS.with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: vca_test_support::CountingAlloc = vca_test_support::CountingAlloc;
 
+/// Allocator calls (allocations, reallocations, frees) this thread made so far.
 fn calls() -> u64 {
-    CALLS.with(Cell::get)
+    vca_test_support::allocator_calls()
 }
 
 fn any() -> SocketAddr {

@@ -1,42 +1,17 @@
 //! The servo loop keeps its period grid, counts overruns, stops on request, and allocates
 //! nothing once running (a counting global allocator, per thread).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::time::Duration;
 
 use vca_rt_core::rt::RtRequest;
 use vca_rt_core::servo_loop::{Cycle, LoopExit, spawn};
 
-struct Counting;
-
-thread_local! {
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-// SAFETY: defers to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.with(|a| a.set(a.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.with(|a| a.set(a.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: vca_test_support::CountingAlloc = vca_test_support::CountingAlloc;
 
+/// Allocator calls (allocations, reallocations, frees) this thread made so far.
 fn allocations() -> u64 {
-    ALLOCATIONS.with(Cell::get)
+    vca_test_support::allocator_calls()
 }
 
 /// Runs `ticks` ticks, records the tick numbers and wake times into a preallocated buffer, and

@@ -38,3 +38,75 @@ pub fn oracle_python(what: &str) -> Option<PathBuf> {
 pub fn crosscheck_script(name: &str) -> PathBuf {
     workspace_root().join("python/crosscheck").join(name)
 }
+
+mod counting {
+    use std::alloc::{GlobalAlloc, Layout, System};
+    use std::cell::Cell;
+
+    /// A global allocator that forwards to `System` and counts, per thread: every call
+    /// (allocations, reallocations and frees) in [`allocator_calls`], and allocations made inside
+    /// [`allocations_in`]. Per thread, so tests running in parallel cannot blame each other.
+    /// Install it in a test binary with
+    /// `#[global_allocator] static A: vca_test_support::CountingAlloc = vca_test_support::CountingAlloc;`.
+    #[derive(Debug, Clone, Copy, Default)]
+    pub struct CountingAlloc;
+
+    thread_local! {
+        static COUNTING: Cell<bool> = const { Cell::new(false) };
+        static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+        static CALLS: Cell<u64> = const { Cell::new(0) };
+    }
+
+    fn note(allocation: bool) {
+        let _ = CALLS.try_with(|c| c.set(c.get() + 1));
+        if allocation && COUNTING.try_with(Cell::get).unwrap_or(false) {
+            let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
+        }
+    }
+
+    // SAFETY: every method forwards to `System` with the caller's arguments unchanged, so the
+    // `GlobalAlloc` contract is exactly `System`'s; the counting touches only const-initialised
+    // thread-local `Cell`s (which never allocate).
+    unsafe impl GlobalAlloc for CountingAlloc {
+        unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+            note(true);
+            // SAFETY: forwarded unchanged; the caller upholds `alloc`'s contract.
+            unsafe { System.alloc(layout) }
+        }
+
+        unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+            note(true);
+            // SAFETY: as above.
+            unsafe { System.alloc_zeroed(layout) }
+        }
+
+        unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+            note(false);
+            // SAFETY: `ptr` came from `System` through this allocator with this layout.
+            unsafe { System.dealloc(ptr, layout) }
+        }
+
+        unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+            note(true);
+            // SAFETY: as for `dealloc`; `new_size` is the caller's.
+            unsafe { System.realloc(ptr, layout, new_size) }
+        }
+    }
+
+    /// Allocations (and reallocations) `f` makes on this thread (needs [`CountingAlloc`] as the
+    /// global allocator).
+    pub fn allocations_in(f: impl FnOnce()) -> usize {
+        let before = ALLOCATIONS.with(Cell::get);
+        COUNTING.with(|c| c.set(true));
+        f();
+        COUNTING.with(|c| c.set(false));
+        ALLOCATIONS.with(Cell::get) - before
+    }
+
+    /// Allocator calls of any kind (allocate, reallocate, free) made on this thread so far.
+    pub fn allocator_calls() -> u64 {
+        CALLS.with(Cell::get)
+    }
+}
+
+pub use counting::{CountingAlloc, allocations_in, allocator_calls};
