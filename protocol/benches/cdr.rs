@@ -5,36 +5,11 @@
 //! a batch takes about 20 ms. GB/s counts encoded bytes.
 
 use std::hint::black_box;
-use std::time::{Duration, Instant};
 
 use vca_protocol::msg::{ActionChunk, Image};
 use vca_protocol::{DecodeLimits, Message, decode, encode_into, sample};
 
-/// Median seconds per call of `f`.
-fn time_per_call(mut f: impl FnMut()) -> f64 {
-    let mut batch = 1u64;
-    loop {
-        let t = Instant::now();
-        for _ in 0..batch {
-            f();
-        }
-        if t.elapsed() > Duration::from_millis(20) {
-            break;
-        }
-        batch *= 2;
-    }
-    let mut per_call: Vec<f64> = (0..25)
-        .map(|_| {
-            let t = Instant::now();
-            for _ in 0..batch {
-                f();
-            }
-            t.elapsed().as_secs_f64() / batch as f64
-        })
-        .collect();
-    per_call.sort_by(f64::total_cmp);
-    per_call[per_call.len() / 2]
-}
+use vca_test_support::median_time_per_call as time_per_call;
 
 fn bench<M: Message>(name: &str, msg: &M) {
     let mut buf = Vec::new();

@@ -25,7 +25,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use std::hint::black_box;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use vca_protocol::msg::{ActionChunk, ActionSpace};
 use vca_rt_core::chunk::{
@@ -40,31 +40,7 @@ const DT: f64 = 0.004;
 
 type Exec<A> = ChunkExecutor<A, K, DIM, K>;
 
-/// Median seconds per call of `f`.
-fn time_per_call(mut f: impl FnMut()) -> f64 {
-    let mut batch = 1u64;
-    loop {
-        let t = Instant::now();
-        for _ in 0..batch {
-            f();
-        }
-        if t.elapsed() > Duration::from_millis(20) {
-            break;
-        }
-        batch *= 2;
-    }
-    let mut per_call: Vec<f64> = (0..25)
-        .map(|_| {
-            let t = Instant::now();
-            for _ in 0..batch {
-                f();
-            }
-            t.elapsed().as_secs_f64() / batch as f64
-        })
-        .collect();
-    per_call.sort_by(f64::total_cmp);
-    per_call[per_call.len() / 2]
-}
+use vca_test_support::median_time_per_call as time_per_call;
 
 fn chunk_template() -> ActionChunk {
     ActionChunk {

@@ -110,3 +110,31 @@ mod counting {
 }
 
 pub use counting::{CountingAlloc, allocations_in, allocator_calls};
+
+/// Median seconds per call of `f`, for the benches: the batch size doubles until a batch takes
+/// over 20 ms, then 25 batches are timed and the median per-call time is returned.
+pub fn median_time_per_call(mut f: impl FnMut()) -> f64 {
+    use std::time::{Duration, Instant};
+    let mut batch = 1u64;
+    loop {
+        let t = Instant::now();
+        for _ in 0..batch {
+            f();
+        }
+        if t.elapsed() > Duration::from_millis(20) {
+            break;
+        }
+        batch *= 2;
+    }
+    let mut per_call: Vec<f64> = (0..25)
+        .map(|_| {
+            let t = Instant::now();
+            for _ in 0..batch {
+                f();
+            }
+            t.elapsed().as_secs_f64() / batch as f64
+        })
+        .collect();
+    per_call.sort_by(f64::total_cmp);
+    per_call[per_call.len() / 2]
+}
