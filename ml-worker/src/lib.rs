@@ -4,10 +4,12 @@
 //! 2.13.0; `scripts/setup-python` provides it from PyPI and `scripts/cargo-torch` runs cargo
 //! with it). rt-core and everything it needs build without it.
 //!
-//! Where to start reading: [`device`] (which device the models run on). The SAM2-family tracker,
+//! Where to start reading: [`device`] (which device the models run on), then [`policy::act`]
+//! (LeRobot's ACT on tch, loadable from LeRobot checkpoints). The SAM2-family tracker,
 //! the ACT/VCA policy, training and the zenoh service (`vca-ml`) build on it.
 
 pub mod device;
+pub mod policy;
 
 /// The libtorch version tch 0.26 is built against (torch-sys checks it at build time).
 pub const LIBTORCH_VERSION: &str = "2.13.0";

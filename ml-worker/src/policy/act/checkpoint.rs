@@ -1,0 +1,478 @@
+//! LeRobot ACT policy directories, as lerobot 0.4's `save_pretrained` writes them:
+//!
+//! ```text
+//! config.json                                     ACTConfig (see config.rs)
+//! model.safetensors                               the state dict of ACTPolicy (keys `model.*`)
+//! policy_preprocessor.json                        {"name", "steps": [{"registry_name", "config",
+//!                                                   "state_file"?}, ...]}
+//! policy_preprocessor_step_3_normalizer_processor.safetensors    stats, "<feature>.<stat>"
+//! policy_postprocessor.json
+//! policy_postprocessor_step_0_unnormalizer_processor.safetensors
+//! ```
+//!
+//! The preprocessor's steps are `rename_observations_processor` (its `rename_map` is applied),
+//! `to_batch_processor` and `device_processor` (no-ops here: inputs are batched tensors on the
+//! policy's device) and `normalizer_processor`; the postprocessor has `unnormalizer_processor`
+//! and `device_processor`. The (un)normaliser is LeRobot's `_NormalizationMixin`: per feature,
+//! the mode of its type in `norm_map`; a feature without stats, or in `IDENTITY` mode, passes
+//! unchanged; `MEAN_STD` is `(x - mean) / (std + eps)` and `x * std + mean` back; `MIN_MAX`,
+//! `QUANTILES` (q01/q99) and `QUANTILE10` (q10/q90) map `[lo, hi]` to `[-1, 1]` (a zero range
+//! becomes eps). Stats broadcast as stored (images: (3, 1, 1)).
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use tch::{Device, Kind, TchError, Tensor, nn};
+
+use super::config::{
+    ACTION, ActConfig, ConfigError, FeatureType, Features, OBS_ENV_STATE, OBS_STATE,
+};
+use super::model::{Act, ActInputs, StateDictError, load_state_dict, new_lerobot_act};
+
+/// File names in a LeRobot policy directory.
+pub const CONFIG_FILE: &str = "config.json";
+/// The weights.
+pub const WEIGHTS_FILE: &str = "model.safetensors";
+/// The input pipeline.
+pub const PREPROCESSOR_FILE: &str = "policy_preprocessor.json";
+/// The output pipeline.
+pub const POSTPROCESSOR_FILE: &str = "policy_postprocessor.json";
+
+/// Why a policy directory cannot be loaded or run.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    /// config.json.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// A file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A processor JSON is malformed.
+    #[error("{path}: {source}")]
+    Json {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: serde_json::Error,
+    },
+    /// A processor step this loader does not know.
+    #[error("{file}: unsupported processor step {step:?}")]
+    UnsupportedStep {
+        /// The JSON file.
+        file: String,
+        /// The step's registry name or class.
+        step: String,
+    },
+    /// A normalisation mode this loader does not know, or stats it needs are absent.
+    #[error("{feature}: {message}")]
+    Normalization {
+        /// The feature key.
+        feature: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A safetensors file could not be read.
+    #[error("{path}: {source}")]
+    Safetensors {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: TchError,
+    },
+    /// model.safetensors does not fit the config.
+    #[error("{path}: {source}")]
+    StateDict {
+        /// The file.
+        path: PathBuf,
+        /// Which keys or shapes.
+        source: StateDictError,
+    },
+    /// An input the config needs is absent.
+    #[error("observation lacks {0}")]
+    MissingInput(String),
+    /// An input of the wrong shape.
+    #[error("{key}: shape {found:?}, expected (B, {expected:?})")]
+    InputShape {
+        /// The key.
+        key: String,
+        /// (C, H, W) or (D,).
+        expected: Vec<i64>,
+        /// What came.
+        found: Vec<i64>,
+    },
+    /// An input with NaN or infinite values.
+    #[error("{0} has non-finite values")]
+    NonFinite(String),
+}
+
+#[derive(Debug, Deserialize)]
+struct PipelineJson {
+    steps: Vec<StepJson>,
+}
+
+#[derive(Debug, Deserialize)]
+struct StepJson {
+    registry_name: Option<String>,
+    class: Option<String>,
+    #[serde(default)]
+    config: serde_json::Value,
+    state_file: Option<String>,
+}
+
+#[derive(Debug, Deserialize)]
+struct NormalizerJson {
+    #[serde(default = "default_eps")]
+    eps: f64,
+    features: Features,
+    norm_map: BTreeMap<String, String>,
+    normalize_observation_keys: Option<Vec<String>>,
+}
+
+fn default_eps() -> f64 {
+    1e-8
+}
+
+/// LeRobot's normalisation modes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Mode {
+    MeanStd,
+    MinMax,
+    Quantiles,
+    Quantile10,
+}
+
+/// One feature's transform: `norm(x) = (x - shift) / denom`, `unnorm(x) = x * scale + shift`
+/// for mean/std; the range modes are `2 (x - lo) / denom - 1` and `(x + 1) / 2 * denom + lo`.
+#[derive(Debug)]
+struct FeatureNorm {
+    mode: Mode,
+    /// mean or lo.
+    a: Tensor,
+    /// std or (hi - lo, zero replaced by eps).
+    b: Tensor,
+    eps: f64,
+}
+
+impl FeatureNorm {
+    fn normalize(&self, x: &Tensor) -> Tensor {
+        match self.mode {
+            Mode::MeanStd => (x - &self.a) / (&self.b + self.eps),
+            _ => (x - &self.a) * 2.0 / &self.b - 1.0,
+        }
+    }
+
+    fn unnormalize(&self, x: &Tensor) -> Tensor {
+        match self.mode {
+            Mode::MeanStd => x * &self.b + &self.a,
+            Mode::MinMax => (x + 1.0) / 2.0 * &self.b + &self.a,
+            _ => (x + 1.0) * &self.b / 2.0 + &self.a,
+        }
+    }
+}
+
+/// LeRobot's `NormalizerProcessorStep` / `UnnormalizerProcessorStep` with its stats.
+#[derive(Debug, Default)]
+pub struct Normalizer {
+    by_key: HashMap<String, FeatureNorm>,
+}
+
+impl Normalizer {
+    /// From a step's `config` and its stats (`"<feature>.<stat>"` tensors).
+    fn from_step(
+        config: &serde_json::Value,
+        stats: Vec<(String, Tensor)>,
+        file: &Path,
+        device: Device,
+    ) -> Result<Self, CheckpointError> {
+        let cfg: NormalizerJson =
+            serde_json::from_value(config.clone()).map_err(|source| CheckpointError::Json {
+                path: file.to_path_buf(),
+                source,
+            })?;
+        let mut grouped: HashMap<String, HashMap<String, Tensor>> = HashMap::new();
+        for (flat, t) in stats {
+            if let Some((key, stat)) = flat.rsplit_once('.') {
+                grouped
+                    .entry(key.to_owned())
+                    .or_default()
+                    .insert(stat.to_owned(), t.to_kind(Kind::Float).to_device(device));
+            }
+        }
+        let mut by_key = HashMap::new();
+        for (key, feature) in &cfg.features.0 {
+            if let Some(keys) = &cfg.normalize_observation_keys
+                && feature.kind != FeatureType::Action
+                && !keys.contains(key)
+            {
+                continue;
+            }
+            let type_name = serde_json::to_value(feature.kind)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_owned))
+                .unwrap_or_default();
+            let mode = match cfg.norm_map.get(&type_name).map(String::as_str) {
+                None | Some("IDENTITY") => continue,
+                Some("MEAN_STD") => Mode::MeanStd,
+                Some("MIN_MAX") => Mode::MinMax,
+                Some("QUANTILES") => Mode::Quantiles,
+                Some("QUANTILE10") => Mode::Quantile10,
+                Some(other) => {
+                    return Err(CheckpointError::Normalization {
+                        feature: key.clone(),
+                        message: format!("unsupported normalization mode {other}"),
+                    });
+                }
+            };
+            // LeRobot passes a feature without stats through unchanged.
+            let Some(s) = grouped.get(key) else { continue };
+            let need = |name: &str| {
+                s.get(name).map(Tensor::shallow_clone).ok_or_else(|| {
+                    CheckpointError::Normalization {
+                        feature: key.clone(),
+                        message: format!("{mode:?} normalization needs the stat {name:?}"),
+                    }
+                })
+            };
+            let (a, b) = match mode {
+                Mode::MeanStd => (need("mean")?, need("std")?),
+                Mode::MinMax => (need("min")?, need("max")?),
+                Mode::Quantiles => (need("q01")?, need("q99")?),
+                Mode::Quantile10 => (need("q10")?, need("q90")?),
+            };
+            let b = if mode == Mode::MeanStd {
+                b
+            } else {
+                let range = &b - &a;
+                range.masked_fill(&range.eq(0.0), cfg.eps)
+            };
+            by_key.insert(
+                key.clone(),
+                FeatureNorm {
+                    mode,
+                    a,
+                    b,
+                    eps: cfg.eps,
+                },
+            );
+        }
+        Ok(Normalizer { by_key })
+    }
+
+    /// Normalises `x` as feature `key` (unchanged when the key has no stats).
+    pub fn normalize(&self, key: &str, x: &Tensor) -> Tensor {
+        match self.by_key.get(key) {
+            Some(n) => n.normalize(x),
+            None => x.shallow_clone(),
+        }
+    }
+
+    /// Unnormalises `x` as feature `key` (unchanged when the key has no stats).
+    pub fn unnormalize(&self, key: &str, x: &Tensor) -> Tensor {
+        match self.by_key.get(key) {
+            Some(n) => n.unnormalize(x),
+            None => x.shallow_clone(),
+        }
+    }
+
+    /// Whether `key` has stats.
+    pub fn has(&self, key: &str) -> bool {
+        self.by_key.contains_key(key)
+    }
+}
+
+/// A loaded LeRobot ACT policy: network, input normaliser and output unnormaliser.
+#[derive(Debug)]
+pub struct LerobotAct {
+    config: ActConfig,
+    vs: nn::VarStore,
+    model: Act,
+    rename_map: BTreeMap<String, String>,
+    normalizer: Normalizer,
+    unnormalizer: Normalizer,
+}
+
+fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, CheckpointError> {
+    let text = std::fs::read_to_string(path).map_err(|source| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    serde_json::from_str(&text).map_err(|source| CheckpointError::Json {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+fn read_safetensors(path: &Path) -> Result<Vec<(String, Tensor)>, CheckpointError> {
+    Tensor::read_safetensors(path).map_err(|source| CheckpointError::Safetensors {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// The normaliser step of a pipeline JSON (`registry` is `normalizer_processor` or
+/// `unnormalizer_processor`) and the rename map, if any.
+fn read_pipeline(
+    dir: &Path,
+    file: &str,
+    registry: &str,
+    device: Device,
+) -> Result<(Normalizer, BTreeMap<String, String>), CheckpointError> {
+    let path = dir.join(file);
+    let pipeline: PipelineJson = read_json(&path)?;
+    let mut normalizer = Normalizer::default();
+    let mut rename = BTreeMap::new();
+    for step in &pipeline.steps {
+        let name = step
+            .registry_name
+            .clone()
+            .or_else(|| step.class.clone())
+            .unwrap_or_default();
+        match name.as_str() {
+            "to_batch_processor" | "device_processor" => {}
+            "rename_observations_processor" => {
+                if let Some(map) = step.config.get("rename_map") {
+                    rename = serde_json::from_value(map.clone()).map_err(|source| {
+                        CheckpointError::Json {
+                            path: path.clone(),
+                            source,
+                        }
+                    })?;
+                }
+            }
+            n if n == registry => {
+                let stats = match &step.state_file {
+                    Some(f) => read_safetensors(&dir.join(f))?,
+                    None => Vec::new(),
+                };
+                normalizer = Normalizer::from_step(&step.config, stats, &path, device)?;
+            }
+            _ => {
+                return Err(CheckpointError::UnsupportedStep {
+                    file: file.to_owned(),
+                    step: name,
+                });
+            }
+        }
+    }
+    Ok((normalizer, rename))
+}
+
+impl LerobotAct {
+    /// Loads a LeRobot ACT policy directory onto `device` (strictly: every key of
+    /// model.safetensors must be a variable of the network and the reverse).
+    pub fn load(dir: &Path, device: Device) -> Result<Self, CheckpointError> {
+        let config = ActConfig::from_json_file(&dir.join(CONFIG_FILE))?;
+        let (vs, model) = new_lerobot_act(&config, device);
+        let weights = dir.join(WEIGHTS_FILE);
+        load_state_dict(&vs, read_safetensors(&weights)?).map_err(|source| {
+            CheckpointError::StateDict {
+                path: weights,
+                source,
+            }
+        })?;
+        let (normalizer, rename_map) =
+            read_pipeline(dir, PREPROCESSOR_FILE, "normalizer_processor", device)?;
+        let (unnormalizer, _) =
+            read_pipeline(dir, POSTPROCESSOR_FILE, "unnormalizer_processor", device)?;
+        Ok(LerobotAct {
+            config,
+            vs,
+            model,
+            rename_map,
+            normalizer,
+            unnormalizer,
+        })
+    }
+
+    /// The policy's config.
+    pub fn config(&self) -> &ActConfig {
+        &self.config
+    }
+
+    /// The network.
+    pub fn model(&self) -> &Act {
+        &self.model
+    }
+
+    /// The device the weights are on.
+    pub fn device(&self) -> Device {
+        self.vs.device()
+    }
+
+    /// The input normaliser (preprocessor stats).
+    pub fn normalizer(&self) -> &Normalizer {
+        &self.normalizer
+    }
+
+    /// The input at `key` (after LeRobot's rename map), checked against `(B, *shape)`.
+    fn input<'a>(
+        &self,
+        obs: &'a HashMap<String, Tensor>,
+        key: &str,
+        shape: &[i64],
+    ) -> Result<&'a Tensor, CheckpointError> {
+        let t = obs
+            .get(key)
+            .or_else(|| {
+                self.rename_map
+                    .iter()
+                    .find(|(_, to)| to.as_str() == key)
+                    .and_then(|(from, _)| obs.get(from))
+            })
+            .ok_or_else(|| CheckpointError::MissingInput(key.to_owned()))?;
+        let size = t.size();
+        if size.len() != shape.len() + 1 || size[1..] != *shape {
+            return Err(CheckpointError::InputShape {
+                key: key.to_owned(),
+                expected: shape.to_vec(),
+                found: size,
+            });
+        }
+        if t.isfinite().all().int64_value(&[]) == 0 {
+            return Err(CheckpointError::NonFinite(key.to_owned()));
+        }
+        Ok(t)
+    }
+
+    /// LeRobot's `postprocessor(policy.predict_action_chunk(preprocessor(obs)))`: from raw
+    /// observations (`observation.state` (B, S), each camera (B, 3, H, W) in [0, 1], ...) to
+    /// actions in the dataset's units, (B, chunk_size, action_dim). No gradients are tracked.
+    pub fn predict_action_chunk(
+        &self,
+        obs: &HashMap<String, Tensor>,
+    ) -> Result<Tensor, CheckpointError> {
+        let _guard = tch::no_grad_guard();
+        let device = self.device();
+        let prepare = |key: &str, shape: &[i64]| -> Result<Tensor, CheckpointError> {
+            let t = self.input(obs, key, shape)?;
+            Ok(self
+                .normalizer
+                .normalize(key, &t.to_device(device).to_kind(Kind::Float)))
+        };
+        let state = match self.config.state_dim() {
+            Some(d) => Some(prepare(OBS_STATE, &[d])?),
+            None => None,
+        };
+        let env_state = match self.config.env_state_dim() {
+            Some(d) => Some(prepare(OBS_ENV_STATE, &[d])?),
+            None => None,
+        };
+        let images = self
+            .config
+            .image_features()
+            .map(|(key, f)| prepare(key, &f.shape))
+            .collect::<Result<Vec<_>, _>>()?;
+        let actions = self.model.forward(&ActInputs {
+            state: state.as_ref(),
+            env_state: env_state.as_ref(),
+            images: images.iter().collect(),
+        });
+        Ok(self.unnormalizer.unnormalize(ACTION, &actions))
+    }
+}

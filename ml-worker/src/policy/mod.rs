@@ -1,0 +1,3 @@
+//! Policies: ACT as LeRobot implements it ([`act`]), loadable from LeRobot checkpoints.
+
+pub mod act;

@@ -1,0 +1,177 @@
+"""LeRobot's own ACT as the oracle for ml-worker's ACT (ml-worker/tests/lerobot_parity.rs and
+ml-worker/benches/act_latency.rs).
+
+    lerobot_act.py parity OUT_DIR     a small ACT with random weights and non-trivial normaliser
+                                      stats, saved by LeRobot (save_pretrained of the policy and of
+                                      both processors) to OUT_DIR/policy; then reloaded from disk
+                                      by LeRobot and run on seeded inputs; inputs and actions go to
+                                      OUT_DIR/io.safetensors.
+    lerobot_act.py bench OUT_DIR N T  LeRobot's default ACT (one camera 3x480x640, state 14,
+                                      action 14, chunk 100) saved to OUT_DIR/policy; prints the
+                                      median of N timed predict_action_chunk calls on T threads as
+                                      `lerobot_ms <value>`; inputs go to OUT_DIR/io.safetensors.
+
+Runs in the oracle venv of python/crosscheck/setup-lerobot-venv (lerobot 0.4.4 beside torch 2.13).
+"""
+
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+from safetensors.torch import save_file
+
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.policies.act.configuration_act import ACTConfig
+from lerobot.policies.act.modeling_act import ACTPolicy
+from lerobot.policies.act.processor_act import make_act_pre_post_processors
+from lerobot.processor import PolicyProcessorPipeline
+from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
+
+STATE, ACTION, CAM = "observation.state", "action", "observation.images.top"
+
+
+def make_config(small: bool) -> ACTConfig:
+    image_shape = (3, 64, 96) if small else (3, 480, 640)
+    features = dict(
+        input_features={
+            STATE: PolicyFeature(type=FeatureType.STATE, shape=(14,)),
+            CAM: PolicyFeature(type=FeatureType.VISUAL, shape=image_shape),
+        },
+        output_features={ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(14,))},
+        device="cpu",
+        pretrained_backbone_weights=None,
+    )
+    if not small:
+        return ACTConfig(**features)
+    return ACTConfig(
+        **features,
+        chunk_size=10,
+        n_action_steps=10,
+        dim_model=64,
+        n_heads=4,
+        dim_feedforward=128,
+        n_encoder_layers=2,
+        n_decoder_layers=1,
+        n_vae_encoder_layers=1,
+        latent_dim=16,
+        vision_backbone="resnet18",
+    )
+
+
+def randomise_frozen_batch_norms(policy: ACTPolicy, gen: torch.Generator) -> None:
+    """FrozenBatchNorm2d starts as the identity; give it stats so the test sees it."""
+    for name, buf in policy.model.backbone.named_buffers():
+        if name.endswith("running_var"):
+            buf.copy_(0.5 + torch.rand(buf.shape, generator=gen))
+        elif name.endswith("running_mean") or name.endswith("bias"):
+            buf.copy_(0.1 * torch.randn(buf.shape, generator=gen))
+        elif name.endswith("weight"):
+            buf.copy_(0.8 + 0.4 * torch.rand(buf.shape, generator=gen))
+
+
+def make_stats(config: ACTConfig, gen: torch.Generator) -> dict:
+    c = config.image_features[CAM].shape[0]
+    return {
+        STATE: {"mean": torch.randn(14, generator=gen), "std": 0.5 + torch.rand(14, generator=gen)},
+        ACTION: {"mean": torch.randn(14, generator=gen), "std": 0.5 + torch.rand(14, generator=gen)},
+        CAM: {
+            "mean": 0.4 + 0.2 * torch.rand(c, 1, 1, generator=gen),
+            "std": 0.2 + 0.1 * torch.rand(c, 1, 1, generator=gen),
+        },
+    }
+
+
+def save(config: ACTConfig, out: Path, seed: int) -> Path:
+    torch.manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+    policy = ACTPolicy(config)
+    with torch.no_grad():
+        randomise_frozen_batch_norms(policy, gen)
+    pre, post = make_act_pre_post_processors(config, dataset_stats=make_stats(config, gen))
+    path = out / "policy"
+    policy.save_pretrained(path)
+    pre.save_pretrained(path)
+    post.save_pretrained(path)
+    return path
+
+
+def load(path: Path):
+    policy = ACTPolicy.from_pretrained(path)
+    policy.eval()
+    pre = PolicyProcessorPipeline.from_pretrained(path, config_filename="policy_preprocessor.json")
+    post = PolicyProcessorPipeline.from_pretrained(
+        path,
+        config_filename="policy_postprocessor.json",
+        to_transition=policy_action_to_transition,
+        to_output=transition_to_policy_action,
+    )
+    return policy, pre, post
+
+
+def inputs(config: ACTConfig, batch: int, seed: int) -> dict:
+    gen = torch.Generator().manual_seed(seed + 1)
+    shape = config.image_features[CAM].shape
+    return {
+        STATE: torch.randn(batch, 14, generator=gen),
+        CAM: torch.rand(batch, *shape, generator=gen),
+    }
+
+
+@torch.no_grad()
+def run(policy, pre, post, obs: dict) -> tuple[torch.Tensor, torch.Tensor]:
+    normalised = policy.predict_action_chunk(pre(dict(obs)))
+    return normalised, post(normalised)
+
+
+def parity(out: Path) -> None:
+    config = make_config(small=True)
+    path = save(config, out, seed=7)
+    policy, pre, post = load(path)
+    obs = inputs(config, batch=2, seed=7)
+    normalised, actions = run(policy, pre, post, obs)
+    save_file(
+        {
+            "state": obs[STATE].contiguous(),
+            "image": obs[CAM].contiguous(),
+            "actions_normalised": normalised.contiguous(),
+            "actions": actions.contiguous(),
+        },
+        str(out / "io.safetensors"),
+    )
+    print("parity: actions", tuple(actions.shape), "mean |a|", actions.abs().mean().item())
+
+
+def bench(out: Path, n: int, threads: int) -> None:
+    torch.set_num_threads(threads)
+    config = make_config(small=False)
+    path = save(config, out, seed=3)
+    policy, pre, post = load(path)
+    obs = inputs(config, batch=1, seed=3)
+    batch = pre(dict(obs))
+    with torch.inference_mode():
+        policy.predict_action_chunk(batch)  # warm-up
+        times = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            a = policy.predict_action_chunk(batch)
+            times.append((time.perf_counter() - t0) * 1e3)
+        actions = post(a)
+    save_file(
+        {"state": obs[STATE].contiguous(), "image": obs[CAM].contiguous(), "actions": actions.contiguous()},
+        str(out / "io.safetensors"),
+    )
+    print(f"lerobot_ms {statistics.median(times):.3f}")
+    print(f"lerobot_threads {torch.get_num_threads()}")
+
+
+if __name__ == "__main__":
+    mode, out = sys.argv[1], Path(sys.argv[2])
+    out.mkdir(parents=True, exist_ok=True)
+    if mode == "parity":
+        parity(out)
+    elif mode == "bench":
+        bench(out, int(sys.argv[3]), int(sys.argv[4]))
+    else:
+        sys.exit(f"unknown mode {mode!r} (parity | bench)")
