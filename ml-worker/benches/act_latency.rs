@@ -71,13 +71,10 @@ fn main() {
         .unwrap()
         .into_iter()
         .collect();
-    let obs = HashMap::from([
-        ("observation.state".to_owned(), io["state"].shallow_clone()),
-        (
-            "observation.images.top".to_owned(),
-            io["image"].shallow_clone(),
-        ),
-    ]);
+    let obs: HashMap<String, Tensor> = io
+        .iter()
+        .filter_map(|(k, t)| Some((k.strip_prefix("obs/")?.to_owned(), t.shallow_clone())))
+        .collect();
     let first = policy.predict_action_chunk(&obs).unwrap(); // warm-up
     let max_diff = (&first - &io["actions"]).abs().max().double_value(&[]);
     let mut times = Vec::with_capacity(n);

@@ -1,9 +1,14 @@
-//! Our ACT checked against LeRobot's own: python/crosscheck/lerobot_act.py builds a small LeRobot
-//! ACT (one camera 3x64x96, state 14, action 14, chunk 10, dim 64, 4 heads, FFN 128, 2 encoder
-//! layers, 1 decoder layer, resnet18) with random weights, random frozen-BN stats and
-//! non-trivial normaliser stats, saves it with LeRobot's `save_pretrained` (policy and both
-//! processors), reloads it and runs `predict_action_chunk` on seeded inputs. We load the same
-//! directory and must give the same actions to 1e-4 (fp32, CPU).
+//! Our ACT checked against LeRobot's own: python/crosscheck/lerobot_act.py builds two small LeRobot
+//! ACTs with random weights, random frozen-BN stats and non-trivial normaliser stats, saves each
+//! with LeRobot's `save_pretrained` (policy and both processors), reloads it and runs
+//! `predict_action_chunk` on seeded inputs (batch 2). We load the same directories and must give
+//! the same actions to 1e-4 (fp32, CPU).
+//!
+//! - `small`: one camera 3x64x96, state 14, action 14, chunk 10, dim 64, 4 heads, FFN 128, 2
+//!   encoder layers, 1 decoder layer, post-norm, ReLU, resnet18, CVAE encoder in the checkpoint,
+//!   mean/std everywhere.
+//! - `variant`: two cameras 3x64x64, pre-norm (final encoder norm), GELU, resnet34, 1 encoder
+//!   layer, 2 decoder layers, no CVAE, min/max state normalisation.
 //!
 //! Needs the LeRobot oracle venv (`python/crosscheck/setup-lerobot-venv`, which this test runs;
 //! it builds the venv once, beside the project venv's torch). Without the project venv the test
@@ -46,8 +51,8 @@ fn lerobot_python() -> Option<PathBuf> {
     Some(Path::new(venv).join("bin/python"))
 }
 
-/// The oracle's output folder, made once for all tests of this file: `policy/` and
-/// `io.safetensors`.
+/// The oracle's output folder, made once for all tests of this file: `<case>/policy/` and
+/// `<case>/io.safetensors` for the cases `small` and `variant`.
 fn oracle() -> Option<&'static Path> {
     static DIR: OnceLock<Option<tempfile::TempDir>> = OnceLock::new();
     DIR.get_or_init(|| {
@@ -72,51 +77,76 @@ fn oracle() -> Option<&'static Path> {
     .map(|d| d.path())
 }
 
-fn io(dir: &Path) -> HashMap<String, Tensor> {
-    Tensor::read_safetensors(dir.join("io.safetensors"))
+const CASES: [&str; 2] = ["small", "variant"];
+
+/// The oracle's tensors of one case: `obs/<key>`, `actions`, `actions_normalised`.
+fn io(case_dir: &Path) -> HashMap<String, Tensor> {
+    Tensor::read_safetensors(case_dir.join("io.safetensors"))
         .unwrap()
         .into_iter()
+        .collect()
+}
+
+/// The observation the oracle fed LeRobot's preprocessor.
+fn observation(io: &HashMap<String, Tensor>) -> HashMap<String, Tensor> {
+    io.iter()
+        .filter_map(|(k, t)| Some((k.strip_prefix("obs/")?.to_owned(), t.shallow_clone())))
         .collect()
 }
 
 #[test]
 fn actions_equal_lerobot_s_to_1e_4() {
     let Some(dir) = oracle() else { return };
-    let io = io(dir);
-    let policy = LerobotAct::load(&dir.join("policy"), Device::Cpu).unwrap();
-    let obs = HashMap::from([
-        ("observation.state".to_owned(), io["state"].shallow_clone()),
-        (
-            "observation.images.top".to_owned(),
-            io["image"].shallow_clone(),
-        ),
-    ]);
-    let ours = policy.predict_action_chunk(&obs).unwrap();
-    let theirs = &io["actions"];
-    assert_eq!(ours.size(), [2, 10, 14]);
-    assert_eq!(ours.size(), theirs.size());
-    let max_diff = (&ours - theirs).abs().max().double_value(&[]);
-    let scale = theirs.abs().mean(None).double_value(&[]);
-    eprintln!("lerobot parity: max |ours - lerobot| = {max_diff:.3e} (mean |a| {scale:.3})");
-    assert!(scale > 0.1, "degenerate oracle actions");
-    assert!(max_diff <= 1e-4, "max |ours - lerobot| = {max_diff:e}");
-    // The two batch elements differ, so a batch mix-up would be seen.
-    let gap = (ours.get(0) - ours.get(1)).abs().max().double_value(&[]);
-    assert!(gap > 1e-2, "batch elements gave the same chunk");
+    for case in CASES {
+        let io = io(&dir.join(case));
+        let policy = LerobotAct::load(&dir.join(case).join("policy"), Device::Cpu).unwrap();
+        let obs = observation(&io);
+        assert_eq!(obs.len(), 1 + policy.config().image_features().count());
+        let ours = policy.predict_action_chunk(&obs).unwrap();
+        let theirs = &io["actions"];
+        assert_eq!(ours.size(), [2, 10, 14]);
+        assert_eq!(ours.size(), theirs.size());
+        let max_diff = (&ours - theirs).abs().max().double_value(&[]);
+        let scale = theirs.abs().mean(None).double_value(&[]);
+        eprintln!(
+            "lerobot parity {case}: max |ours - lerobot| = {max_diff:.3e} (mean |a| {scale:.3})"
+        );
+        assert!(scale > 0.1, "{case}: degenerate oracle actions");
+        assert!(
+            max_diff <= 1e-4,
+            "{case}: max |ours - lerobot| = {max_diff:e}"
+        );
+        // The two batch elements differ, so a batch mix-up would be seen.
+        let gap = (ours.get(0) - ours.get(1)).abs().max().double_value(&[]);
+        assert!(gap > 1e-2, "{case}: batch elements gave the same chunk");
+    }
 }
 
 #[test]
-fn normalisation_is_part_of_the_parity() {
+fn the_cases_cover_what_they_claim() {
     let Some(dir) = oracle() else { return };
-    let io = io(dir);
-    let policy = LerobotAct::load(&dir.join("policy"), Device::Cpu).unwrap();
-    for key in ["observation.state", "observation.images.top"] {
-        assert!(policy.normalizer().has(key), "{key} has stats");
+    let small = LerobotAct::load(&dir.join("small/policy"), Device::Cpu).unwrap();
+    let variant = LerobotAct::load(&dir.join("variant/policy"), Device::Cpu).unwrap();
+    let (s, v) = (small.config(), variant.config());
+    assert!(!s.pre_norm && s.use_vae && small.model().vae_encoder().is_some());
+    assert!(v.pre_norm && !v.use_vae && variant.model().vae_encoder().is_none());
+    assert_eq!(v.image_features().count(), 2);
+    assert_eq!((s.n_decoder_layers, v.n_decoder_layers), (1, 2));
+    for policy in [&small, &variant] {
+        for (key, _) in policy.config().image_features() {
+            assert!(policy.normalizer().has(key), "{key} has stats");
+        }
+        assert!(policy.normalizer().has("observation.state"));
     }
     // Without the unnormaliser our output would be LeRobot's raw network output.
-    let normalised = &io["actions_normalised"];
-    let actions = &io["actions"];
-    assert!((normalised - actions).abs().max().double_value(&[]) > 0.1);
+    let io = io(&dir.join("small"));
+    assert!(
+        (&io["actions_normalised"] - &io["actions"])
+            .abs()
+            .max()
+            .double_value(&[])
+            > 0.1
+    );
 }
 
 /// Writes a copy of the policy folder whose model.safetensors went through `edit`.
@@ -135,7 +165,7 @@ fn edited_copy(src: &Path, edit: impl FnOnce(&mut Vec<(String, Tensor)>)) -> tem
 #[test]
 fn a_missing_or_extra_key_is_refused_by_name() {
     let Some(dir) = oracle() else { return };
-    let policy = dir.join("policy");
+    let policy = dir.join("small/policy");
     let gone = "model.decoder.layers.0.multihead_attn.in_proj_bias";
     let missing = edited_copy(&policy, |t| {
         let n = t.len();
@@ -187,10 +217,11 @@ fn a_missing_or_extra_key_is_refused_by_name() {
 #[test]
 fn wrong_inputs_are_typed_errors() {
     let Some(dir) = oracle() else { return };
-    let io = io(dir);
-    let policy = LerobotAct::load(&dir.join("policy"), Device::Cpu).unwrap();
-    let state = io["state"].shallow_clone();
-    let image = io["image"].shallow_clone();
+    let io = io(&dir.join("small"));
+    let policy = LerobotAct::load(&dir.join("small/policy"), Device::Cpu).unwrap();
+    let obs = observation(&io);
+    let state = obs["observation.state"].shallow_clone();
+    let image = obs["observation.images.top"].shallow_clone();
     let only_state = HashMap::from([("observation.state".to_owned(), state.shallow_clone())]);
     assert!(matches!(
         policy.predict_action_chunk(&only_state),

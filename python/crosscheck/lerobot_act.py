@@ -1,11 +1,13 @@
 """LeRobot's own ACT as the oracle for ml-worker's ACT (ml-worker/tests/lerobot_parity.rs and
 ml-worker/benches/act_latency.rs).
 
-    lerobot_act.py parity OUT_DIR     a small ACT with random weights and non-trivial normaliser
-                                      stats, saved by LeRobot (save_pretrained of the policy and of
-                                      both processors) to OUT_DIR/policy; then reloaded from disk
-                                      by LeRobot and run on seeded inputs; inputs and actions go to
-                                      OUT_DIR/io.safetensors.
+    lerobot_act.py parity OUT_DIR     two small ACTs with random weights and non-trivial normaliser
+                                      stats, each saved by LeRobot (save_pretrained of the policy
+                                      and of both processors) to OUT_DIR/<name>/policy, reloaded from
+                                      disk by LeRobot and run on seeded inputs; inputs and actions
+                                      go to OUT_DIR/<name>/io.safetensors. `small`: post-norm, ReLU,
+                                      one camera, resnet18, CVAE. `variant`: pre-norm, GELU, two
+                                      cameras, resnet34, no CVAE, two decoder layers, min/max state.
     lerobot_act.py bench OUT_DIR N T  LeRobot's default ACT (one camera 3x480x640, state 14,
                                       action 14, chunk 100) saved to OUT_DIR/policy; prints the
                                       median of N timed predict_action_chunk calls on T threads as
@@ -22,7 +24,7 @@ from pathlib import Path
 import torch
 from safetensors.torch import save_file
 
-from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.configs.types import FeatureType, NormalizationMode, PolicyFeature
 from lerobot.policies.act.configuration_act import ACTConfig
 from lerobot.policies.act.modeling_act import ACTPolicy
 from lerobot.policies.act.processor_act import make_act_pre_post_processors
@@ -30,34 +32,47 @@ from lerobot.processor import PolicyProcessorPipeline
 from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
 
 STATE, ACTION, CAM = "observation.state", "action", "observation.images.top"
+WRIST = "observation.images.wrist"
 
 
-def make_config(small: bool) -> ACTConfig:
-    image_shape = (3, 64, 96) if small else (3, 480, 640)
+def make_config(kind: str) -> ACTConfig:
+    """`default` (LeRobot's defaults), `small` or `variant` (see the module doc)."""
+    image_shape = {"default": (3, 480, 640), "small": (3, 64, 96), "variant": (3, 64, 64)}[kind]
+    cameras = [CAM, WRIST] if kind == "variant" else [CAM]
     features = dict(
         input_features={
             STATE: PolicyFeature(type=FeatureType.STATE, shape=(14,)),
-            CAM: PolicyFeature(type=FeatureType.VISUAL, shape=image_shape),
+            **{c: PolicyFeature(type=FeatureType.VISUAL, shape=image_shape) for c in cameras},
         },
         output_features={ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(14,))},
         device="cpu",
         pretrained_backbone_weights=None,
     )
-    if not small:
+    if kind == "default":
         return ACTConfig(**features)
-    return ACTConfig(
+    small = dict(chunk_size=10, n_action_steps=10, dim_model=64, n_heads=4, dim_feedforward=128)
+    if kind == "small":
+        return ACTConfig(
+            **features,
+            **small,
+            n_encoder_layers=2,
+            n_decoder_layers=1,
+            n_vae_encoder_layers=1,
+            latent_dim=16,
+            vision_backbone="resnet18",
+        )
+    config = ACTConfig(
         **features,
-        chunk_size=10,
-        n_action_steps=10,
-        dim_model=64,
-        n_heads=4,
-        dim_feedforward=128,
-        n_encoder_layers=2,
-        n_decoder_layers=1,
-        n_vae_encoder_layers=1,
-        latent_dim=16,
-        vision_backbone="resnet18",
+        **small,
+        n_encoder_layers=1,
+        n_decoder_layers=2,
+        use_vae=False,
+        pre_norm=True,
+        feedforward_activation="gelu",
+        vision_backbone="resnet34",
     )
+    config.normalization_mapping = {**config.normalization_mapping, "STATE": NormalizationMode.MIN_MAX}
+    return config
 
 
 def randomise_frozen_batch_norms(policy: ACTPolicy, gen: torch.Generator) -> None:
@@ -72,15 +87,23 @@ def randomise_frozen_batch_norms(policy: ACTPolicy, gen: torch.Generator) -> Non
 
 
 def make_stats(config: ACTConfig, gen: torch.Generator) -> dict:
-    c = config.image_features[CAM].shape[0]
-    return {
-        STATE: {"mean": torch.randn(14, generator=gen), "std": 0.5 + torch.rand(14, generator=gen)},
+    low = torch.randn(14, generator=gen)
+    stats = {
+        STATE: {
+            "mean": torch.randn(14, generator=gen),
+            "std": 0.5 + torch.rand(14, generator=gen),
+            "min": low,
+            "max": low + 1.0 + torch.rand(14, generator=gen),
+        },
         ACTION: {"mean": torch.randn(14, generator=gen), "std": 0.5 + torch.rand(14, generator=gen)},
-        CAM: {
+    }
+    for cam, feature in config.image_features.items():
+        c = feature.shape[0]
+        stats[cam] = {
             "mean": 0.4 + 0.2 * torch.rand(c, 1, 1, generator=gen),
             "std": 0.2 + 0.1 * torch.rand(c, 1, 1, generator=gen),
-        },
-    }
+        }
+    return stats
 
 
 def save(config: ACTConfig, out: Path, seed: int) -> Path:
@@ -112,11 +135,10 @@ def load(path: Path):
 
 def inputs(config: ACTConfig, batch: int, seed: int) -> dict:
     gen = torch.Generator().manual_seed(seed + 1)
-    shape = config.image_features[CAM].shape
-    return {
-        STATE: torch.randn(batch, 14, generator=gen),
-        CAM: torch.rand(batch, *shape, generator=gen),
-    }
+    obs = {STATE: torch.randn(batch, 14, generator=gen)}
+    for cam, feature in config.image_features.items():
+        obs[cam] = torch.rand(batch, *feature.shape, generator=gen)
+    return obs
 
 
 @torch.no_grad()
@@ -126,26 +148,24 @@ def run(policy, pre, post, obs: dict) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def parity(out: Path) -> None:
-    config = make_config(small=True)
-    path = save(config, out, seed=7)
-    policy, pre, post = load(path)
-    obs = inputs(config, batch=2, seed=7)
-    normalised, actions = run(policy, pre, post, obs)
-    save_file(
-        {
-            "state": obs[STATE].contiguous(),
-            "image": obs[CAM].contiguous(),
+    for seed, kind in enumerate(["small", "variant"], start=7):
+        config = make_config(kind)
+        path = save(config, out / kind, seed=seed)
+        policy, pre, post = load(path)
+        obs = inputs(config, batch=2, seed=seed)
+        normalised, actions = run(policy, pre, post, obs)
+        tensors = {
             "actions_normalised": normalised.contiguous(),
             "actions": actions.contiguous(),
-        },
-        str(out / "io.safetensors"),
-    )
-    print("parity: actions", tuple(actions.shape), "mean |a|", actions.abs().mean().item())
+            **{f"obs/{k}": v.contiguous() for k, v in obs.items()},
+        }
+        save_file(tensors, str(out / kind / "io.safetensors"))
+        print(f"parity {kind}: actions", tuple(actions.shape), "mean |a|", actions.abs().mean().item())
 
 
 def bench(out: Path, n: int, threads: int) -> None:
     torch.set_num_threads(threads)
-    config = make_config(small=False)
+    config = make_config("default")
     path = save(config, out, seed=3)
     policy, pre, post = load(path)
     obs = inputs(config, batch=1, seed=3)
@@ -159,7 +179,7 @@ def bench(out: Path, n: int, threads: int) -> None:
             times.append((time.perf_counter() - t0) * 1e3)
         actions = post(a)
     save_file(
-        {"state": obs[STATE].contiguous(), "image": obs[CAM].contiguous(), "actions": actions.contiguous()},
+        {"actions": actions.contiguous(), **{f"obs/{k}": v.contiguous() for k, v in obs.items()}},
         str(out / "io.safetensors"),
     )
     print(f"lerobot_ms {statistics.median(times):.3f}")
