@@ -15,6 +15,7 @@
 //! fails, unless `VCA_SKIP_PY_ORACLES=1` says to skip the Python oracles on purpose.
 
 use std::collections::HashMap;
+use std::hash::{DefaultHasher, Hash, Hasher};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
@@ -51,21 +52,29 @@ fn lerobot_python() -> Option<PathBuf> {
     Some(Path::new(venv).join("bin/python"))
 }
 
-/// The oracle's output folder, made once for all tests of this file: `<case>/policy/` and
-/// `<case>/io.safetensors` for the cases `small` and `variant`.
+/// The oracle's output folder: `<case>/policy/` and `<case>/io.safetensors` for the cases
+/// `small` and `variant`. Made once per version of the oracle script and Python (nextest runs
+/// each test in its own process, so the folder lives in cargo's target tmpdir, keyed by a hash
+/// of both, and `flock` lets one process make it while the others wait).
 fn oracle() -> Option<&'static Path> {
-    static DIR: OnceLock<Option<tempfile::TempDir>> = OnceLock::new();
+    static DIR: OnceLock<Option<PathBuf>> = OnceLock::new();
     DIR.get_or_init(|| {
         let python = lerobot_python()?;
-        let dir = tempfile::tempdir().unwrap();
         let script = workspace_root().join("python/crosscheck/lerobot_act.py");
-        let out = Command::new(&python)
-            .arg(&script)
-            .arg("parity")
-            .arg(dir.path())
+        let mut hasher = DefaultHasher::new();
+        std::fs::read(&script).unwrap().hash(&mut hasher);
+        python.hash(&mut hasher);
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
+            .join(format!("lerobot-act-{:016x}", hasher.finish()));
+        let make =
+            r#"[ -f "$1/done" ] || { rm -rf "$1" && "$2" "$3" parity "$1" && touch "$1/done"; }"#;
+        let out = Command::new("flock")
+            .arg(dir.with_extension("lock"))
+            .args(["sh", "-c", make, "sh"])
+            .args([&dir, &python, &script])
             .env("OMP_NUM_THREADS", "2")
             .output()
-            .unwrap();
+            .expect("run flock (util-linux)");
         assert!(
             out.status.success(),
             "lerobot_act.py failed:\n{}",
@@ -73,8 +82,7 @@ fn oracle() -> Option<&'static Path> {
         );
         Some(dir)
     })
-    .as_ref()
-    .map(|d| d.path())
+    .as_deref()
 }
 
 const CASES: [&str; 2] = ["small", "variant"];
@@ -147,6 +155,46 @@ fn the_cases_cover_what_they_claim() {
             .double_value(&[])
             > 0.1
     );
+}
+
+#[test]
+fn lerobot_loads_what_we_save_and_gives_the_same_actions() {
+    let Some(dir) = oracle() else { return };
+    let python = lerobot_python().unwrap();
+    let script = workspace_root().join("python/crosscheck/lerobot_act.py");
+    for case in CASES {
+        let io_in = dir.join(case).join("io.safetensors");
+        let policy = LerobotAct::load(&dir.join(case).join("policy"), Device::Cpu).unwrap();
+        let out = tempfile::tempdir().unwrap();
+        let saved = out.path().join("policy");
+        policy.save(&saved).unwrap();
+        // We read back what we wrote.
+        let again = LerobotAct::load(&saved, Device::Cpu).unwrap();
+        let obs = observation(&io(&dir.join(case)));
+        let ours = again.predict_action_chunk(&obs).unwrap();
+        // LeRobot reads it too.
+        let io_out = out.path().join("actions.safetensors");
+        let run = Command::new(&python)
+            .arg(&script)
+            .arg("run")
+            .args([&saved, &io_in, &io_out])
+            .output()
+            .unwrap();
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        let theirs: HashMap<String, Tensor> = Tensor::read_safetensors(&io_out)
+            .unwrap()
+            .into_iter()
+            .collect();
+        let original = &io(&dir.join(case))["actions"];
+        for (who, a) in [("ours", &ours), ("lerobot", &theirs["actions"])] {
+            let d = (a - original).abs().max().double_value(&[]);
+            assert!(d <= 1e-4, "{case}: {who} on our export differs by {d:e}");
+        }
+    }
 }
 
 /// Writes a copy of the policy folder whose model.safetensors went through `edit`.

@@ -13,6 +13,10 @@ ml-worker/benches/act_latency.rs).
                                       median of N timed predict_action_chunk calls on T threads as
                                       `lerobot_ms <value>`; inputs go to OUT_DIR/io.safetensors.
 
+    lerobot_act.py run POLICY_DIR IO_IN IO_OUT
+                                      LeRobot loads POLICY_DIR (e.g. one ml-worker saved), runs the
+                                      observation `obs/<key>` of IO_IN and writes `actions` to IO_OUT.
+
 Runs in the oracle venv of python/crosscheck/setup-lerobot-venv (lerobot 0.4.4 beside torch 2.13).
 """
 
@@ -188,10 +192,18 @@ def bench(out: Path, n: int, threads: int) -> None:
 
 if __name__ == "__main__":
     mode, out = sys.argv[1], Path(sys.argv[2])
-    out.mkdir(parents=True, exist_ok=True)
+    if mode != "run":
+        out.mkdir(parents=True, exist_ok=True)
     if mode == "parity":
         parity(out)
+    elif mode == "run":
+        from safetensors.torch import load_file
+
+        policy, pre, post = load(out)
+        obs = {k[4:]: v for k, v in load_file(sys.argv[3]).items() if k.startswith("obs/")}
+        _, actions = run(policy, pre, post, obs)
+        save_file({"actions": actions.contiguous()}, sys.argv[4])
     elif mode == "bench":
         bench(out, int(sys.argv[3]), int(sys.argv[4]))
     else:
-        sys.exit(f"unknown mode {mode!r} (parity | bench)")
+        sys.exit(f"unknown mode {mode!r} (parity | run | bench)")

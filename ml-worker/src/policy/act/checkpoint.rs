@@ -18,6 +18,9 @@
 //! unchanged; `MEAN_STD` is `(x - mean) / (std + eps)` and `x * std + mean` back; `MIN_MAX`,
 //! `QUANTILES` (q01/q99) and `QUANTILE10` (q10/q90) map `[lo, hi]` to `[-1, 1]` (a zero range
 //! becomes eps). Stats broadcast as stored (images: (3, 1, 1)).
+//!
+//! [`LerobotAct::save`] writes the same layout (our export format *is* LeRobot's), so LeRobot
+//! loads what we write; tests/lerobot_parity.rs checks both directions.
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -180,6 +183,10 @@ impl FeatureNorm {
 #[derive(Debug, Default)]
 pub struct Normalizer {
     by_key: HashMap<String, FeatureNorm>,
+    /// The step's `config` as LeRobot writes it (eps, features, norm_map, ...).
+    step_config: serde_json::Value,
+    /// The stats as stored, `"<feature>.<stat>"`, on the CPU.
+    stats: Vec<(String, Tensor)>,
 }
 
 impl Normalizer {
@@ -196,7 +203,7 @@ impl Normalizer {
                 source,
             })?;
         let mut grouped: HashMap<String, HashMap<String, Tensor>> = HashMap::new();
-        for (flat, t) in stats {
+        for (flat, t) in &stats {
             if let Some((key, stat)) = flat.rsplit_once('.') {
                 grouped
                     .entry(key.to_owned())
@@ -261,7 +268,32 @@ impl Normalizer {
                 },
             );
         }
-        Ok(Normalizer { by_key })
+        Ok(Normalizer {
+            by_key,
+            step_config: config.clone(),
+            stats: stats
+                .iter()
+                .map(|(k, t)| (k.clone(), t.to_device(Device::Cpu)))
+                .collect(),
+        })
+    }
+
+    /// A normaliser as LeRobot's `NormalizerProcessorStep(features, norm_map, stats, eps)`:
+    /// `norm_map` by `FeatureType` name (`"STATE"` -> `"MEAN_STD"`), `stats` as
+    /// `"<feature>.<stat>"` tensors.
+    pub fn new(
+        features: &Features,
+        norm_map: &[(String, String)],
+        eps: f64,
+        stats: Vec<(String, Tensor)>,
+        device: Device,
+    ) -> Result<Self, CheckpointError> {
+        let config = serde_json::json!({
+            "eps": eps,
+            "features": features,
+            "norm_map": norm_map.iter().cloned().collect::<BTreeMap<String, String>>(),
+        });
+        Self::from_step(&config, stats, Path::new("<in memory>"), device)
     }
 
     /// Normalises `x` as feature `key` (unchanged when the key has no stats).
@@ -277,6 +309,15 @@ impl Normalizer {
         match self.by_key.get(key) {
             Some(n) => n.unnormalize(x),
             None => x.shallow_clone(),
+        }
+    }
+
+    /// The step config to write: as loaded, or an empty normaliser when there was none.
+    fn exported_config(&self) -> serde_json::Value {
+        if self.step_config.is_null() {
+            serde_json::json!({"eps": default_eps(), "features": {}, "norm_map": {}})
+        } else {
+            self.step_config.clone()
         }
     }
 
@@ -408,6 +449,79 @@ impl LerobotAct {
     /// The input normaliser (preprocessor stats).
     pub fn normalizer(&self) -> &Normalizer {
         &self.normalizer
+    }
+
+    /// Writes the policy as LeRobot 0.4's `save_pretrained` lays it out (the module doc), so
+    /// that LeRobot's `ACTPolicy.from_pretrained` and `PolicyProcessorPipeline.from_pretrained`
+    /// load it: config.json (the fields of [`ActConfig`]; LeRobot fills the rest with its
+    /// defaults), model.safetensors (every variable, LeRobot's keys), the two processor JSONs
+    /// and their stats.
+    pub fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
+        let io = |path: PathBuf| move |source| CheckpointError::Io { path, source };
+        std::fs::create_dir_all(dir).map_err(io(dir.to_path_buf()))?;
+        let write_json = |name: &str, value: &serde_json::Value| {
+            let path = dir.join(name);
+            let text =
+                serde_json::to_string_pretty(value).map_err(|source| CheckpointError::Json {
+                    path: path.clone(),
+                    source,
+                })?;
+            std::fs::write(&path, text).map_err(io(path))
+        };
+        let write_tensors = |name: &str, tensors: &[(String, Tensor)]| {
+            let path = dir.join(name);
+            let cpu: Vec<(String, Tensor)> = tensors
+                .iter()
+                .map(|(k, t)| (k.clone(), t.to_device(Device::Cpu).contiguous()))
+                .collect();
+            Tensor::write_safetensors(&cpu, &path)
+                .map_err(|source| CheckpointError::Safetensors { path, source })
+        };
+        let config =
+            serde_json::to_value(&self.config).map_err(|source| CheckpointError::Json {
+                path: dir.join(CONFIG_FILE),
+                source,
+            })?;
+        write_json(CONFIG_FILE, &config)?;
+        let mut weights: Vec<(String, Tensor)> = self.vs.variables().into_iter().collect();
+        weights.sort_by(|a, b| a.0.cmp(&b.0));
+        write_tensors(WEIGHTS_FILE, &weights)?;
+
+        let device_step = serde_json::json!({
+            "registry_name": "device_processor",
+            "config": {"device": "cpu", "float_dtype": null},
+        });
+        let pre_state = "policy_preprocessor_step_3_normalizer_processor.safetensors";
+        write_tensors(pre_state, &self.normalizer.stats)?;
+        write_json(
+            PREPROCESSOR_FILE,
+            &serde_json::json!({
+                "name": "policy_preprocessor",
+                "steps": [
+                    {"registry_name": "rename_observations_processor",
+                     "config": {"rename_map": self.rename_map}},
+                    {"registry_name": "to_batch_processor", "config": {}},
+                    device_step,
+                    {"registry_name": "normalizer_processor",
+                     "config": self.normalizer.exported_config(),
+                     "state_file": pre_state},
+                ],
+            }),
+        )?;
+        let post_state = "policy_postprocessor_step_0_unnormalizer_processor.safetensors";
+        write_tensors(post_state, &self.unnormalizer.stats)?;
+        write_json(
+            POSTPROCESSOR_FILE,
+            &serde_json::json!({
+                "name": "policy_postprocessor",
+                "steps": [
+                    {"registry_name": "unnormalizer_processor",
+                     "config": self.unnormalizer.exported_config(),
+                     "state_file": post_state},
+                    device_step,
+                ],
+            }),
+        )
     }
 
     /// The input at `key` (after LeRobot's rename map), checked against `(B, *shape)`.
