@@ -22,7 +22,7 @@ use std::sync::OnceLock;
 
 use tch::{Device, Tensor};
 use vca_ml_worker::policy::act::model::StateDictError;
-use vca_ml_worker::policy::act::{CheckpointError, LerobotAct};
+use vca_ml_worker::policy::act::{CheckpointError, InferenceOptions, LerobotAct};
 
 fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -127,6 +127,18 @@ fn actions_equal_lerobot_s_to_1e_4() {
         // The two batch elements differ, so a batch mix-up would be seen.
         let gap = (ours.get(0) - ours.get(1)).abs().max().double_value(&[]);
         assert!(gap > 1e-2, "{case}: batch elements gave the same chunk");
+        // The inference rewrites (folded BN, channels-last) keep parity.
+        let mut fast = policy;
+        fast.optimize_for_inference(InferenceOptions {
+            fold_batch_norm: true,
+            channels_last: true,
+        });
+        let d = (fast.predict_action_chunk(&obs).unwrap() - theirs)
+            .abs()
+            .max()
+            .double_value(&[]);
+        eprintln!("lerobot parity {case}, folded BN + channels-last: max diff {d:.3e}");
+        assert!(d <= 1e-4, "{case}: optimised max |ours - lerobot| = {d:e}");
     }
 }
 

@@ -13,6 +13,8 @@ ml-worker/benches/act_latency.rs).
                                       median of N timed predict_action_chunk calls on T threads as
                                       `lerobot_ms <value>`; inputs go to OUT_DIR/io.safetensors.
 
+    lerobot_act.py time OUT_DIR N T   times OUT_DIR/policy again as `bench` does (for interleaved
+                                      rounds), printing `lerobot_ms <median>`.
     lerobot_act.py run POLICY_DIR IO_IN IO_OUT
                                       LeRobot loads POLICY_DIR (e.g. one ml-worker saved), runs the
                                       observation `obs/<key>` of IO_IN and writes `actions` to IO_OUT.
@@ -167,27 +169,43 @@ def parity(out: Path) -> None:
         print(f"parity {kind}: actions", tuple(actions.shape), "mean |a|", actions.abs().mean().item())
 
 
+def time_chunks(policy, pre, obs: dict, n: int) -> list[float]:
+    """Milliseconds of n predict_action_chunk calls (after one warm-up), preprocessing excluded."""
+    batch = pre(dict(obs))
+    with torch.inference_mode():
+        policy.predict_action_chunk(batch)
+        times = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            policy.predict_action_chunk(batch)
+            times.append((time.perf_counter() - t0) * 1e3)
+    return times
+
+
 def bench(out: Path, n: int, threads: int) -> None:
     torch.set_num_threads(threads)
     config = make_config("default")
     path = save(config, out, seed=3)
     policy, pre, post = load(path)
     obs = inputs(config, batch=1, seed=3)
-    batch = pre(dict(obs))
-    with torch.inference_mode():
-        policy.predict_action_chunk(batch)  # warm-up
-        times = []
-        for _ in range(n):
-            t0 = time.perf_counter()
-            a = policy.predict_action_chunk(batch)
-            times.append((time.perf_counter() - t0) * 1e3)
-        actions = post(a)
+    _, actions = run(policy, pre, post, obs)
     save_file(
         {"actions": actions.contiguous(), **{f"obs/{k}": v.contiguous() for k, v in obs.items()}},
         str(out / "io.safetensors"),
     )
+    times = time_chunks(policy, pre, obs, n)
     print(f"lerobot_ms {statistics.median(times):.3f}")
     print(f"lerobot_threads {torch.get_num_threads()}")
+
+
+def time_saved(out: Path, n: int, threads: int) -> None:
+    from safetensors.torch import load_file
+
+    torch.set_num_threads(threads)
+    policy, pre, _ = load(out / "policy")
+    obs = {k[4:]: v for k, v in load_file(str(out / "io.safetensors")).items() if k.startswith("obs/")}
+    times = time_chunks(policy, pre, obs, n)
+    print(f"lerobot_ms {statistics.median(times):.3f}")
 
 
 if __name__ == "__main__":
@@ -205,5 +223,7 @@ if __name__ == "__main__":
         save_file({"actions": actions.contiguous()}, sys.argv[4])
     elif mode == "bench":
         bench(out, int(sys.argv[3]), int(sys.argv[4]))
+    elif mode == "time":
+        time_saved(out, int(sys.argv[3]), int(sys.argv[4]))
     else:
-        sys.exit(f"unknown mode {mode!r} (parity | run | bench)")
+        sys.exit(f"unknown mode {mode!r} (parity | run | bench | time)")

@@ -64,32 +64,102 @@ fn conv(p: nn::Path<'_>, cin: i64, cout: i64, k: i64, stride: i64, padding: i64)
     )
 }
 
+/// Inference-only rewrites of the trunk ([`ResNet::optimize_for_inference`]); both keep the
+/// result within float rounding of the plain trunk (about 1e-6 relative).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct InferenceOptions {
+    /// Fold each frozen batch norm into the convolution before it (weight x scale, bias =
+    /// shift): one pass over each feature map instead of three.
+    pub fold_batch_norm: bool,
+    /// Convolution weights and inputs in channels-last (NHWC) strides, the layout oneDNN's CPU
+    /// convolutions prefer.
+    pub channels_last: bool,
+}
+
+/// (N, C, H, W) with NHWC strides (PyTorch's `channels_last` memory format).
+pub fn to_channels_last(x: &Tensor) -> Tensor {
+    x.permute([0, 2, 3, 1]).contiguous().permute([0, 3, 1, 2])
+}
+
+/// A convolution and the frozen batch norm after it (`convN`/`bnN`, `downsample.0`/`.1`).
+#[derive(Debug)]
+struct ConvBn {
+    conv: nn::Conv2D,
+    bn: FrozenBatchNorm2d,
+    /// The batch norm is folded into `conv` (whose weight and bias are then copies, not the
+    /// var store's variables).
+    folded: bool,
+}
+
+impl ConvBn {
+    fn new(conv: nn::Conv2D, bn: FrozenBatchNorm2d) -> Self {
+        ConvBn {
+            conv,
+            bn,
+            folded: false,
+        }
+    }
+
+    fn optimize(&mut self, o: InferenceOptions) {
+        let _guard = tch::no_grad_guard();
+        if o.fold_batch_norm && !self.folded {
+            let (scale, shift) = self.bn.scale_shift();
+            self.conv.ws = &self.conv.ws * scale.view([-1, 1, 1, 1]);
+            self.conv.bs = Some(shift.view([-1]));
+            self.folded = true;
+        }
+        if o.channels_last {
+            self.conv.ws = to_channels_last(&self.conv.ws);
+        }
+    }
+}
+
+impl Module for ConvBn {
+    /// (B, Cin, H, W) -> (B, Cout, H / stride, W / stride).
+    fn forward(&self, x: &Tensor) -> Tensor {
+        let y = self.conv.forward(x);
+        if self.folded { y } else { self.bn.forward(&y) }
+    }
+}
+
 /// torchvision's `BasicBlock` (expansion 1): two 3x3 convolutions, an optional 1x1 downsample.
 #[derive(Debug)]
 pub struct BasicBlock {
-    conv1: nn::Conv2D,
-    bn1: FrozenBatchNorm2d,
-    conv2: nn::Conv2D,
-    bn2: FrozenBatchNorm2d,
+    /// `conv1`, `bn1`.
+    c1: ConvBn,
+    /// `conv2`, `bn2`.
+    c2: ConvBn,
     /// `downsample.0` (conv 1x1, stride) and `downsample.1` (frozen BN).
-    downsample: Option<(nn::Conv2D, FrozenBatchNorm2d)>,
+    downsample: Option<ConvBn>,
 }
 
 impl BasicBlock {
     fn new(p: &nn::Path<'_>, cin: i64, cout: i64, stride: i64) -> Self {
         let downsample = (stride != 1 || cin != cout).then(|| {
             let d = p / "downsample";
-            (
+            ConvBn::new(
                 conv(&d / "0", cin, cout, 1, stride, 0),
                 FrozenBatchNorm2d::new(&(&d / "1"), cout),
             )
         });
         BasicBlock {
-            conv1: conv(p / "conv1", cin, cout, 3, stride, 1),
-            bn1: FrozenBatchNorm2d::new(&(p / "bn1"), cout),
-            conv2: conv(p / "conv2", cout, cout, 3, 1, 1),
-            bn2: FrozenBatchNorm2d::new(&(p / "bn2"), cout),
+            c1: ConvBn::new(
+                conv(p / "conv1", cin, cout, 3, stride, 1),
+                FrozenBatchNorm2d::new(&(p / "bn1"), cout),
+            ),
+            c2: ConvBn::new(
+                conv(p / "conv2", cout, cout, 3, 1, 1),
+                FrozenBatchNorm2d::new(&(p / "bn2"), cout),
+            ),
             downsample,
+        }
+    }
+
+    fn optimize(&mut self, o: InferenceOptions) {
+        self.c1.optimize(o);
+        self.c2.optimize(o);
+        if let Some(d) = &mut self.downsample {
+            d.optimize(o);
         }
     }
 }
@@ -97,23 +167,25 @@ impl BasicBlock {
 impl Module for BasicBlock {
     /// (B, Cin, H, W) -> (B, Cout, H / stride, W / stride).
     fn forward(&self, x: &Tensor) -> Tensor {
-        let y = self.bn1.forward(&self.conv1.forward(x)).relu();
-        let y = self.bn2.forward(&self.conv2.forward(&y));
+        let y = self.c1.forward(x).relu();
+        let y = self.c2.forward(&y);
         let skip = match &self.downsample {
-            Some((c, bn)) => bn.forward(&c.forward(x)),
+            Some(d) => d.forward(x),
             None => x.shallow_clone(),
         };
-        (y + skip).relu()
+        (y + skip).relu_()
     }
 }
 
 /// ResNet-18/34 trunk exposing the feature maps of every stage.
 #[derive(Debug)]
 pub struct ResNet {
-    conv1: nn::Conv2D,
-    bn1: FrozenBatchNorm2d,
+    /// `conv1`, `bn1`.
+    stem: ConvBn,
     /// layer1..layer4.
     layers: [Vec<BasicBlock>; 4],
+    /// What [`ResNet::optimize_for_inference`] applied.
+    options: InferenceOptions,
 }
 
 /// The feature maps of one forward pass; strides relative to the input.
@@ -163,16 +235,43 @@ impl ResNet {
                 .collect()
         });
         ResNet {
-            conv1: conv(p / "conv1", in_channels, 64, 7, 2, 3),
-            bn1: FrozenBatchNorm2d::new(&(p / "bn1"), 64),
+            stem: ConvBn::new(
+                conv(p / "conv1", in_channels, 64, 7, 2, 3),
+                FrozenBatchNorm2d::new(&(p / "bn1"), 64),
+            ),
             layers,
+            options: InferenceOptions::default(),
         }
+    }
+
+    /// Applies `options` for inference. Call it after the weights are loaded: folded weights
+    /// are copies, so a later load into the var store would not reach them (the var store
+    /// keeps the original, unfolded weights, which is what saving writes).
+    pub fn optimize_for_inference(&mut self, options: InferenceOptions) {
+        self.stem.optimize(options);
+        for b in self.layers.iter_mut().flatten() {
+            b.optimize(options);
+        }
+        self.options = InferenceOptions {
+            fold_batch_norm: self.options.fold_batch_norm || options.fold_batch_norm,
+            channels_last: self.options.channels_last || options.channels_last,
+        };
+    }
+
+    /// conv1, bn1, relu, maxpool: (B, C, H, W) -> (B, 64, H/4, W/4).
+    fn stem(&self, x: &Tensor) -> Tensor {
+        let x = if self.options.channels_last {
+            to_channels_last(x)
+        } else {
+            x.shallow_clone()
+        };
+        let x = self.stem.forward(&x).relu_();
+        x.max_pool2d([3, 3], [2, 2], [1, 1], [1, 1], false)
     }
 
     /// (B, C, H, W) -> every stage's feature map.
     pub fn features(&self, x: &Tensor) -> ResNetFeatures {
-        let x = self.bn1.forward(&self.conv1.forward(x)).relu();
-        let x = x.max_pool2d([3, 3], [2, 2], [1, 1], [1, 1], false);
+        let x = self.stem(x);
         let run = |x: &Tensor, blocks: &[BasicBlock]| {
             blocks.iter().fold(x.shallow_clone(), |x, b| b.forward(&x))
         };
@@ -191,8 +290,7 @@ impl ResNet {
     /// (B, C, H, W) -> layer4, (B, 512, ceil(H/32), ceil(W/32)), without keeping the earlier
     /// stages alive.
     pub fn layer4(&self, x: &Tensor) -> Tensor {
-        let x = self.bn1.forward(&self.conv1.forward(x)).relu();
-        let x = x.max_pool2d([3, 3], [2, 2], [1, 1], [1, 1], false);
+        let x = self.stem(x);
         self.layers.iter().flatten().fold(x, |x, b| b.forward(&x))
     }
 }
@@ -232,6 +330,37 @@ mod tests {
         let vs34 = nn::VarStore::new(Device::Cpu);
         let _ = ResNet::new(&vs34.root(), VisionBackbone::Resnet34);
         assert!(vs34.variables().contains_key("layer3.5.conv2.weight"));
+    }
+
+    #[test]
+    fn inference_rewrites_keep_the_result() {
+        tch::manual_seed(3);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let mut net = ResNet::new(&vs.root(), VisionBackbone::Resnet18);
+        tch::no_grad(|| {
+            for (k, mut v) in vs.variables() {
+                if k.ends_with("running_var") {
+                    v.copy_(&(v.rand_like() + 0.5));
+                } else if !k.ends_with(".weight") || k.contains("bn") {
+                    v.copy_(
+                        &(v.randn_like() * 0.1 + if k.ends_with("weight") { 1.0 } else { 0.0 }),
+                    );
+                }
+            }
+        });
+        let x = Tensor::randn([1, 3, 64, 64], (Kind::Float, Device::Cpu));
+        let plain = tch::no_grad(|| net.layer4(&x));
+        net.optimize_for_inference(InferenceOptions {
+            fold_batch_norm: true,
+            channels_last: true,
+        });
+        let fast = tch::no_grad(|| net.layer4(&x));
+        let rel =
+            (&fast - &plain).abs().max().double_value(&[]) / plain.abs().max().double_value(&[]);
+        assert!(rel < 1e-4, "relative difference {rel}");
+        assert_eq!(fast.size(), [1, 512, 2, 2]);
+        // The var store keeps the unfolded weights.
+        assert!(vs.variables()["conv1.weight"].is_contiguous());
     }
 
     #[test]

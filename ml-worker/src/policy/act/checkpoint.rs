@@ -28,6 +28,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 use tch::{Device, Kind, TchError, Tensor, nn};
 
+use super::backbone::InferenceOptions;
 use super::config::{
     ACTION, ActConfig, ConfigError, FeatureType, Features, OBS_ENV_STATE, OBS_STATE,
 };
@@ -439,6 +440,12 @@ impl LerobotAct {
     /// The network.
     pub fn model(&self) -> &Act {
         &self.model
+    }
+
+    /// Inference-only rewrites of the network (see [`InferenceOptions`]); saving still writes
+    /// the loaded weights.
+    pub fn optimize_for_inference(&mut self, options: InferenceOptions) {
+        self.model.optimize_for_inference(options);
     }
 
     /// The device the weights are on.

@@ -11,6 +11,7 @@ pub mod config;
 pub mod model;
 pub mod transformer;
 
+pub use backbone::InferenceOptions;
 pub use checkpoint::{CheckpointError, LerobotAct};
 pub use config::ActConfig;
 pub use model::{Act, ActInputs, StateDictError};

@@ -18,7 +18,7 @@ use std::collections::{BTreeSet, HashMap};
 use tch::nn::{self, Module};
 use tch::{Device, Kind, TchError, Tensor};
 
-use super::backbone::ResNet;
+use super::backbone::{InferenceOptions, ResNet};
 use super::config::ActConfig;
 use super::transformer::{Decoder, Encoder, sinusoidal_1d, sinusoidal_2d};
 
@@ -165,6 +165,13 @@ impl Act {
     /// The configuration the network was built from.
     pub fn config(&self) -> &ActConfig {
         &self.config
+    }
+
+    /// Inference-only rewrites of the backbone (see [`InferenceOptions`]); call after loading.
+    pub fn optimize_for_inference(&mut self, options: InferenceOptions) {
+        if let Some(b) = &mut self.backbone {
+            b.optimize_for_inference(options);
+        }
     }
 
     /// The CVAE encoder, when the config uses it.
