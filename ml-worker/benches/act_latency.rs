@@ -5,8 +5,9 @@
 //! python/crosscheck/lerobot_act.py (in the venv of python/crosscheck/setup-lerobot-venv) saves
 //! the policy and writes its inputs and actions; we load the folder. Then `ACT_BENCH_ROUNDS`
 //! rounds (default 3) alternate LeRobot (`lerobot_act.py time`: N timed `predict_action_chunk`
-//! calls after a warm-up, in a fresh process) and ours (N calls of each variant), so that load
-//! from other processes on a shared machine hits both alike; each side's figure is the median
+//! calls after a warm-up, in a fresh process) and ours (N calls of each variant, the variants
+//! taking turns call by call), so that load from other processes on a shared machine hits all
+//! alike; each side's figure is the median
 //! over all its calls. Variants: `plain` (LeRobot's computation), `fold` (frozen BN folded into
 //! the convolutions), `fold_cl` (and channels-last convolutions). Prints `name value unit` lines.
 //! `ACT_BENCH_N` (default 5) and `ACT_BENCH_THREADS` (default: the number of CPUs) set N and the
@@ -128,8 +129,9 @@ fn main() {
                 &["time".into(), d.clone(), n_s.clone(), t_s.clone()],
             ));
         }
-        for ((_, p), times) in policies.iter().zip(&mut ours) {
-            for _ in 0..n {
+        // Variants take turns call by call, so that they see the same background load.
+        for _ in 0..n {
+            for ((_, p), times) in policies.iter().zip(&mut ours) {
                 let t0 = Instant::now();
                 drop(std::hint::black_box(p.predict_action_chunk(&obs).unwrap()));
                 times.push(t0.elapsed().as_secs_f64() * 1e3);
@@ -139,6 +141,10 @@ fn main() {
     // LeRobot reports one median per round; the median of those.
     let lerobot_ms = median(&theirs);
     println!("act_default_threads {threads} threads");
+    if let Ok(load) = std::fs::read_to_string("/proc/loadavg") {
+        let one_min = load.split_whitespace().next().unwrap_or("?");
+        println!("act_default_machine_load_1min {one_min} runnable");
+    }
     println!("act_default_rounds {rounds} x {n} calls");
     println!("act_default_chunk_lerobot_median {lerobot_ms:.1} ms");
     for ((name, _), times) in policies.iter().zip(&ours) {
