@@ -295,6 +295,14 @@ fn wrong_inputs_are_typed_errors() {
         policy.predict_action_chunk(&small),
         Err(CheckpointError::InputShape { .. })
     ));
+    let mismatched = HashMap::from([
+        ("observation.state".to_owned(), state.narrow(0, 0, 1)),
+        ("observation.images.top".to_owned(), image.shallow_clone()),
+    ]);
+    assert!(matches!(
+        policy.predict_action_chunk(&mismatched),
+        Err(CheckpointError::BatchMismatch(_))
+    ));
     let nan = HashMap::from([
         ("observation.state".to_owned(), &state * f64::NAN),
         ("observation.images.top".to_owned(), image),

@@ -110,6 +110,9 @@ pub enum CheckpointError {
         /// What came.
         found: Vec<i64>,
     },
+    /// Inputs with different batch sizes.
+    #[error("inputs have different batch sizes: {0:?}")]
+    BatchMismatch(Vec<(String, i64)>),
     /// An input with NaN or infinite values.
     #[error("{0} has non-finite values")]
     NonFinite(String),
@@ -589,6 +592,20 @@ impl LerobotAct {
             .image_features()
             .map(|(key, f)| prepare(key, &f.shape))
             .collect::<Result<Vec<_>, _>>()?;
+        let mut batch: Vec<(String, i64)> = Vec::new();
+        for (key, t) in [
+            (OBS_STATE, state.as_ref()),
+            (OBS_ENV_STATE, env_state.as_ref()),
+        ]
+        .into_iter()
+        .filter_map(|(k, t)| Some((k, t?)))
+        .chain(self.config.image_features().map(|(k, _)| k).zip(&images))
+        {
+            batch.push((key.to_owned(), t.size()[0]));
+        }
+        if batch.windows(2).any(|w| w[0].1 != w[1].1) {
+            return Err(CheckpointError::BatchMismatch(batch));
+        }
         let actions = self.model.forward(&ActInputs {
             state: state.as_ref(),
             env_state: env_state.as_ref(),
