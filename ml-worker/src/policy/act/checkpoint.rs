@@ -614,3 +614,87 @@ impl LerobotAct {
         Ok(self.unnormalizer.unnormalize(ACTION, &actions))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::act::config::Feature;
+
+    fn features() -> Features {
+        Features(vec![
+            (
+                OBS_STATE.to_owned(),
+                Feature {
+                    kind: FeatureType::State,
+                    shape: vec![2],
+                },
+            ),
+            (
+                ACTION.to_owned(),
+                Feature {
+                    kind: FeatureType::Action,
+                    shape: vec![2],
+                },
+            ),
+        ])
+    }
+
+    fn t(v: &[f32]) -> Tensor {
+        Tensor::from_slice(v)
+    }
+
+    fn values(x: &Tensor) -> Vec<f32> {
+        Vec::try_from(x.flatten(0, -1)).unwrap()
+    }
+
+    #[test]
+    fn modes_are_lerobot_s() {
+        let stats = vec![
+            ("observation.state.min".to_owned(), t(&[0.0, 1.0])),
+            ("observation.state.max".to_owned(), t(&[2.0, 1.0])),
+            ("action.mean".to_owned(), t(&[1.0, -1.0])),
+            ("action.std".to_owned(), t(&[2.0, 0.5])),
+        ];
+        let map = [
+            ("STATE".to_owned(), "MIN_MAX".to_owned()),
+            ("ACTION".to_owned(), "MEAN_STD".to_owned()),
+        ];
+        let n = Normalizer::new(&features(), &map, 1e-8, stats, Device::Cpu).unwrap();
+        // MIN_MAX to [-1, 1]; a zero range divides by eps, so the minimum maps to -1.
+        let s = values(&n.normalize(OBS_STATE, &t(&[1.0, 1.0])));
+        assert!(
+            (s[0] - 0.0).abs() < 1e-6 && (s[1] + 1.0).abs() < 1e-6,
+            "{s:?}"
+        );
+        let back = values(&n.unnormalize(OBS_STATE, &t(&[0.0, -1.0])));
+        assert!(
+            (back[0] - 1.0).abs() < 1e-6 && (back[1] - 1.0).abs() < 1e-6,
+            "{back:?}"
+        );
+        // MEAN_STD: (x - mean) / (std + eps), back x * std + mean.
+        let a = values(&n.normalize(ACTION, &t(&[3.0, 0.0])));
+        assert!(
+            (a[0] - 1.0).abs() < 1e-6 && (a[1] - 2.0).abs() < 1e-6,
+            "{a:?}"
+        );
+        let a = values(&n.unnormalize(ACTION, &t(&[1.0, 2.0])));
+        assert!((a[0] - 3.0).abs() < 1e-6 && a[1].abs() < 1e-6, "{a:?}");
+        // Keys without stats pass through.
+        assert_eq!(
+            values(&n.normalize("observation.images.top", &t(&[5.0]))),
+            [5.0]
+        );
+    }
+
+    #[test]
+    fn missing_stats_and_unknown_modes_are_refused() {
+        let map = [("STATE".to_owned(), "MEAN_STD".to_owned())];
+        let only_mean = vec![("observation.state.mean".to_owned(), t(&[0.0, 0.0]))];
+        let e = Normalizer::new(&features(), &map, 1e-8, only_mean, Device::Cpu).unwrap_err();
+        assert!(e.to_string().contains("std"), "{e}");
+        let map = [("STATE".to_owned(), "LOG".to_owned())];
+        let stats = vec![("observation.state.mean".to_owned(), t(&[0.0, 0.0]))];
+        let e = Normalizer::new(&features(), &map, 1e-8, stats, Device::Cpu).unwrap_err();
+        assert!(e.to_string().contains("LOG"), "{e}");
+    }
+}

@@ -6,6 +6,7 @@
 //! The named configuration `act-lerobot` is [`ActConfig::lerobot_default`]: LeRobot's defaults with
 //! one camera `observation.images.top` (3x480x640), a 14-D state and 14-D actions.
 
+use std::collections::BTreeMap;
 use std::fmt;
 use std::path::Path;
 
@@ -157,8 +158,7 @@ pub struct ActConfig {
     pub output_features: Features,
     /// How each feature type is normalised (`MEAN_STD`, `MIN_MAX`, `IDENTITY`, ...), by
     /// `FeatureType` name.
-    #[serde(with = "mapping")]
-    pub normalization_mapping: Vec<(String, String)>,
+    pub normalization_mapping: BTreeMap<String, String>,
     /// Actions per chunk (decoder queries).
     pub chunk_size: usize,
     /// Actions executed per chunk.
@@ -206,11 +206,10 @@ impl Default for ActConfig {
             n_obs_steps: 1,
             input_features: Features::default(),
             output_features: Features::default(),
-            normalization_mapping: vec![
-                ("VISUAL".into(), "MEAN_STD".into()),
-                ("STATE".into(), "MEAN_STD".into()),
-                ("ACTION".into(), "MEAN_STD".into()),
-            ],
+            normalization_mapping: ["VISUAL", "STATE", "ACTION"]
+                .into_iter()
+                .map(|k| (k.to_owned(), "MEAN_STD".to_owned()))
+                .collect(),
             chunk_size: 100,
             n_action_steps: 100,
             vision_backbone: VisionBackbone::Resnet18,
@@ -230,30 +229,6 @@ impl Default for ActConfig {
             dropout: 0.1,
             kl_weight: 10.0,
         }
-    }
-}
-
-/// serde for `normalization_mapping` as a JSON object in order.
-mod mapping {
-    use serde::{Deserialize, Deserializer, Serialize, Serializer};
-    use std::collections::BTreeMap;
-
-    pub(super) fn serialize<S: Serializer>(
-        m: &[(String, String)],
-        s: S,
-    ) -> Result<S::Ok, S::Error> {
-        m.iter()
-            .cloned()
-            .collect::<BTreeMap<String, String>>()
-            .serialize(s)
-    }
-
-    pub(super) fn deserialize<'de, D: Deserializer<'de>>(
-        d: D,
-    ) -> Result<Vec<(String, String)>, D::Error> {
-        Ok(BTreeMap::<String, String>::deserialize(d)?
-            .into_iter()
-            .collect())
     }
 }
 
@@ -286,6 +261,16 @@ impl ActConfig {
                 },
             )]),
             ..ActConfig::default()
+        }
+    }
+
+    /// The named configurations: `act-lerobot` ([`ActConfig::lerobot_default`]).
+    pub fn named(name: &str) -> Result<Self, ConfigError> {
+        match name {
+            "act-lerobot" => Ok(Self::lerobot_default()),
+            other => Err(ConfigError::Invalid(format!(
+                "no configuration named {other:?} (known: act-lerobot)"
+            ))),
         }
     }
 
@@ -423,10 +408,21 @@ mod tests {
         assert_eq!(c.n_decoder_layers, 1);
         assert_eq!(c.dim_feedforward, 3200);
         assert!(c.use_vae && !c.pre_norm);
-        assert!(
-            c.normalization_mapping
-                .contains(&("STATE".into(), "MIN_MAX".into()))
+        assert_eq!(c.normalization_mapping["STATE"], "MIN_MAX");
+    }
+
+    #[test]
+    fn act_lerobot_is_lerobot_s_default_and_round_trips() {
+        let c = ActConfig::named("act-lerobot").unwrap();
+        assert_eq!((c.chunk_size, c.dim_model, c.n_heads), (100, 512, 8));
+        assert_eq!(
+            (c.n_encoder_layers, c.n_decoder_layers, c.latent_dim),
+            (4, 1, 32)
         );
+        assert_eq!(c.image_features().next().unwrap().1.shape, [3, 480, 640]);
+        let back: ActConfig = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
+        assert!(ActConfig::named("vca-large").is_err());
     }
 
     #[test]
