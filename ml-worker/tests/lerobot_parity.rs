@@ -1,0 +1,314 @@
+//! Our ACT checked against LeRobot's own: python/crosscheck/lerobot_act.py builds two small LeRobot
+//! ACTs with random weights, random frozen-BN stats and non-trivial normaliser stats, saves each
+//! with LeRobot's `save_pretrained` (policy and both processors), reloads it and runs
+//! `predict_action_chunk` on seeded inputs (batch 2). We load the same directories and must give
+//! the same actions to 1e-4 (fp32, CPU).
+//!
+//! - `small`: one camera 3x64x96, state 14, action 14, chunk 10, dim 64, 4 heads, FFN 128, 2
+//!   encoder layers, 1 decoder layer, post-norm, ReLU, resnet18, CVAE encoder in the checkpoint,
+//!   mean/std everywhere.
+//! - `variant`: two cameras 3x64x64, pre-norm (final encoder norm), GELU, resnet34, 1 encoder
+//!   layer, 2 decoder layers, no CVAE, min/max state normalisation.
+//!
+//! Needs the LeRobot oracle venv (`python/crosscheck/setup-lerobot-venv`, which this test runs;
+//! it builds the venv once, beside the project venv's torch). Without the project venv the test
+//! fails, unless `VCA_SKIP_PY_ORACLES=1` says to skip the Python oracles on purpose.
+
+use std::collections::HashMap;
+use std::hash::{DefaultHasher, Hash, Hasher};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+use tch::{Device, Tensor};
+use vca_ml_worker::policy::act::model::StateDictError;
+use vca_ml_worker::policy::act::{CheckpointError, InferenceOptions, LerobotAct};
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+/// The LeRobot venv's python, or `None` when skipping was asked for.
+fn lerobot_python() -> Option<PathBuf> {
+    if std::env::var_os("VCA_SKIP_PY_ORACLES").is_some_and(|v| v == "1") {
+        eprintln!("VCA_SKIP_PY_ORACLES=1: skipping the LeRobot parity check");
+        return None;
+    }
+    let setup = workspace_root().join("python/crosscheck/setup-lerobot-venv");
+    let out = Command::new(&setup)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}", setup.display()));
+    assert!(
+        out.status.success(),
+        "{} failed (set VCA_SKIP_PY_ORACLES=1 to skip the Python oracles deliberately):\n{}",
+        setup.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let venv = String::from_utf8(out.stdout).unwrap();
+    let venv = venv.lines().last().expect("venv path on the last line");
+    Some(Path::new(venv).join("bin/python"))
+}
+
+/// The oracle's output folder: `<case>/policy/` and `<case>/io.safetensors` for the cases
+/// `small` and `variant`. Made once per version of the oracle script and Python (nextest runs
+/// each test in its own process, so the folder lives in cargo's target tmpdir, keyed by a hash
+/// of both, and `flock` lets one process make it while the others wait).
+fn oracle() -> Option<&'static Path> {
+    static DIR: OnceLock<Option<PathBuf>> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let python = lerobot_python()?;
+        let script = workspace_root().join("python/crosscheck/lerobot_act.py");
+        let mut hasher = DefaultHasher::new();
+        std::fs::read(&script).unwrap().hash(&mut hasher);
+        python.hash(&mut hasher);
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
+            .join(format!("lerobot-act-{:016x}", hasher.finish()));
+        let make =
+            r#"[ -f "$1/done" ] || { rm -rf "$1" && "$2" "$3" parity "$1" && touch "$1/done"; }"#;
+        let out = Command::new("flock")
+            .arg(dir.with_extension("lock"))
+            .args(["sh", "-c", make, "sh"])
+            .args([&dir, &python, &script])
+            .env("OMP_NUM_THREADS", "2")
+            .output()
+            .expect("run flock (util-linux)");
+        assert!(
+            out.status.success(),
+            "lerobot_act.py failed:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        Some(dir)
+    })
+    .as_deref()
+}
+
+const CASES: [&str; 2] = ["small", "variant"];
+
+/// The oracle's tensors of one case: `obs/<key>`, `actions`, `actions_normalised`.
+fn io(case_dir: &Path) -> HashMap<String, Tensor> {
+    Tensor::read_safetensors(case_dir.join("io.safetensors"))
+        .unwrap()
+        .into_iter()
+        .collect()
+}
+
+/// The observation the oracle fed LeRobot's preprocessor.
+fn observation(io: &HashMap<String, Tensor>) -> HashMap<String, Tensor> {
+    io.iter()
+        .filter_map(|(k, t)| Some((k.strip_prefix("obs/")?.to_owned(), t.shallow_clone())))
+        .collect()
+}
+
+#[test]
+fn actions_equal_lerobot_s_to_1e_4() {
+    let Some(dir) = oracle() else { return };
+    for case in CASES {
+        let io = io(&dir.join(case));
+        let policy = LerobotAct::load(&dir.join(case).join("policy"), Device::Cpu).unwrap();
+        let obs = observation(&io);
+        assert_eq!(obs.len(), 1 + policy.config().image_features().count());
+        let ours = policy.predict_action_chunk(&obs).unwrap();
+        let theirs = &io["actions"];
+        assert_eq!(ours.size(), [2, 10, 14]);
+        assert_eq!(ours.size(), theirs.size());
+        let max_diff = (&ours - theirs).abs().max().double_value(&[]);
+        let scale = theirs.abs().mean(None).double_value(&[]);
+        eprintln!(
+            "lerobot parity {case}: max |ours - lerobot| = {max_diff:.3e} (mean |a| {scale:.3})"
+        );
+        assert!(scale > 0.1, "{case}: degenerate oracle actions");
+        assert!(
+            max_diff <= 1e-4,
+            "{case}: max |ours - lerobot| = {max_diff:e}"
+        );
+        // The two batch elements differ, so a batch mix-up would be seen.
+        let gap = (ours.get(0) - ours.get(1)).abs().max().double_value(&[]);
+        assert!(gap > 1e-2, "{case}: batch elements gave the same chunk");
+        // The inference rewrites (folded BN, channels-last) keep parity.
+        let mut fast = policy;
+        fast.optimize_for_inference(InferenceOptions {
+            fold_batch_norm: true,
+            channels_last: true,
+        });
+        let d = (fast.predict_action_chunk(&obs).unwrap() - theirs)
+            .abs()
+            .max()
+            .double_value(&[]);
+        eprintln!("lerobot parity {case}, folded BN + channels-last: max diff {d:.3e}");
+        assert!(d <= 1e-4, "{case}: optimised max |ours - lerobot| = {d:e}");
+    }
+}
+
+#[test]
+fn the_cases_cover_what_they_claim() {
+    let Some(dir) = oracle() else { return };
+    let small = LerobotAct::load(&dir.join("small/policy"), Device::Cpu).unwrap();
+    let variant = LerobotAct::load(&dir.join("variant/policy"), Device::Cpu).unwrap();
+    let (s, v) = (small.config(), variant.config());
+    assert!(!s.pre_norm && s.use_vae && small.model().vae_encoder().is_some());
+    assert!(v.pre_norm && !v.use_vae && variant.model().vae_encoder().is_none());
+    assert_eq!(v.image_features().count(), 2);
+    assert_eq!((s.n_decoder_layers, v.n_decoder_layers), (1, 2));
+    for policy in [&small, &variant] {
+        for (key, _) in policy.config().image_features() {
+            assert!(policy.normalizer().has(key), "{key} has stats");
+        }
+        assert!(policy.normalizer().has("observation.state"));
+    }
+    // Without the unnormaliser our output would be LeRobot's raw network output.
+    let io = io(&dir.join("small"));
+    assert!(
+        (&io["actions_normalised"] - &io["actions"])
+            .abs()
+            .max()
+            .double_value(&[])
+            > 0.1
+    );
+}
+
+#[test]
+fn lerobot_loads_what_we_save_and_gives_the_same_actions() {
+    let Some(dir) = oracle() else { return };
+    let python = lerobot_python().unwrap();
+    let script = workspace_root().join("python/crosscheck/lerobot_act.py");
+    for case in CASES {
+        let io_in = dir.join(case).join("io.safetensors");
+        let policy = LerobotAct::load(&dir.join(case).join("policy"), Device::Cpu).unwrap();
+        let out = tempfile::tempdir().unwrap();
+        let saved = out.path().join("policy");
+        policy.save(&saved).unwrap();
+        // We read back what we wrote.
+        let again = LerobotAct::load(&saved, Device::Cpu).unwrap();
+        let obs = observation(&io(&dir.join(case)));
+        let ours = again.predict_action_chunk(&obs).unwrap();
+        // LeRobot reads it too.
+        let io_out = out.path().join("actions.safetensors");
+        let run = Command::new(&python)
+            .arg(&script)
+            .arg("run")
+            .args([&saved, &io_in, &io_out])
+            .output()
+            .unwrap();
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        let theirs: HashMap<String, Tensor> = Tensor::read_safetensors(&io_out)
+            .unwrap()
+            .into_iter()
+            .collect();
+        let original = &io(&dir.join(case))["actions"];
+        for (who, a) in [("ours", &ours), ("lerobot", &theirs["actions"])] {
+            let d = (a - original).abs().max().double_value(&[]);
+            assert!(d <= 1e-4, "{case}: {who} on our export differs by {d:e}");
+        }
+    }
+}
+
+/// Writes a copy of the policy folder whose model.safetensors went through `edit`.
+fn edited_copy(src: &Path, edit: impl FnOnce(&mut Vec<(String, Tensor)>)) -> tempfile::TempDir {
+    let dst = tempfile::tempdir().unwrap();
+    for entry in std::fs::read_dir(src).unwrap() {
+        let entry = entry.unwrap();
+        std::fs::copy(entry.path(), dst.path().join(entry.file_name())).unwrap();
+    }
+    let mut tensors = Tensor::read_safetensors(src.join("model.safetensors")).unwrap();
+    edit(&mut tensors);
+    Tensor::write_safetensors(&tensors, dst.path().join("model.safetensors")).unwrap();
+    dst
+}
+
+#[test]
+fn a_missing_or_extra_key_is_refused_by_name() {
+    let Some(dir) = oracle() else { return };
+    let policy = dir.join("small/policy");
+    let gone = "model.decoder.layers.0.multihead_attn.in_proj_bias";
+    let missing = edited_copy(&policy, |t| {
+        let n = t.len();
+        t.retain(|(k, _)| k != gone);
+        assert_eq!(t.len(), n - 1, "{gone} is in LeRobot's checkpoint");
+    });
+    let err = LerobotAct::load(missing.path(), Device::Cpu).unwrap_err();
+    match &err {
+        CheckpointError::StateDict {
+            source:
+                StateDictError::Keys {
+                    missing,
+                    unexpected,
+                },
+            ..
+        } => {
+            assert_eq!(missing, &[gone.to_owned()]);
+            assert!(unexpected.is_empty());
+        }
+        other => panic!("expected a missing key, got {other:?}"),
+    }
+    assert!(err.to_string().contains(gone), "{err}");
+
+    let extra = "model.encoder.layers.7.linear1.weight";
+    let extra_dir = edited_copy(&policy, |t| {
+        t.push((
+            extra.to_owned(),
+            Tensor::zeros([2, 2], (tch::Kind::Float, Device::Cpu)),
+        ))
+    });
+    let err = LerobotAct::load(extra_dir.path(), Device::Cpu).unwrap_err();
+    match &err {
+        CheckpointError::StateDict {
+            source:
+                StateDictError::Keys {
+                    missing,
+                    unexpected,
+                },
+            ..
+        } => {
+            assert!(missing.is_empty());
+            assert_eq!(unexpected, &[extra.to_owned()]);
+        }
+        other => panic!("expected an unexpected key, got {other:?}"),
+    }
+    assert!(err.to_string().contains(extra), "{err}");
+}
+
+#[test]
+fn wrong_inputs_are_typed_errors() {
+    let Some(dir) = oracle() else { return };
+    let io = io(&dir.join("small"));
+    let policy = LerobotAct::load(&dir.join("small/policy"), Device::Cpu).unwrap();
+    let obs = observation(&io);
+    let state = obs["observation.state"].shallow_clone();
+    let image = obs["observation.images.top"].shallow_clone();
+    let only_state = HashMap::from([("observation.state".to_owned(), state.shallow_clone())]);
+    assert!(matches!(
+        policy.predict_action_chunk(&only_state),
+        Err(CheckpointError::MissingInput(k)) if k == "observation.images.top"
+    ));
+    let small = HashMap::from([
+        ("observation.state".to_owned(), state.narrow(1, 0, 6)),
+        ("observation.images.top".to_owned(), image.shallow_clone()),
+    ]);
+    assert!(matches!(
+        policy.predict_action_chunk(&small),
+        Err(CheckpointError::InputShape { .. })
+    ));
+    let mismatched = HashMap::from([
+        ("observation.state".to_owned(), state.narrow(0, 0, 1)),
+        ("observation.images.top".to_owned(), image.shallow_clone()),
+    ]);
+    assert!(matches!(
+        policy.predict_action_chunk(&mismatched),
+        Err(CheckpointError::BatchMismatch(_))
+    ));
+    let nan = HashMap::from([
+        ("observation.state".to_owned(), &state * f64::NAN),
+        ("observation.images.top".to_owned(), image),
+    ]);
+    assert!(matches!(
+        policy.predict_action_chunk(&nan),
+        Err(CheckpointError::NonFinite(_))
+    ));
+}
