@@ -187,7 +187,7 @@ async fn vca_rt_executes_chunks_on_simulated_drives_and_latches_an_estop() {
     // Executing while it moves, then the joints rest at the chunk's last action.
     let deadline = Instant::now() + Duration::from_secs(15);
     let mut saw_executing = false;
-    let arrived = loop {
+    loop {
         assert!(Instant::now() < deadline, "the joints never arrived");
         if let Ok(Some(s)) = status.try_recv() {
             saw_executing |= s.msg.state == RtState::Executing;
@@ -200,21 +200,31 @@ async fn vca_rt_executes_chunks_on_simulated_drives_and_latches_an_estop() {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         if err < 0.01 {
-            break p;
+            break;
         }
-    };
+    }
     assert!(saw_executing, "RtStatus never said Executing");
-    // Held there after the chunk ran out.
-    tokio::time::sleep(Duration::from_millis(500)).await;
-    let later = loop {
-        // Drain to the newest Proprio.
-        let p = next(&proprio, "Proprio").await;
-        if proprio.try_recv().unwrap().is_none() {
-            break p;
+    // Held at the chunk's last action after the chunk ran out: at the goal, and still.
+    async fn newest(proprio: &Subscriber<Proprio>) -> Proprio {
+        loop {
+            let p = next(proprio, "Proprio").await;
+            if proprio.try_recv().unwrap().is_none() {
+                return p;
+            }
         }
-    };
-    for (a, b) in later.joint_positions.iter().zip(&arrived.joint_positions) {
-        assert!((a - b).abs() < 0.005, "drifted from {b} to {a}");
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let later = newest(&proprio).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let still = newest(&proprio).await;
+    for ((a, b), g) in later
+        .joint_positions
+        .iter()
+        .zip(&still.joint_positions)
+        .zip(&goal)
+    {
+        assert!((a - g).abs() < 0.005, "held at {a}, not at the goal {g}");
+        assert!((a - b).abs() < 0.001, "moved from {a} to {b} while holding");
     }
     let s = loop {
         let s = next(&status, "RtStatus").await;
