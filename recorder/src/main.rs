@@ -1,0 +1,124 @@
+//! `vca-record --config robot.toml --out DIR`: records every topic of the robot into one MCAP
+//! file per episode (see the `vca_recorder` crate documentation). Ctrl-C or SIGTERM finishes an
+//! open episode as aborted.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::Parser;
+use vca_bus::{Bus, BusConfig};
+use vca_protocol::DecodeLimits;
+use vca_recorder::{Event, Recorder, RecorderConfig, WriterOptions, now_ns, sha256_hex};
+
+/// Records a robot's topics into MCAP episodes.
+#[derive(Debug, Parser)]
+#[command(name = "vca-record", version)]
+struct Args {
+    /// The robot config (`[robot]` and `[zenoh]` sections).
+    #[arg(long)]
+    config: PathBuf,
+    /// Folder of the episode files.
+    #[arg(long)]
+    out: PathBuf,
+    /// Chunk size in KiB (a crash loses at most the last chunk).
+    #[arg(long, default_value_t = 1024)]
+    chunk_kib: u64,
+    /// Longest time in ms a message waits in memory before its chunk is written.
+    #[arg(long, default_value_t = 1000)]
+    flush_ms: u64,
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .init();
+    let args = Args::parse();
+    let config_bytes = std::fs::read(&args.config)
+        .with_context(|| format!("reading {}", args.config.display()))?;
+    let bus_config = BusConfig::load(&args.config)?;
+    let robot = bus_config.keys.robot().to_owned();
+    let mut recorder = Recorder::new(RecorderConfig {
+        dir: args.out.clone(),
+        robot: robot.clone(),
+        config_sha256: sha256_hex(&config_bytes),
+        writer: WriterOptions {
+            chunk_size: args.chunk_kib * 1024,
+            flush_interval: Duration::from_millis(args.flush_ms),
+            ..WriterOptions::default()
+        },
+        limits: DecodeLimits::DEFAULT,
+    });
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+
+    let bus = Bus::open(&bus_config).await?;
+    let key = bus.keys().everything();
+    let subscriber = bus
+        .session()
+        .declare_subscriber(key.clone())
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing {key}: {e}"))?;
+    tracing::info!(%key, out = %args.out.display(), "recording; waiting for StartEpisode");
+
+    let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .context("installing the SIGTERM handler")?;
+    let mut tick = tokio::time::interval(Duration::from_millis(200));
+    let mut last_report = Instant::now();
+    loop {
+        tokio::select! {
+            sample = subscriber.recv_async() => {
+                let Ok(sample) = sample else { break };
+                let attachment = sample.attachment().map(|a| a.to_bytes());
+                let payload = sample.payload().to_bytes();
+                let event = recorder.handle(
+                    sample.key_expr().as_str(),
+                    attachment.as_deref(),
+                    &payload,
+                    now_ns(),
+                )?;
+                match event {
+                    Event::Started(p) => tracing::info!(file = %p.display(), "episode started"),
+                    Event::Stopped(p) => tracing::info!(file = %p.display(), "episode written"),
+                    Event::Discarded(p) => tracing::info!(file = %p.display(), "episode discarded"),
+                    Event::IdleEnded => tracing::info!("first prompt: idle segment ended"),
+                    Event::Ignored(kind) => tracing::warn!(?kind, "episode command ignored"),
+                    Event::Rejected(reason) => tracing::debug!(%reason, "sample rejected"),
+                    Event::Written | Event::Dropped => {}
+                }
+            }
+            _ = tick.tick() => {
+                recorder.tick()?;
+                if last_report.elapsed() >= Duration::from_secs(10) {
+                    last_report = Instant::now();
+                    let (written, dropped) = recorder.counts();
+                    tracing::info!(
+                        written,
+                        dropped,
+                        rejected = ?recorder.rejected(),
+                        file = ?recorder.current_file(),
+                        "progress"
+                    );
+                }
+            }
+            _ = tokio::signal::ctrl_c() => {
+                tracing::info!("Ctrl-C");
+                break;
+            }
+            _ = sigterm.recv() => {
+                tracing::info!("SIGTERM");
+                break;
+            }
+        }
+    }
+    if let Some(p) = recorder.shutdown(now_ns())? {
+        tracing::info!(file = %p.display(), "open episode finished as aborted");
+    }
+    let (written, dropped) = recorder.counts();
+    tracing::info!(written, dropped, rejected = ?recorder.rejected(), "recorder stopped");
+    Ok(())
+}
