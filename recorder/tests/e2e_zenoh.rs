@@ -102,10 +102,14 @@ fn vca_record_records_an_episode_from_the_bus() {
     for msg in &body {
         send(&bus, &keys, msg);
     }
-    // Never written: a payload that is not CDR, a wrong version, no tag at all.
-    let (tag, _) = wire(&body[0]);
+    // Never written: a payload that is not CDR, a wrong version, no tag at all (each with a
+    // valid Proprio payload where there is one, so that only the envelope check rejects it).
+    let proprio = body
+        .iter()
+        .find(|m| matches!(m, AnyMessage::Proprio(_)))
+        .unwrap();
+    let (tag, payload) = wire(proprio);
     put(&bus, &keys.proprio(), &tag, &[1, 2, 3]);
-    let (_, payload) = wire(&body[0]);
     put(
         &bus,
         &keys.proprio(),
