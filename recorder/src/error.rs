@@ -29,6 +29,9 @@ pub enum RecordError {
     /// A mask's run lengths do not decode to its frame.
     #[error("mask does not decode: {0}")]
     Mask(ValidationError),
+    /// Stop asked for while no episode is open.
+    #[error("no episode is open")]
+    NoEpisode,
     /// A derived message (a mask image) failed to encode.
     #[error("derived message does not encode: {0}")]
     Encode(EncodeError),

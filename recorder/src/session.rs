@@ -258,7 +258,8 @@ impl Recorder {
     }
 
     /// Stops the open episode with `outcome` (the note is appended to the start's note):
-    /// writes the metadata, finishes the file and renames it to `.mcap`. Returns the file.
+    /// writes the metadata, finishes the file and renames it to `.mcap`. Returns the file;
+    /// [`RecordError::NoEpisode`] when none is open.
     pub fn stop(
         &mut self,
         outcome: EpisodeOutcome,
@@ -267,10 +268,7 @@ impl Recorder {
         end_ns: u64,
     ) -> Result<PathBuf, RecordError> {
         let Some(mut ep) = self.episode.take() else {
-            return Err(RecordError::io(
-                &self.config.dir,
-                std::io::Error::other("no episode is open"),
-            ));
+            return Err(RecordError::NoEpisode);
         };
         if ep.first_prompt_ns.is_none() {
             ep.writer
@@ -606,6 +604,10 @@ mod tests {
         assert_eq!(ep["first_prompt_ns"], (T0 + 30).to_string());
         assert_eq!(ep["operator_note"], "recorder shut down");
         assert_eq!(rec.shutdown(T0 + 60).unwrap(), None);
+        assert!(matches!(
+            rec.stop(EpisodeOutcome::Success, FailureCategory::None, "", T0),
+            Err(RecordError::NoEpisode)
+        ));
     }
 
     #[test]

@@ -300,3 +300,76 @@ impl EpisodeWriter {
 pub fn stamp_ns(header: &Header) -> u64 {
     u64::try_from(header.stamp.as_nanos()).unwrap_or(0)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use vca_protocol::sample;
+
+    fn write_three(options: WriterOptions) -> (tempfile::TempDir, PathBuf, EpisodeWriter) {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("e.mcap.part");
+        let mut w = EpisodeWriter::create(&path, options).unwrap();
+        let msg = sample::all().remove(0);
+        for t in 0..3 {
+            w.write_raw(
+                "vca/r/camera/head",
+                msg.type_name(),
+                &msg.encode().unwrap(),
+                t,
+                t,
+            )
+            .unwrap();
+        }
+        (dir, path, w)
+    }
+
+    #[test]
+    fn the_time_bound_completes_chunks_without_waiting_for_the_size() {
+        let (_dir, path, _w) = write_three(WriterOptions {
+            flush_interval: Duration::ZERO,
+            ..WriterOptions::default()
+        });
+        // Still open (as after a crash): every message is on disk in its own chunk.
+        let got = crate::recover(&path).unwrap();
+        assert_eq!(got.chunks, 3);
+        assert_eq!(got.messages.len(), 3);
+    }
+
+    #[test]
+    fn messages_wait_in_memory_until_a_bound_is_reached() {
+        let (_dir, path, mut w) = write_three(WriterOptions {
+            flush_interval: Duration::from_secs(3600),
+            ..WriterOptions::default()
+        });
+        assert_eq!(crate::recover(&path).unwrap().messages.len(), 0);
+        w.flush().unwrap();
+        assert_eq!(crate::recover(&path).unwrap().messages.len(), 3);
+        w.finish().unwrap();
+        let got = crate::recover(&path).unwrap();
+        assert_eq!((got.chunks, got.messages.len(), got.stopped), (1, 3, None));
+    }
+
+    #[test]
+    fn unknown_types_and_mask_images() {
+        let (_dir, _path, mut w) = write_three(WriterOptions::default());
+        assert!(matches!(
+            w.write_raw("k", "vca_msgs/msg/Nope", &[], 0, 0),
+            Err(RecordError::UnknownType(_))
+        ));
+        let masks = sample::all()
+            .into_iter()
+            .find_map(|m| match m {
+                AnyMessage::Masks(m) => Some(m),
+                _ => None,
+            })
+            .unwrap();
+        let images = mask_images(&masks).unwrap();
+        assert_eq!(images.len(), 1, "one present class");
+        let (id, img) = &images[0];
+        assert_eq!(*id, 0);
+        assert_eq!(img.data.iter().filter(|&&p| p == 255).count(), 12);
+        assert!(img.data.iter().all(|&p| p == 0 || p == 255));
+        assert_eq!(mask_image_topic("vca/r/masks", 3), "vca/r/masks/class_3");
+    }
+}
