@@ -8,7 +8,9 @@
 //! `.mcap.part` file with the tolerant reader `vca_recorder::recover` (the Rust `mcap` crate's
 //! record reader, stopping at the first record that does not parse). The strict reader must
 //! refuse the file (it has no summary or footer), the tolerant one must return a gap-free prefix
-//! of what was written, which lacks at most one chunk's worth of the messages reported.
+//! of what was written, which lacks at most one chunk's worth of the messages reported. An
+//! independent reader agrees: the Python `mcap` stream reader with `mcap-ros2-support`
+//! (python/crosscheck/mcap_truncated_read.py) decodes the same messages up to the cut.
 
 mod common;
 
@@ -130,4 +132,44 @@ fn a_killed_recorder_leaves_a_file_readable_up_to_its_last_chunk() {
         recovered + per_chunk as u64 >= reported,
         "{recovered} recovered, {reported} were written before the kill ({per_chunk} per chunk)"
     );
+
+    // The Python mcap reader, nobody's code here, reads the same prefix.
+    let Some(python) = vca_test_support::oracle_python("the truncated-MCAP cross-check") else {
+        return;
+    };
+    let out = Command::new(&python)
+        .arg(vca_test_support::crosscheck_script(
+            "mcap_truncated_read.py",
+        ))
+        .arg(&part[0])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let line = |prefix: &str| {
+        stdout
+            .lines()
+            .find_map(|l| l.strip_prefix(prefix))
+            .unwrap_or_else(|| panic!("no {prefix:?} in {stdout}"))
+            .to_owned()
+    };
+    println!(
+        "python: messages {}, stopped: {}",
+        line("messages "),
+        line("stopped: ")
+    );
+    assert_eq!(
+        line("messages ").parse::<usize>().unwrap(),
+        got.messages.len()
+    );
+    assert_ne!(line("stopped: "), "none", "python read a complete file");
+    let t_obs: Vec<u64> = line("t_obs ")
+        .split_whitespace()
+        .map(|t| t.parse().unwrap())
+        .collect();
+    assert_eq!(t_obs, (0..recovered).collect::<Vec<_>>());
 }
