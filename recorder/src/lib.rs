@@ -7,7 +7,7 @@
 //!
 //! - [`writer`]: the file layout ([`EpisodeWriter`]), chunking and crash safety;
 //! - [`session`]: the state machine ([`Recorder`]), file names, the episode and idle metadata;
-//! - [`recover`]: reading a file cut short by a crash, up to its last complete chunk.
+//! - [`mod@recover`]: reading a file cut short by a crash, up to its last complete chunk.
 
 pub mod error;
 pub mod recover;

@@ -1,6 +1,7 @@
 //! `vca-record --config robot.toml --out DIR`: records every topic of the robot into one MCAP
 //! file per episode (see the `vca_recorder` crate documentation). Ctrl-C or SIGTERM finishes an
-//! open episode as aborted.
+//! open episode as aborted. A write error (disk full, say) ends the recorder with that error;
+//! the open episode then stays a `.mcap.part` file, readable up to its last complete chunk.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};

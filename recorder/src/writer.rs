@@ -15,7 +15,7 @@
 //! a `kill -9` the file holds every chunk completed before it. A chunk is completed when it
 //! reaches [`WriterOptions::chunk_size`] bytes or when [`WriterOptions::flush_interval`] has
 //! passed since the last one ([`EpisodeWriter::tick`] checks the time bound without a
-//! message). [`crate::recover`] reads such a truncated file.
+//! message). [`crate::recover()`] reads such a truncated file.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
