@@ -242,6 +242,17 @@ impl Axis {
         self.target_counts
     }
 
+    /// Where the master drives this axis's CiA 402 state machine.
+    pub fn goal(&self) -> Goal {
+        self.goal
+    }
+
+    /// Sets where the next RPDOs drive this axis's state machine (e.g. [`Goal::Disabled`] to
+    /// switch the power stage off, [`Goal::QuickStop`] for a CiA 402 quick stop). Real-time safe.
+    pub fn set_goal(&mut self, goal: Goal) {
+        self.goal = goal;
+    }
+
     /// `true` when the last statusword says operation enabled.
     pub fn is_enabled(&self) -> bool {
         self.feedback.state == Some(State::OperationEnabled)
@@ -500,6 +511,28 @@ mod tests {
         assert_eq!(
             pdo::decode_rpdo1(f.data()),
             Some((cia402::cw::ENABLE_OPERATION, 12_345))
+        );
+    }
+
+    #[test]
+    fn goals_quick_stop_and_disable_the_power_stage() {
+        let node = NodeId::new(1).unwrap();
+        let kind = AxisKind::Joint(JointScale::new(1000, 1.0, false, 0.0).unwrap());
+        let mut a = Axis::new(node, kind, SdoClient::new(node, 1, 0), 0, Vec::new());
+        a.accept_tpdo1(&[0x37, 0x02, 0x10, 0x27, 0, 0], 1); // operation enabled
+        assert_eq!(a.goal(), Goal::OperationEnabled);
+        a.set_goal(Goal::QuickStop);
+        assert_eq!(a.goal(), Goal::QuickStop);
+        let f = a.rpdo_frame();
+        assert_eq!(
+            pdo::decode_rpdo1(f.data()).unwrap().0,
+            cia402::cw::QUICK_STOP
+        );
+        a.set_goal(Goal::Disabled);
+        let f = a.rpdo_frame();
+        assert_eq!(
+            pdo::decode_rpdo1(f.data()).unwrap().0,
+            cia402::cw::DISABLE_VOLTAGE
         );
     }
 }

@@ -922,6 +922,17 @@ impl<T: CanTransport> BusMaster<T> {
         }
     }
 
+    /// Sets every axis's CiA 402 goal: [`Goal::Disabled`] switches the power stages off,
+    /// [`Goal::QuickStop`] sends quick stop (controlword 0x02) to enabled drives,
+    /// [`Goal::OperationEnabled`] enables them again (faults are not reset: see
+    /// [`BusMaster::recover`]). Takes effect with the next [`BusMaster::send_targets`].
+    /// Real-time safe.
+    pub fn set_goal(&mut self, goal: Goal) {
+        for a in &mut self.axes {
+            a.set_goal(goal);
+        }
+    }
+
     /// Sends an NMT command to one node (`Some`) or all (`None`). Not for the cyclic path's
     /// hot loop, but real-time safe.
     ///
