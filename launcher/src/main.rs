@@ -2,7 +2,9 @@
 //!
 //! `vca demo` starts the simulated drives of both arms (`vca-sim-drives`, real CiA 402 over the
 //! UDP CAN bus) and the controller (`vca-rt`) as separate processes, joins their zenoh session,
-//! and plays the policy's part with a scripted chunk source: every `--gap-ms` it takes the newest
+//! plays the operator's console (heartbeats every 200 ms, and the Enable rt-core starts waiting
+//! for: it homes on the first one) and the ml-worker's part (health reports every 200 ms, and a
+//! scripted chunk source: every `--gap-ms` it takes the newest
 //! Proprio and publishes a one-second chunk of a smooth bimanual motion computed from it, so
 //! rt-core executes through real inference gaps. It prints what rt-core reports once a second
 //! and `name value unit` figures at the end. The tracker, the learned policy, the tabletop scene
@@ -11,6 +13,8 @@
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
@@ -186,11 +190,62 @@ async fn demo(config: &Path, duration: Duration, gap: Duration, realtime: bool) 
     let proprio = bus.subscriber(topics::proprio(&k))?;
     let status = bus.subscriber(topics::status(&k))?;
     let chunks = bus.publisher(topics::chunk(&k))?;
+    let commands = bus.publisher(topics::command(&k))?;
+    let health = bus.publisher(topics::worker_health(&k))?;
 
-    let first = tokio::time::timeout(Duration::from_secs(30), proprio.recv())
+    tokio::time::timeout(Duration::from_secs(30), proprio.recv())
         .await
-        .context("rt-core did not come up within 30 s (drives not enabled?)")??
-        .msg;
+        .context("rt-core did not come up within 30 s (drives not started?)")??;
+    // rt-core starts Disabled: the console's heartbeats (without them it holds) and the
+    // ml-worker's health reports (without them it takes no chunk) from now on, and Enable with
+    // every heartbeat until rt-core reports Idle (a command can be lost while zenoh connects).
+    let enabled = Arc::new(AtomicBool::new(false));
+    let beats_enabled = enabled.clone();
+    let beats = tokio::spawn(async move {
+        let mut seq = 0u64;
+        loop {
+            seq += 1;
+            let beat = OperatorCommand {
+                header: Header::new(Time::now(), "vca-demo"),
+                seq,
+                operator_id: "vca-demo".into(),
+                command: if !beats_enabled.load(Ordering::Relaxed) {
+                    CommandKind::Enable
+                } else {
+                    CommandKind::Heartbeat
+                },
+                ..OperatorCommand::default()
+            };
+            let report = WorkerHealth {
+                header: Header::new(Time::now(), "vca-demo"),
+                fallback: "scripted-demo".into(),
+                ..WorkerHealth::default()
+            };
+            if let Err(e) = commands.put(&beat).await {
+                tracing::warn!(%e, "operator heartbeat not sent");
+            }
+            if let Err(e) = health.put(&report).await {
+                tracing::warn!(%e, "worker health not sent");
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    });
+    let homed = tokio::time::timeout(Duration::from_secs(30), async {
+        loop {
+            let s = status.recv().await?.msg;
+            if s.state == RtState::Idle {
+                return Ok::<_, vca_bus::BusError>(());
+            }
+        }
+    })
+    .await;
+    homed
+        .context("rt-core was not enabled and homed within 30 s")?
+        .context("RtStatus")?;
+    enabled.store(true, Ordering::Relaxed);
+    // The newest Proprio: at the home pose.
+    while let Ok(Some(_)) = proprio.try_recv() {}
+    let first = proprio.recv().await?.msg;
     tracing::info!(
         axes = first.joint_positions.len(),
         "rt-core is up; sending chunks"
@@ -282,6 +337,7 @@ async fn demo(config: &Path, duration: Duration, gap: Duration, realtime: bool) 
     println!("demo_servo_period_p50 {:.0} us", s.loop_stats.period_p50_us);
     println!("demo_servo_period_p99 {:.0} us", s.loop_stats.period_p99_us);
     println!("demo_servo_overruns {} count", s.loop_stats.overruns);
+    beats.abort();
     bus.close().await?;
     drop(processes);
     if s.chunks_accepted == 0 {

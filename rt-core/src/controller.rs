@@ -2,26 +2,45 @@
 //! tick, over one CiA 402 [`BusMaster`] per arm.
 //!
 //! ```text
-//! take operator commands and chunks handed over by the bus side (bounded, non-blocking)
-//! target  = executor.target(tick)   (chunks, ensembled, interpolated)   or hold when starved
-//! command = limiter.enforce(previous command, its velocity, target)     (every source)
+//! watchdogs: last cycle's PDOs, drive heartbeats, operator heartbeat, ml-worker alive signal
+//! take operator commands (to the lifecycle) and chunks (to the executor unless the ml-worker
+//!   is lost: then the stored chunks finish and the arm holds)
+//! lifecycle.tick(drives, executor, safety, homing done) -> state, drives enabled, source
+//! command by source: FollowFeedback / QuickStop: the measured position (no limiter);
+//!   FollowChunks: the executor's target; Hold: the last command; HomeTrajectory: the home
+//!   pose; the last three through limiter.enforce(previous command, its velocity, desired)
+//! drive goals: operation enabled while the lifecycle enables the drives, CiA 402 quick stop
+//!   (controlword 0x02) in Fault and EStop, power stage off (disable voltage) otherwise
 //! write the command to the drives, SYNC, read the feedback until the cycle's deadline
 //! hand a snapshot to the bus side at every policy tick (Proprio, Action, status)
 //! ```
+//!
+//! The workspace and arm-distance checks of [`crate::safety`] are not in this path yet
+//! (`SafetyConditions::limit_unkeepable` stays false); contact detection runs on the torque
+//! feedback while the drives are powered.
 //!
 //! Hand-off with the non-real-time bus side goes through bounded `std::sync::mpsc::sync_channel`s
 //! used with `try_send`/`try_recv` only (preallocated arrays, no locks taken while nobody waits,
 //! and the bus side never waits: it polls). Chunks arrive boxed and go back the same way to be
 //! freed on the bus side, so the servo thread neither allocates nor frees.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender};
+use std::time::Instant;
 
 use vca_hw_drivers::can::{BusState, CanTransport};
 use vca_hw_drivers::canopen::BusMaster;
+use vca_hw_drivers::canopen::cia402::Goal;
 use vca_protocol::msg::{ActionChunk, CommandKind, EStopSource, RejectionCounters, RtState};
 
 use crate::chunk::{ChunkExecutor, TemporalEnsembler};
+use crate::lifecycle::{
+    DriveConditions, ExecutorConditions, Lifecycle, SafetyConditions, ServoSource, TickInput,
+};
 use crate::safety::Limiter;
+use crate::safety::contact::ContactDetector;
+use crate::safety::watchdog::SafetyWatchdogs;
 use crate::servo_loop::Cycle;
 
 /// Most axes rt-core drives (two arms of up to 7 joints and a gripper each).
@@ -75,6 +94,14 @@ pub struct Snapshot {
     pub state: RtState,
     /// What latched the e-stop, if anything.
     pub estop: EStopSource,
+    /// The operator's console was heard from within its watchdog timeout.
+    pub operator_present: bool,
+    /// The ml-worker was heard from within its watchdog timeout.
+    pub worker_alive: bool,
+    /// Where the servo command came from this tick.
+    pub source: ServoSource,
+    /// Operator commands the lifecycle refused so far.
+    pub commands_refused: u64,
     /// Chunks rejected so far, by reason.
     pub rejected: RejectionCounters,
     /// Chunks accepted so far.
@@ -104,6 +131,39 @@ pub struct Handoff {
     pub commands_in: Receiver<CommandKind>,
     /// Snapshots to the bus side.
     pub snapshots_out: SyncSender<Snapshot>,
+    /// The ml-worker's last sign of life, on the hand-off's clock.
+    pub worker: WorkerAlive,
+}
+
+/// A lock-free "ml-worker alive" signal: the bus side [`WorkerAlive::mark`]s every worker
+/// health report, the servo thread [`WorkerAlive::last_ns`] reads the time of the newest one.
+/// Both read one clock: ns since the hand-off was made (0: never marked).
+#[derive(Debug, Clone)]
+pub struct WorkerAlive {
+    epoch: Instant,
+    last: Arc<AtomicU64>,
+}
+
+impl WorkerAlive {
+    /// ns since the hand-off was made (at least 1). Real-time safe.
+    pub fn now_ns(&self) -> u64 {
+        u64::try_from(self.epoch.elapsed().as_nanos())
+            .unwrap_or(u64::MAX)
+            .max(1)
+    }
+
+    /// The ml-worker was heard from now.
+    pub fn mark(&self) {
+        self.last.store(self.now_ns(), Ordering::Release);
+    }
+
+    /// When the ml-worker was last heard from (`None`: never). Real-time safe.
+    pub fn last_ns(&self) -> Option<u64> {
+        match self.last.load(Ordering::Acquire) {
+            0 => None,
+            t => Some(t),
+        }
+    }
 }
 
 /// The bus side's ends of a [`Handoff`].
@@ -117,6 +177,8 @@ pub struct BusEnds {
     pub commands: SyncSender<CommandKind>,
     /// Snapshots from the servo thread.
     pub snapshots: Receiver<Snapshot>,
+    /// Mark every ml-worker health report here.
+    pub worker: WorkerAlive,
 }
 
 /// Both ends of the hand-off channels (allocated here, once).
@@ -125,20 +187,44 @@ pub fn handoff() -> (Handoff, BusEnds) {
     let (chunks_back, back_rx) = std::sync::mpsc::sync_channel(32);
     let (commands, commands_in) = std::sync::mpsc::sync_channel(32);
     let (snapshots_out, snapshots) = std::sync::mpsc::sync_channel(256);
+    let worker = WorkerAlive {
+        epoch: Instant::now(),
+        last: Arc::new(AtomicU64::new(0)),
+    };
     (
         Handoff {
             chunks_in,
             chunks_back,
             commands_in,
             snapshots_out,
+            worker: worker.clone(),
         },
         BusEnds {
             chunks,
             chunks_back: back_rx,
             commands,
             snapshots,
+            worker,
         },
     )
+}
+
+/// The safety and lifecycle parts of a [`Controller`], built at start-up.
+#[derive(Debug, Clone)]
+pub struct Supervision {
+    /// The state machine (starts in `Init`; the drives must be enabled by an operator command).
+    pub lifecycle: Lifecycle,
+    /// Drive feedback and heartbeats, ml-worker and operator watchdogs.
+    pub watchdogs: SafetyWatchdogs<MAX_AXES>,
+    /// Contact detection on the torque feedback.
+    pub contact: ContactDetector<MAX_AXES>,
+    /// Home pose, per axis (arm by arm: joints, then the gripper).
+    pub home: [f64; MAX_AXES],
+    /// Homing is done when every axis's command and measured position are within this of the
+    /// home pose (rad; grippers: opening)...
+    pub home_tolerance: f64,
+    /// ...and every axis moves slower than this (rad/s).
+    pub rest_speed: f64,
 }
 
 /// The servo cycle over `T`-transport buses.
@@ -150,6 +236,7 @@ pub struct Controller<T: CanTransport> {
     axes: usize,
     executor: Executor,
     limiter: Limiter<MAX_AXES>,
+    supervision: Supervision,
     substeps: u64,
     dt: f64,
     period_ns: u64,
@@ -158,35 +245,46 @@ pub struct Controller<T: CanTransport> {
     statusword: [u16; MAX_AXES],
     torque: [i16; MAX_AXES],
     feedback_ns: [u64; MAX_AXES],
+    /// Each axis's feedback PDOs all arrived in the last cycle.
+    pdo_received: [bool; MAX_AXES],
     command: [f64; MAX_AXES],
     command_velocity: [f64; MAX_AXES],
+    /// The executor's previous target (for the commanded speed).
+    last_target: [f64; MAX_AXES],
     state: RtState,
     estop: EStopSource,
-    was_starved: bool,
-    starvation_events: u64,
+    source: ServoSource,
+    /// The goal last given to the drives.
+    goal: Goal,
+    contact_armed: bool,
+    operator_present: bool,
+    worker_alive: bool,
     handoff: Handoff,
 }
 
 impl<T: CanTransport> Controller<T> {
-    /// A controller over started-up `masters` (in arm order), holding the measured positions.
-    /// `limiter` covers the first `axes` entries (the rest never move); `substeps` servo ticks
-    /// per policy tick at `period_ns` each.
+    /// A controller over started-up `masters` (in arm order), following the measured positions
+    /// until the lifecycle enables the drives. `limiter` covers the first `axes` entries (the
+    /// rest never move); `substeps` servo ticks per policy tick at `period_ns` each.
     pub fn new(
         masters: Vec<BusMaster<T>>,
         executor: Executor,
         limiter: Limiter<MAX_AXES>,
+        supervision: Supervision,
         substeps: u32,
         period_ns: u64,
         handoff: Handoff,
     ) -> Self {
         let axes_per_bus: Vec<usize> = masters.iter().map(|m| m.axes().len()).collect();
         let axes = axes_per_bus.iter().sum::<usize>().min(MAX_AXES);
+        let state = supervision.lifecycle.state();
         let mut c = Controller {
             masters,
             axes_per_bus,
             axes,
             executor,
             limiter,
+            supervision,
             substeps: u64::from(substeps.max(1)),
             dt: period_ns as f64 * 1e-9,
             period_ns,
@@ -195,16 +293,24 @@ impl<T: CanTransport> Controller<T> {
             statusword: [0; MAX_AXES],
             torque: [0; MAX_AXES],
             feedback_ns: [0; MAX_AXES],
+            pdo_received: [true; MAX_AXES],
             command: [0.0; MAX_AXES],
             command_velocity: [0.0; MAX_AXES],
-            state: RtState::Idle,
+            last_target: [0.0; MAX_AXES],
+            state,
             estop: EStopSource::None,
-            was_starved: false,
-            starvation_events: 0,
+            source: ServoSource::FollowFeedback,
+            // What the masters' start-up left the drives at.
+            goal: Goal::OperationEnabled,
+            contact_armed: false,
+            operator_present: false,
+            worker_alive: false,
             handoff,
         };
+        c.supervision.contact.disarm();
         c.read_positions();
         c.command = c.position;
+        c.last_target = c.position;
         c.executor.set_command(&c.position[..c.axes]);
         c
     }
@@ -217,6 +323,11 @@ impl<T: CanTransport> Controller<T> {
     /// The current state.
     pub fn state(&self) -> RtState {
         self.state
+    }
+
+    /// The lifecycle (counters, latched e-stop source).
+    pub fn lifecycle(&self) -> &Lifecycle {
+        &self.supervision.lifecycle
     }
 
     fn read_positions(&mut self) {
@@ -237,26 +348,52 @@ impl<T: CanTransport> Controller<T> {
     }
 
     fn on_command(&mut self, c: CommandKind) {
-        match c {
-            CommandKind::EStop => {
-                self.state = RtState::EStop;
-                self.estop = EStopSource::Operator;
+        if c == CommandKind::ClearFault {
+            // A faulted drive needs a fault reset (an explicit operator decision) before the
+            // lifecycle can clear: reset it now; the clear is accepted once it is gone.
+            for m in &mut self.masters {
+                for i in 0..m.axes().len() {
+                    if m.axes()[i].feedback().state.is_some_and(|s| s.is_fault()) {
+                        m.recover(i);
+                    }
+                }
             }
-            CommandKind::ClearFault if self.state == RtState::EStop => {
-                self.state = RtState::Idle;
-                self.estop = EStopSource::None;
-                // Restart from where the arm is: no replay of the plan from before the e-stop.
-                self.executor.clear();
-                self.executor.set_command(&self.command[..self.axes]);
-            }
-            CommandKind::Disable if self.state != RtState::EStop => self.state = RtState::Disabled,
-            CommandKind::Enable if self.state == RtState::Disabled => {
-                self.state = RtState::Idle;
-                self.executor.clear();
-                self.executor.set_command(&self.command[..self.axes]);
-            }
-            _ => {}
         }
+        // Refusals are counted (and reported) by the lifecycle.
+        let _ = self.supervision.lifecycle.command(c);
+    }
+
+    /// The lifecycle's view of the drives.
+    fn drive_conditions(&self, communicating: bool, feedback_lost: bool) -> DriveConditions {
+        let mut all_enabled = true;
+        let mut any_fault = false;
+        for m in &self.masters {
+            for a in m.axes() {
+                all_enabled &= a.is_enabled();
+                any_fault |= a.feedback().state.is_some_and(|s| s.is_fault());
+            }
+        }
+        let bus_off = self
+            .masters
+            .iter()
+            .any(|m| m.transport().bus_state() == BusState::BusOff);
+        DriveConditions {
+            communicating,
+            all_enabled,
+            any_fault,
+            feedback_lost,
+            bus_off,
+        }
+    }
+
+    fn homing_done(&self) -> bool {
+        let s = &self.supervision;
+        (0..self.axes).all(|i| {
+            (self.command[i] - s.home[i]).abs() <= s.home_tolerance
+                && (self.position[i] - s.home[i]).abs() <= s.home_tolerance
+                && self.command_velocity[i].abs() <= s.rest_speed
+                && self.velocity[i].abs() <= s.rest_speed
+        })
     }
 
     fn snapshot(&self, tick: u64, now_ns: u64) -> Snapshot {
@@ -281,6 +418,7 @@ impl<T: CanTransport> Controller<T> {
             fault[i] = self.statusword[i] & 0x4F == 0x08;
         }
         let counters = self.limiter.counters();
+        let life = self.supervision.lifecycle.counters();
         Snapshot {
             servo_tick: tick,
             policy_tick: tick / self.substeps,
@@ -299,11 +437,15 @@ impl<T: CanTransport> Controller<T> {
             bus_off,
             state: self.state,
             estop: self.estop,
+            operator_present: self.operator_present,
+            worker_alive: self.worker_alive,
+            source: self.source,
+            commands_refused: life.refused_total(),
             rejected: self.executor.rejections(),
             chunks_accepted: self.executor.counters().accepted,
             chunk_latency_ticks: status.last_latency_ticks,
             chunk_age_ticks: self.executor.chunk_age(tick / self.substeps),
-            starvation_events: self.starvation_events,
+            starvation_events: life.starvations,
             limit_interventions: counters.interventions,
             feedback_expected: expected,
             feedback_received: received,
@@ -314,15 +456,45 @@ impl<T: CanTransport> Controller<T> {
 impl<T: CanTransport> Cycle for Controller<T> {
     fn cycle(&mut self, tick: u64, now_ns: u64) -> bool {
         let policy_tick = tick / self.substeps;
-        // Bounded: the channels hold at most 32 commands and 16 chunks.
+        let axes = self.axes;
+        // The watchdogs' clock: the hand-off's (the ml-worker signal is stamped on it).
+        let now = self.handoff.worker.now_ns();
+
+        // Watchdogs: the last cycle's PDOs, the drives' heartbeats (the masters' consumers).
+        let mut i = 0;
+        for m in &self.masters {
+            for a in m.axes() {
+                if i < MAX_AXES && !a.is_lost() {
+                    self.supervision.watchdogs.drive_heartbeat[i].feed(now);
+                }
+                i += 1;
+            }
+        }
+        for d in self.supervision.watchdogs.drive_heartbeat[axes..].iter_mut() {
+            d.feed(now);
+        }
+        if let Some(t) = self.handoff.worker.last_ns() {
+            self.supervision.watchdogs.worker.feed(t);
+        }
+        // Bounded: the channel holds at most 32 commands. Any command is the operator's sign
+        // of presence (the console sends heartbeats between the others).
         while let Ok(c) = self.handoff.commands_in.try_recv() {
+            self.supervision.watchdogs.operator.feed(now);
             self.on_command(c);
         }
-        while let Ok(chunk) = self.handoff.chunks_in.try_recv() {
-            if matches!(
+        let report = self.supervision.watchdogs.tick(now, &self.pdo_received);
+        self.operator_present = report.operator_present;
+        self.worker_alive = report.worker_alive;
+
+        // Chunks (at most 16): taken while following, unless the ml-worker is lost (then the
+        // stored ones finish and the arm holds).
+        let taking = !report.finish_then_hold
+            && matches!(
                 self.state,
                 RtState::Idle | RtState::Executing | RtState::Starved
-            ) {
+            );
+        while let Ok(chunk) = self.handoff.chunks_in.try_recv() {
+            if taking {
                 // Rejections are counted by the executor.
                 let _ = self.executor.on_chunk(&chunk, policy_tick);
             }
@@ -332,50 +504,132 @@ impl<T: CanTransport> Cycle for Controller<T> {
             let _ = self.handoff.chunks_back.try_send(chunk);
         }
 
-        let mut desired = self.command;
-        let following = matches!(
+        // The executor's target and commanded speed.
+        let mut target = self.command;
+        let covers = match self.executor.target(tick) {
+            Some(t) => {
+                target[..axes].copy_from_slice(&t[..axes]);
+                true
+            }
+            None => false,
+        };
+        let mut speed = 0.0f64;
+        if covers {
+            for (t, l) in target.iter().zip(&self.last_target).take(axes) {
+                let v = (t - l).abs() / self.dt;
+                // NaN counts as motion.
+                speed = if v.is_nan() { v } else { speed.max(v) };
+            }
+            self.last_target = target;
+        } else {
+            self.last_target = self.command;
+        }
+
+        // Contact detection on the torque feedback while the drives are powered.
+        let powered = matches!(
             self.state,
-            RtState::Idle | RtState::Executing | RtState::Starved
+            RtState::Idle | RtState::Executing | RtState::Starved | RtState::Homing
         );
-        if following {
-            match self.executor.target(tick) {
-                Some(t) => {
-                    desired[..self.axes].copy_from_slice(&t[..self.axes]);
-                    self.was_starved = false;
+        let contact = if powered {
+            if !self.contact_armed {
+                self.supervision.contact.rearm();
+                self.contact_armed = true;
+            }
+            let mut torque = [0.0; MAX_AXES];
+            for (t, &m) in torque.iter_mut().zip(&self.torque).take(axes) {
+                *t = f64::from(m);
+            }
+            self.supervision
+                .contact
+                .update(&torque, &self.velocity)
+                .contact
+        } else {
+            if self.contact_armed {
+                self.supervision.contact.disarm();
+                self.contact_armed = false;
+            }
+            false
+        };
+
+        let input = TickInput {
+            drives: self.drive_conditions(report.communicating, report.feedback_lost),
+            executor: ExecutorConditions {
+                chunk_covers_tick: covers,
+                commanded_speed: speed,
+            },
+            safety: SafetyConditions {
+                contact,
+                hold: report.hold,
+                ..SafetyConditions::default()
+            },
+            homing_done: self.homing_done(),
+        };
+        let out = self.supervision.lifecycle.tick(&input);
+        if out.state != self.state
+            && !matches!(
+                out.state,
+                RtState::Idle | RtState::Executing | RtState::Starved
+            )
+        {
+            // Leaving the following states: no replay of the plan from before.
+            self.executor.clear();
+        }
+        self.state = out.state;
+        self.estop = out.estop_source;
+        self.source = out.source;
+
+        // The command, by source.
+        let desired = match out.source {
+            ServoSource::FollowFeedback | ServoSource::QuickStop => None,
+            ServoSource::FollowChunks => Some(target),
+            ServoSource::Hold => Some(self.command),
+            ServoSource::HomeTrajectory => {
+                let mut h = self.command;
+                h[..axes].copy_from_slice(&self.supervision.home[..axes]);
+                Some(h)
+            }
+        };
+        match desired {
+            Some(d) => {
+                let limited =
+                    self.limiter
+                        .enforce(&self.command, &self.command_velocity, &d, self.dt);
+                for ((v, l), c) in self
+                    .command_velocity
+                    .iter_mut()
+                    .zip(&limited)
+                    .zip(&self.command)
+                    .take(axes)
+                {
+                    *v = (l - c) / self.dt;
                 }
-                None => {
-                    desired[..self.axes].copy_from_slice(&self.executor.held()[..self.axes]);
-                    if !self.was_starved && self.state == RtState::Executing {
-                        self.starvation_events += 1;
-                    }
-                    self.was_starved = true;
-                }
+                self.command = limited;
+            }
+            None => {
+                // Drives off or quick-stopping: the command tracks the measured position, so
+                // that enabling again never jumps.
+                self.command[..axes].copy_from_slice(&self.position[..axes]);
+                self.command_velocity = [0.0; MAX_AXES];
             }
         }
-        // E-stop and disabled: hold the last command (the limiter brakes to rest).
-        let limited =
-            self.limiter
-                .enforce(&self.command, &self.command_velocity, &desired, self.dt);
-        let mut moving = false;
-        for ((v, l), c) in self
-            .command_velocity
-            .iter_mut()
-            .zip(&limited)
-            .zip(&self.command)
-            .take(self.axes)
-        {
-            *v = (l - c) / self.dt;
-            moving |= v.abs() > 1e-3;
+        if out.source != ServoSource::FollowChunks {
+            // Chunks that resume blend in from the current command.
+            self.executor.set_command(&self.command[..axes]);
         }
-        self.command = limited;
-        if following {
-            self.state = if self.was_starved && self.executor.counters().accepted > 0 && moving {
-                RtState::Starved
-            } else if moving {
-                RtState::Executing
-            } else {
-                RtState::Idle
-            };
+
+        // The drives' goal: quick stop in Fault and EStop, powered while the lifecycle says so.
+        let goal = if out.source == ServoSource::QuickStop {
+            Goal::QuickStop
+        } else if out.drives_enabled {
+            Goal::OperationEnabled
+        } else {
+            Goal::Disabled
+        };
+        if goal != self.goal {
+            for m in &mut self.masters {
+                m.set_goal(goal);
+            }
+            self.goal = goal;
         }
 
         let mut first = 0;
@@ -385,10 +639,21 @@ impl<T: CanTransport> Cycle for Controller<T> {
             let _ = m.send_sync();
             first = end;
         }
-        for m in &mut self.masters {
+        let mut first = 0;
+        for (m, &n) in self.masters.iter_mut().zip(&self.axes_per_bus) {
             // The master's own clock (its epoch differs from the loop's).
             let deadline = m.now_ns() + self.period_ns * 3 / 4;
-            let _ = m.read_feedback(deadline);
+            let complete = match m.read_feedback(deadline) {
+                Ok(r) => r.complete,
+                Err(_) => 0,
+            };
+            for (k, got) in self.pdo_received[first..(first + n).min(MAX_AXES)]
+                .iter_mut()
+                .enumerate()
+            {
+                *got = complete & (1 << k) != 0;
+            }
+            first = (first + n).min(MAX_AXES);
         }
         self.read_positions();
 

@@ -10,8 +10,11 @@
 //!   target per servo tick (`target`), aggregated by an [`chunk::Aggregator`] (ACT's temporal
 //!   ensembling by default); [`safety::Limiter::enforce`] then bounds the command. Both are pure
 //!   and clock-free (ticks are integers passed in) and real-time safe after construction.
-//! - [`controller`]: the servo cycle over the CAN masters (executor, limiter, hand-off to the
-//!   bus side); [`servo_loop`]: the loop (absolute deadlines, overruns counted, the grid kept), with [`rt`]
+//! - [`controller`]: the servo cycle over the CAN masters under the [`lifecycle`] (fed every
+//!   tick with the drives' feedback, the executor's coverage and speed, contact detection and
+//!   the operator and ml-worker watchdogs; it follows the lifecycle's command source and
+//!   powers, disables or quick-stops the drives), with the executor, the limiter and the
+//!   hand-off to the bus side; [`servo_loop`]: the loop (absolute deadlines, overruns counted, the grid kept), with [`rt`]
 //!   (mlockall, SCHED_FIFO, pinning) and [`loop_stats`] (lock-free period histogram).
 //! - [`config`]: the robot config, checked at start-up (arms, drives, CAN buses and their load,
 //!   rates, watchdogs, cameras, the URDF); [`kinematics`]: forward and inverse kinematics on

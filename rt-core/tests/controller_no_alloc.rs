@@ -1,7 +1,8 @@
 //! The servo cycle allocates and frees nothing: a counting global allocator (per thread) around
 //! 600 cycles of [`Controller::cycle`] over a real CiA 402 master on the UDP CAN bus, with seven
-//! simulated drives on another thread, chunks arriving through the hand-off, commands, and
-//! snapshots going out.
+//! simulated drives on another thread, chunks arriving through the hand-off, the operator's
+//! commands (heartbeats, Enable, EStop, ClearFault) driving the lifecycle through homing,
+//! execution, a latched e-stop and its clear, and snapshots going out.
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -12,9 +13,14 @@ use vca_hw_drivers::can::{CanTransport, Clock, MonotonicClock, UdpEndpoint, UdpH
 use vca_hw_drivers::canopen::{
     AxisKind, BusMaster, GripperScale, JointScale, MasterConfig, NodeId,
 };
+use vca_protocol::msg::EStopSource;
 use vca_protocol::msg::{ActionChunk, ActionSpace, CommandKind, Header, RtState, Time};
 use vca_rt_core::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
-use vca_rt_core::controller::{self, Controller, MAX_AXES};
+use vca_rt_core::config::Watchdogs;
+use vca_rt_core::controller::{self, Controller, MAX_AXES, Supervision};
+use vca_rt_core::lifecycle::{Lifecycle, LifecycleConfig};
+use vca_rt_core::safety::contact::{ContactConfig, ContactDetector};
+use vca_rt_core::safety::watchdog::SafetyWatchdogs;
 use vca_rt_core::safety::{JointLimits, Limiter};
 use vca_rt_core::servo_loop::Cycle;
 use vca_sim_mock::{SimBus, SimDrive, SimDriveConfig};
@@ -121,10 +127,23 @@ fn the_servo_cycle_neither_allocates_nor_frees() {
         &start,
     );
     let (handoff, ends) = controller::handoff();
+    // Home 0.1 rad from where joint 0 is: the start-up homing moves it there first.
+    let mut home = [0.0; MAX_AXES];
+    home[..7].copy_from_slice(&start);
+    home[0] += 0.1;
+    let supervision = Supervision {
+        lifecycle: Lifecycle::new(LifecycleConfig::for_servo_rate(250)).unwrap(),
+        watchdogs: SafetyWatchdogs::new(&Watchdogs::default(), 250).unwrap(),
+        contact: ContactDetector::new(ContactConfig::uniform(2000.0, 250)).unwrap(),
+        home,
+        home_tolerance: 0.01,
+        rest_speed: 0.02,
+    };
     let mut ctl = Controller::new(
         vec![master],
         executor,
         Limiter::new(limits).unwrap(),
+        supervision,
         5,
         4_000_000,
         handoff,
@@ -136,21 +155,43 @@ fn the_servo_cycle_neither_allocates_nor_frees() {
     let mut prepared = prepared.into_iter();
     let mut allocations = 0;
     let mut snapshots = 0;
-    for tick in 0..600u64 {
+    let mut states: Vec<RtState> = Vec::with_capacity(1000);
+    let mut estop_source = EStopSource::None;
+    let ticks = 900u64;
+    for tick in 0..ticks {
         if tick % 50 == 0 {
             if let Some(c) = prepared.next() {
                 ends.chunks.try_send(c).unwrap();
             }
         }
-        if tick == 590 {
+        if tick % 25 == 0 {
             ends.commands.try_send(CommandKind::Heartbeat).unwrap();
         }
+        let command = match tick {
+            5 => Some(CommandKind::Enable),
+            560 => Some(CommandKind::EStop),
+            // Refused while the drives still run down? Then the second one clears.
+            640 | 660 => Some(CommandKind::ClearFault),
+            700 => Some(CommandKind::Enable),
+            _ => None,
+        };
+        if let Some(c) = command {
+            ends.commands.try_send(c).unwrap();
+        }
+        ends.worker.mark();
         let t = std::time::Instant::now();
         let before = calls();
         assert!(ctl.cycle(tick, 0));
         allocations += calls() - before;
-        while ends.snapshots.try_recv().is_ok() {
+        while let Ok(s) = ends.snapshots.try_recv() {
             snapshots += 1;
+            if states.last() != Some(&s.state) {
+                states.push(s.state);
+            }
+            if s.state == RtState::EStop {
+                estop_source = s.estop;
+            }
+            assert!(s.operator_present || tick < 5, "tick {tick}");
         }
         // Keep the period roughly (the drives run in real time).
         if let Some(rest) = Duration::from_millis(4).checked_sub(t.elapsed()) {
@@ -158,13 +199,37 @@ fn the_servo_cycle_neither_allocates_nor_frees() {
         }
     }
     assert_eq!(allocations, 0, "the servo cycle called the allocator");
-    assert_eq!(snapshots, 120);
+    assert_eq!(snapshots, ticks / 5);
+    // Disabled at start, enabled and homed, chunks executed, e-stopped, cleared, enabled again
+    // (no second homing).
+    let want = [
+        RtState::Disabled,
+        RtState::Enabling,
+        RtState::Homing,
+        RtState::Idle,
+        RtState::Executing,
+    ];
+    assert!(states.starts_with(&want[..1]), "{states:?}");
+    let mut rest = states.iter();
+    for w in want.iter().chain(&[
+        RtState::EStop,
+        RtState::Disabled,
+        RtState::Enabling,
+        RtState::Idle,
+    ]) {
+        assert!(
+            rest.any(|s| s == w),
+            "{w:?} missing or out of order in {states:?}"
+        );
+    }
+    assert_eq!(estop_source, EStopSource::Operator);
+    assert_eq!(states.iter().filter(|s| **s == RtState::Homing).count(), 1);
+    assert_eq!(ctl.state(), RtState::Idle);
     let returned = std::iter::from_fn(|| ends.chunks_back.try_recv().ok()).count();
     assert_eq!(
         returned, 12,
         "every chunk went back to the bus side to be freed"
     );
-    assert_ne!(ctl.state(), RtState::EStop);
     stop.store(true, Ordering::Relaxed);
     sims.join().unwrap();
 }

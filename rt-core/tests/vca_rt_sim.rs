@@ -1,7 +1,10 @@
 //! `vca-rt` as a separate process against 14 simulated CiA 402 drives on two UDP CAN buses (the
-//! real protocol, drives in this process), talking zenoh with this test: it brings every drive
-//! to operation enabled, publishes Proprio and RtStatus, executes a chunk (the joints arrive where
-//! the chunk says), holds when the chunk runs out, and latches an operator e-stop.
+//! real protocol, drives in this process), talking zenoh with this test (the operator's console
+//! and the ml-worker: heartbeats and health reports): it starts Disabled with the power stages
+//! off, enables and homes on the first Enable, publishes Proprio and RtStatus, executes a chunk
+//! (the joints arrive where the chunk says), holds when the chunk runs out, holds a new chunk
+//! while the operator's heartbeats are missing, latches an operator e-stop, and a ClearFault
+//! releases it to Disabled, from where an Enable brings it back to Idle without homing again.
 
 use std::net::{SocketAddr, TcpListener};
 use std::path::Path;
@@ -76,7 +79,7 @@ fn config(hubs: [SocketAddr; 2], zenoh_port: u16) -> String {
     for arm in ["left", "right"] {
         c += &format!(
             "[[arm]]\nname = \"{arm}\"\nbus = \"{arm}\"\nbase_link = \"{arm}_base_link\"\n\
-             tip_link = \"{arm}_tool0\"\nhome = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]\n"
+             tip_link = \"{arm}_tool0\"\nhome = [0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]\n"
         );
         for (i, j) in joints.iter().enumerate() {
             c += &format!(
@@ -90,6 +93,35 @@ fn config(hubs: [SocketAddr; 2], zenoh_port: u16) -> String {
               velocity_max = 2.0\ntorque_max_permille = 500\n";
     }
     c
+}
+
+async fn command(commands: &vca_bus::Publisher<OperatorCommand>, seq: u64, c: CommandKind) {
+    commands
+        .put(&OperatorCommand {
+            header: Header::new(Time::now(), "test"),
+            seq,
+            operator_id: "test".into(),
+            command: c,
+            ..OperatorCommand::default()
+        })
+        .await
+        .unwrap();
+}
+
+/// The next RtStatus that satisfies `pred`, within 15 s.
+async fn status_until(
+    status: &Subscriber<RtStatus>,
+    what: &str,
+    pred: impl Fn(&RtStatus) -> bool,
+) -> RtStatus {
+    let deadline = Instant::now() + Duration::from_secs(15);
+    loop {
+        assert!(Instant::now() < deadline, "no RtStatus with {what}");
+        let s = next(status, "RtStatus").await;
+        if pred(&s) {
+            return s;
+        }
+    }
 }
 
 async fn next<M: vca_protocol::Message>(sub: &Subscriber<M>, what: &str) -> M {
@@ -138,15 +170,75 @@ async fn vca_rt_executes_chunks_on_simulated_drives_and_latches_an_estop() {
     let chunks = bus.publisher(topics::chunk(&k)).unwrap();
     let commands = bus.publisher(topics::command(&k)).unwrap();
 
-    // Up: every drive enabled, Proprio with 29 features and 14 joints, holding still.
+    // The console's heartbeats (while `operator` is set) and the ml-worker's health reports,
+    // every 200 ms.
+    let operator = Arc::new(AtomicBool::new(true));
+    let beats = {
+        let operator = operator.clone();
+        let heartbeats = bus.publisher(topics::command(&k)).unwrap();
+        let health = bus.publisher(topics::worker_health(&k)).unwrap();
+        tokio::spawn(async move {
+            let mut seq = 1000;
+            loop {
+                if operator.load(Ordering::Relaxed) {
+                    seq += 1;
+                    let beat = OperatorCommand {
+                        header: Header::new(Time::now(), "test"),
+                        seq,
+                        operator_id: "test".into(),
+                        command: CommandKind::Heartbeat,
+                        ..OperatorCommand::default()
+                    };
+                    if heartbeats.put(&beat).await.is_err() {
+                        break; // the session closed: the test is over
+                    }
+                }
+                let report = WorkerHealth {
+                    header: Header::new(Time::now(), "test"),
+                    ..WorkerHealth::default()
+                };
+                if health.put(&report).await.is_err() {
+                    break;
+                }
+                tokio::time::sleep(Duration::from_millis(200)).await;
+            }
+        })
+    };
+
+    // Up: Disabled (power stages off) until an Enable; Proprio with 29 features and 14 joints.
     let p0 = next(&proprio, "Proprio").await;
     assert_eq!(p0.num_arms, 2);
     assert_eq!(p0.state.len(), 29);
     assert_eq!(p0.joint_positions.len(), 14);
-    let s0 = next(&status, "RtStatus").await;
+    let s0 = status_until(&status, "Disabled", |s| s.state == RtState::Disabled).await;
     assert_eq!(s0.joints.len(), 14);
-    assert!(s0.joints.iter().all(|j| j.enabled), "{:?}", s0.joints);
-    assert_eq!(s0.state, RtState::Idle);
+    let s0 = status_until(&status, "every drive disabled", |s| {
+        s.joints.iter().all(|j| !j.enabled)
+    })
+    .await;
+    assert_eq!(s0.state, RtState::Disabled);
+    // Enable: the first one homes (to the config's home pose: the shoulders panned by 0.5 rad,
+    // the other joints at 0 where the drives start, the grippers open).
+    assert!(
+        commands
+            .wait_for_subscribers(Duration::from_secs(10))
+            .await
+            .unwrap()
+    );
+    command(&commands, 1, CommandKind::Enable).await;
+    status_until(&status, "Homing", |s| s.state == RtState::Homing).await;
+    let s1 = status_until(&status, "Idle after homing", |s| s.state == RtState::Idle).await;
+    assert!(s1.joints.iter().all(|j| j.enabled), "{:?}", s1.joints);
+    assert!(s1.operator_present && s1.worker_alive);
+    let p0 = newest(&proprio).await;
+    for (i, q) in p0.joint_positions.iter().enumerate() {
+        let home = match i % 7 {
+            0 => 0.5,
+            6 => 1.0,
+            _ => 0.0,
+        };
+        assert!((q - home).abs() < 0.02, "axis {i} at {q}, not home {home}");
+    }
 
     // A chunk: 50 actions (1 s) moving every joint by +0.3 rad, gripper to half open.
     assert!(
@@ -155,7 +247,7 @@ async fn vca_rt_executes_chunks_on_simulated_drives_and_latches_an_estop() {
             .await
             .unwrap()
     );
-    let t_obs = next(&proprio, "Proprio").await.t_obs;
+    let t_obs = newest(&proprio).await.t_obs;
     let (len, dim) = (50u32, 14u32);
     let start = p0.joint_positions.clone();
     let goal: Vec<f64> = (0..14)
@@ -205,10 +297,10 @@ async fn vca_rt_executes_chunks_on_simulated_drives_and_latches_an_estop() {
     }
     assert!(saw_executing, "RtStatus never said Executing");
     // Held at the chunk's last action after the chunk ran out: at the goal, and still.
-    async fn newest(proprio: &Subscriber<Proprio>) -> Proprio {
+    async fn newest<M: vca_protocol::Message>(sub: &Subscriber<M>) -> M {
         loop {
-            let p = next(proprio, "Proprio").await;
-            if proprio.try_recv().unwrap().is_none() {
+            let p = next(sub, "the newest message").await;
+            if sub.try_recv().unwrap().is_none() {
                 return p;
             }
         }
@@ -227,7 +319,7 @@ async fn vca_rt_executes_chunks_on_simulated_drives_and_latches_an_estop() {
         assert!((a - b).abs() < 0.001, "moved from {a} to {b} while holding");
     }
     let s = loop {
-        let s = next(&status, "RtStatus").await;
+        let s = newest(&status).await;
         if s.servo_tick > 0 && s.chunks_accepted >= 1 {
             break s;
         }
@@ -239,26 +331,69 @@ async fn vca_rt_executes_chunks_on_simulated_drives_and_latches_an_estop() {
         s.state
     );
 
-    // E-stop latches; a chunk is then ignored.
-    commands
-        .put(&OperatorCommand {
-            header: Header::new(Time::now(), "test"),
-            seq: 1,
-            operator_id: "test".into(),
-            command: CommandKind::EStop,
-            ..OperatorCommand::default()
+    // The console goes silent: a new chunk (every joint back by 0.3 rad) is held, not followed.
+    operator.store(false, Ordering::Relaxed);
+    status_until(&status, "the operator absent", |s| !s.operator_present).await;
+    let t_obs = newest(&proprio).await.t_obs;
+    let mut back = Vec::new();
+    for a in 0..len {
+        let f = (f64::from(a) + 1.0) / f64::from(len);
+        back.extend(goal.iter().map(|g| (g - 0.3 * f) as f32));
+    }
+    chunks
+        .put(&ActionChunk {
+            header: Header::new(Time::now(), "robot"),
+            seq: 2,
+            t_obs,
+            policy_rate_hz: 50.0,
+            length: len,
+            dim,
+            action_space: ActionSpace::JointPositions,
+            actions: back,
+            model_id: "test-ramp".into(),
+            inference_time_us: 0,
         })
         .await
         .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(10);
-    loop {
-        assert!(Instant::now() < deadline, "no EStop state");
-        let s = next(&status, "RtStatus").await;
-        if s.state == RtState::EStop {
-            assert_eq!(s.estop_source, EStopSource::Operator);
-            break;
+    let held_from = Instant::now();
+    while held_from.elapsed() < Duration::from_millis(800) {
+        let p = next(&proprio, "Proprio").await;
+        for (q, g) in p.joint_positions.iter().zip(&goal) {
+            assert!(
+                (q - g).abs() < 0.005,
+                "moved to {q} from {g} without the operator"
+            );
         }
     }
+    let s = status_until(&status, "chunk 2 accepted", |s| s.chunks_accepted >= 2).await;
+    // Held: Starved (the first chunk ran out) or Idle, never Executing.
+    assert!(
+        matches!(s.state, RtState::Idle | RtState::Starved),
+        "{:?}",
+        s.state
+    );
+    assert!(!s.operator_present);
+    operator.store(true, Ordering::Relaxed);
+
+    // E-stop latches.
+    command(&commands, 2, CommandKind::EStop).await;
+    let s = status_until(&status, "EStop", |s| s.state == RtState::EStop).await;
+    assert_eq!(s.estop_source, EStopSource::Operator);
+    // ClearFault releases it to Disabled (power stages off), Enable back to Idle (homed once).
+    command(&commands, 3, CommandKind::ClearFault).await;
+    let s = status_until(&status, "Disabled after the clear", |s| {
+        s.state != RtState::EStop
+    })
+    .await;
+    assert_eq!(s.state, RtState::Disabled);
+    assert_eq!(s.estop_source, EStopSource::None);
+    command(&commands, 4, CommandKind::Enable).await;
+    let s = status_until(&status, "Idle again", |s| {
+        !matches!(s.state, RtState::Disabled | RtState::Enabling)
+    })
+    .await;
+    assert_eq!(s.state, RtState::Idle);
+    beats.abort();
 
     bus.close().await.unwrap();
     stop.store(true, Ordering::Relaxed);

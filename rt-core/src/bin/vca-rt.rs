@@ -1,7 +1,10 @@
-//! `vca-rt`: the real-time controller. Reads the robot config, brings every drive on every CAN
-//! bus to CiA 402 operation enabled (cyclic synchronous position), then runs the servo loop on a
-//! real-time thread, executing the action chunks that arrive on zenoh through inference gaps,
-//! and publishes Proprio, the commanded Action, JointState and RtStatus.
+//! `vca-rt`: the real-time controller. Reads the robot config, starts every drive on every CAN
+//! bus (CiA 402, cyclic synchronous position), then runs the servo loop on a real-time thread
+//! under rt-core's lifecycle: it starts `Disabled` (power stages off) and needs an operator
+//! `Enable` (the first one homes the arms to the config's home pose), then executes the action
+//! chunks that arrive on zenoh through inference gaps while the operator's console sends
+//! heartbeats (without them it holds), and publishes Proprio, the commanded Action, JointState
+//! and RtStatus.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -17,9 +20,12 @@ use vca_hw_drivers::canopen::{
 use vca_protocol::msg::*;
 use vca_rt_core::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
 use vca_rt_core::config::RobotConfig;
-use vca_rt_core::controller::{self, Controller, DIM_CAPACITY, MAX_AXES, Snapshot};
+use vca_rt_core::controller::{self, Controller, DIM_CAPACITY, MAX_AXES, Snapshot, Supervision};
 use vca_rt_core::kinematics::{ArmKinematics, arm_features, relative_features};
+use vca_rt_core::lifecycle::{Lifecycle, LifecycleConfig};
 use vca_rt_core::rt::RtRequest;
+use vca_rt_core::safety::contact::{ContactConfig, ContactDetector};
+use vca_rt_core::safety::watchdog::SafetyWatchdogs;
 use vca_rt_core::safety::{JointLimits, Limiter};
 use vca_rt_core::servo_loop;
 
@@ -28,12 +34,15 @@ use vca_rt_core::servo_loop;
     version,
     about = "The VCA-rs real-time controller: drives on CAN, chunks from zenoh",
     long_about = "The VCA-rs real-time controller.\n\n\
-        Brings every drive of the robot config to CiA 402 operation enabled (cyclic synchronous \
-        position), then runs the servo loop at rates.servo_hz on a real-time thread (SCHED_FIFO \
-        and mlockall where permitted, a warning where not), following the action chunks \
-        published on vca/<robot>/chunk and holding position when they run out. Publishes \
-        Proprio and the commanded Action at the policy rate, JointState, and RtStatus at 5 Hz; \
-        takes OperatorCommand (enable, disable, e-stop, clear fault).\n\n\
+        Starts every drive of the robot config (CiA 402, cyclic synchronous position), then runs \
+        the servo loop at rates.servo_hz on a real-time thread (SCHED_FIFO and mlockall where \
+        permitted, a warning where not). It starts Disabled (power stages off): an operator \
+        Enable powers the drives (the first one homes to the config's home pose), then it \
+        follows the action chunks published on vca/<robot>/chunk and holds position when they \
+        run out, when the operator's heartbeats stop, or after the ml-worker's health reports \
+        stop and its chunks finished. Publishes Proprio and the commanded Action at the policy \
+        rate, JointState, and RtStatus at 5 Hz; takes OperatorCommand (enable, disable, home, \
+        e-stop, clear fault, heartbeat).\n\n\
         A CAN bus is named in the config by its interface: `can0` (SocketCAN) or \
         `udp:HOST:PORT` (the simulated drives' UDP bus, see vca-sim-drives)."
 )]
@@ -139,6 +148,31 @@ fn limits(cfg: &RobotConfig) -> Result<Limiter<MAX_AXES>> {
         i += 1;
     }
     Ok(Limiter::new(l)?)
+}
+
+/// Contact threshold, per mille of rated torque (twice that while moving fast). The config has
+/// no per-joint setting yet: twice the rated torque, above what the limited motions themselves
+/// cause (the simulated drives' torque swings between -800 and +800 while they track, so a
+/// residual against its low-pass reaches 1600): a coarse, hard-collision threshold.
+const CONTACT_THRESHOLD_PERMILLE: f64 = 2000.0;
+
+fn supervision(cfg: &RobotConfig) -> Result<Supervision> {
+    let hz = cfg.rates.servo_hz;
+    let mut home = [0.0; MAX_AXES];
+    for (h, q) in home
+        .iter_mut()
+        .zip(cfg.arms.iter().flat_map(|a| a.home.iter()))
+    {
+        *h = *q;
+    }
+    Ok(Supervision {
+        lifecycle: Lifecycle::new(LifecycleConfig::for_servo_rate(hz))?,
+        watchdogs: SafetyWatchdogs::new(&cfg.watchdogs, hz)?,
+        contact: ContactDetector::new(ContactConfig::uniform(CONTACT_THRESHOLD_PERMILLE, hz))?,
+        home,
+        home_tolerance: 0.01,
+        rest_speed: 0.02,
+    })
 }
 
 fn executor(cfg: &RobotConfig, initial: &[f64]) -> controller::Executor {
@@ -249,7 +283,10 @@ async fn main() -> Result<()> {
         .iter()
         .flat_map(|m| m.axes().iter().map(|a| a.feedback().position))
         .collect();
-    tracing::info!(axes = positions.len(), "all drives operation enabled");
+    tracing::info!(
+        axes = positions.len(),
+        "all drives started; disabled until an operator Enable"
+    );
 
     let (handoff, ends) = controller::handoff();
     let period_ns = 1_000_000_000 / u64::from(cfg.rates.servo_hz);
@@ -257,6 +294,7 @@ async fn main() -> Result<()> {
         masters,
         executor(&cfg, &positions),
         limits(&cfg)?,
+        supervision(&cfg)?,
         cfg.substeps(),
         period_ns,
         handoff,
@@ -297,30 +335,23 @@ async fn main() -> Result<()> {
             }
         }
     });
-    // When the operator's console and the ml-worker were last heard from (for RtStatus; the
-    // watchdogs that act on them are rt-core's safety work still to land).
-    let heard = Arc::new(std::sync::Mutex::new((None::<Instant>, None::<Instant>)));
-    {
-        let heard = heard.clone();
-        tokio::spawn(async move {
-            loop {
-                match health.recv().await {
-                    Ok(_) => {
-                        heard.lock().unwrap_or_else(|p| p.into_inner()).1 = Some(Instant::now())
-                    }
-                    Err(vca_bus::BusError::Closed) => break,
-                    Err(e) => tracing::warn!(%e, "worker health rejected"),
-                }
+    // The ml-worker's health reports reach the servo thread's watchdog through a lock-free
+    // "alive" stamp; the operator's commands (heartbeats included) through the command queue.
+    let worker = ends.worker.clone();
+    tokio::spawn(async move {
+        loop {
+            match health.recv().await {
+                Ok(_) => worker.mark(),
+                Err(vca_bus::BusError::Closed) => break,
+                Err(e) => tracing::warn!(%e, "worker health rejected"),
             }
-        });
-    }
+        }
+    });
     let command_tx = ends.commands.clone();
-    let heard_cmd = heard.clone();
     tokio::spawn(async move {
         loop {
             match commands.recv().await {
                 Ok(r) => {
-                    heard_cmd.lock().unwrap_or_else(|p| p.into_inner()).0 = Some(Instant::now());
                     if r.msg.command != CommandKind::Heartbeat {
                         tracing::info!(command = ?r.msg.command, "operator command");
                     }
@@ -386,10 +417,6 @@ async fn main() -> Result<()> {
             let window = now.since(&loop_window);
             loop_window = now;
             let sum = window.summary();
-            let (operator, worker) = *heard.lock().unwrap_or_else(|p| p.into_inner());
-            let fresh = |t: Option<Instant>, ms: u32| {
-                t.is_some_and(|t| t.elapsed() < Duration::from_millis(u64::from(ms)))
-            };
             let mut joints = Vec::with_capacity(s.axes);
             let mut axis = 0;
             for (b, arm_bus) in cfg.arms.iter().map(|a| a.bus.as_str()).enumerate() {
@@ -478,16 +505,24 @@ async fn main() -> Result<()> {
                     },
                     buses,
                     estop_source: s.estop,
-                    estop_reason: String::new(),
-                    operator_present: fresh(operator, cfg.watchdogs.operator_heartbeat_ms),
-                    worker_alive: fresh(worker, cfg.watchdogs.worker_heartbeat_ms),
+                    estop_reason: if s.state == RtState::EStop {
+                        format!("{:?}", s.estop)
+                    } else {
+                        String::new()
+                    },
+                    operator_present: s.operator_present,
+                    worker_alive: s.worker_alive,
                 })
                 .await?;
         }
     }
     tracing::info!("stopping the servo loop");
     let (_, controller) = servo.stop().context("the servo thread panicked")?;
-    tracing::info!(state = ?controller.state(), "stopped; the drives hold their last target");
+    tracing::info!(
+        state = ?controller.state(),
+        refused = controller.lifecycle().counters().refused_total(),
+        "stopped; the drives hold their last target"
+    );
     bus.close().await?;
     Ok(())
 }
