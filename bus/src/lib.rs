@@ -14,6 +14,7 @@
 
 pub mod config;
 pub mod error;
+pub mod logging;
 pub mod ping;
 mod session;
 pub mod topic;

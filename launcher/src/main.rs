@@ -348,13 +348,7 @@ async fn demo(config: &Path, duration: Duration, gap: Duration, realtime: bool) 
 
 #[tokio::main]
 async fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| "info,zenoh=warn".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    vca_bus::logging::init();
     match Cli::parse().command {
         Cmd::Demo {
             config,

@@ -32,12 +32,7 @@ struct Args {
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .init();
+    vca_bus::logging::init();
     let args = Args::parse();
     let config_bytes = std::fs::read(&args.config)
         .with_context(|| format!("reading {}", args.config.display()))?;

@@ -258,13 +258,7 @@ async fn shutdown(duration: Option<f64>) {
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| "info,zenoh=warn".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    vca_bus::logging::init();
     let args = Args::parse();
     let cfg = RobotConfig::load(&args.config)?;
     let bus_cfg = BusConfig::load(&args.config)?;
