@@ -4,12 +4,14 @@
 //! commands (heartbeats, Enable, EStop, ClearFault) driving the lifecycle through homing,
 //! execution, a latched e-stop and its clear, and snapshots going out.
 
-use std::net::SocketAddr;
+mod common;
+use common::sim_arm::any;
+
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use vca_hw_drivers::can::{CanTransport, Clock, MonotonicClock, UdpEndpoint, UdpHub};
+use vca_hw_drivers::can::{CanTransport, Clock, MonotonicClock, UdpEndpoint};
 use vca_hw_drivers::canopen::{
     AxisKind, BusMaster, GripperScale, JointScale, MasterConfig, NodeId,
 };
@@ -23,7 +25,6 @@ use vca_rt_core::safety::contact::{ContactConfig, ContactDetector};
 use vca_rt_core::safety::watchdog::SafetyWatchdogs;
 use vca_rt_core::safety::{JointLimits, Limiter};
 use vca_rt_core::servo_loop::Cycle;
-use vca_sim_mock::{SimBus, SimDrive, SimDriveConfig};
 
 #[global_allocator]
 static GLOBAL: vca_test_support::CountingAlloc = vca_test_support::CountingAlloc;
@@ -31,10 +32,6 @@ static GLOBAL: vca_test_support::CountingAlloc = vca_test_support::CountingAlloc
 /// Allocator calls (allocations, reallocations, frees) this thread made so far.
 fn calls() -> u64 {
     vca_test_support::allocator_calls()
-}
-
-fn any() -> SocketAddr {
-    "127.0.0.1:0".parse().unwrap()
 }
 
 fn chunk(seq: u64, t_obs: u64, base: &[f64]) -> Box<ActionChunk> {
@@ -70,30 +67,8 @@ fn the_servo_cycle_neither_allocates_nor_frees() {
     drop(std::hint::black_box(vec![0u8; 8]));
     assert!(calls() > before, "the counter sees this thread");
 
-    let hub = UdpHub::bind(any()).unwrap();
     let stop = Arc::new(AtomicBool::new(false));
-    let sims = {
-        let (stop, ep) = (
-            stop.clone(),
-            UdpEndpoint::connect(any(), hub.local_addr()).unwrap(),
-        );
-        std::thread::spawn(move || {
-            let drives = (1..=7u8)
-                .map(|n| {
-                    let node = NodeId::new(n).unwrap();
-                    SimDrive::new(if n == 7 {
-                        SimDriveConfig::gripper(node)
-                    } else {
-                        SimDriveConfig::joint(node, 0.0)
-                    })
-                })
-                .collect();
-            let mut bus = SimBus::new(Arc::new(MonotonicClock::new()), drives, vec![ep]);
-            while !stop.load(Ordering::Relaxed) {
-                bus.wait_and_poll(Duration::from_micros(200)).unwrap();
-            }
-        })
-    };
+    let (hub, sims) = common::sim_arm::arm_on_udp(stop.clone());
     let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
     let axes: Vec<(NodeId, AxisKind)> = (1..=7u8)
         .map(|n| {

@@ -6,6 +6,9 @@
 //! while the operator's heartbeats are missing, latches an operator e-stop, and a ClearFault
 //! releases it to Disabled, from where an Enable brings it back to Idle without homing again.
 
+mod common;
+use common::sim_arm::any;
+
 use std::net::{SocketAddr, TcpListener};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
@@ -14,14 +17,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use vca_bus::{Bus, BusConfig, Subscriber, topics};
-use vca_hw_drivers::can::{MonotonicClock, UdpEndpoint, UdpHub};
-use vca_hw_drivers::canopen::NodeId;
 use vca_protocol::msg::*;
-use vca_sim_mock::{SimBus, SimDrive, SimDriveConfig};
-
-fn any() -> SocketAddr {
-    "127.0.0.1:0".parse().unwrap()
-}
 
 struct Killed(Child);
 impl Drop for Killed {
@@ -29,29 +25,6 @@ impl Drop for Killed {
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
-}
-
-/// Seven drives (6 joints, gripper on node 7) behind a hub, polled on a thread until `stop`.
-fn drives(stop: Arc<AtomicBool>) -> (UdpHub, std::thread::JoinHandle<()>) {
-    let hub = UdpHub::bind(any()).unwrap();
-    let ep = UdpEndpoint::connect(any(), hub.local_addr()).unwrap();
-    let t = std::thread::spawn(move || {
-        let drives = (1..=7u8)
-            .map(|n| {
-                let node = NodeId::new(n).unwrap();
-                SimDrive::new(if n == 7 {
-                    SimDriveConfig::gripper(node)
-                } else {
-                    SimDriveConfig::joint(node, 0.0)
-                })
-            })
-            .collect();
-        let mut bus = SimBus::new(Arc::new(MonotonicClock::new()), drives, vec![ep]);
-        while !stop.load(Ordering::Relaxed) {
-            bus.wait_and_poll(Duration::from_micros(200)).unwrap();
-        }
-    });
-    (hub, t)
 }
 
 /// The example robot with the simulated drives' scales and limits, its buses on `hubs`.
@@ -135,8 +108,8 @@ async fn next<M: vca_protocol::Message>(sub: &Subscriber<M>, what: &str) -> M {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn vca_rt_executes_chunks_on_simulated_drives_and_latches_an_estop() {
     let stop = Arc::new(AtomicBool::new(false));
-    let (left, lt) = drives(stop.clone());
-    let (right, rt) = drives(stop.clone());
+    let (left, lt) = common::sim_arm::arm_on_udp(stop.clone());
+    let (right, rt) = common::sim_arm::arm_on_udp(stop.clone());
     let zenoh_port = TcpListener::bind(any())
         .unwrap()
         .local_addr()

@@ -76,3 +76,44 @@ impl Lcg {
         (self.next_f64() * n as f64) as u64
     }
 }
+
+/// One arm of simulated CiA 402 drives on the UDP CAN bus (hardware-in-the-loop tests).
+pub mod sim_arm {
+    use std::net::SocketAddr;
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::thread::JoinHandle;
+    use std::time::Duration;
+
+    use vca_hw_drivers::can::{MonotonicClock, UdpEndpoint, UdpHub};
+    use vca_hw_drivers::canopen::NodeId;
+    use vca_sim_mock::{SimBus, SimDrive, SimDriveConfig};
+
+    pub fn any() -> SocketAddr {
+        "127.0.0.1:0".parse().unwrap()
+    }
+
+    /// Seven drives (6 joints at 0 rad, gripper on node 7) behind a new hub, polled on a thread
+    /// until `stop` is set.
+    pub fn arm_on_udp(stop: Arc<AtomicBool>) -> (UdpHub, JoinHandle<()>) {
+        let hub = UdpHub::bind(any()).unwrap();
+        let ep = UdpEndpoint::connect(any(), hub.local_addr()).unwrap();
+        let t = std::thread::spawn(move || {
+            let drives = (1..=7u8)
+                .map(|n| {
+                    let node = NodeId::new(n).unwrap();
+                    SimDrive::new(if n == 7 {
+                        SimDriveConfig::gripper(node)
+                    } else {
+                        SimDriveConfig::joint(node, 0.0)
+                    })
+                })
+                .collect();
+            let mut bus = SimBus::new(Arc::new(MonotonicClock::new()), drives, vec![ep]);
+            while !stop.load(Ordering::Relaxed) {
+                bus.wait_and_poll(Duration::from_micros(200)).unwrap();
+            }
+        });
+        (hub, t)
+    }
+}
