@@ -1,9 +1,11 @@
 //! `vca-ml` as a real process over zenoh on a private loopback port: the test is the synthetic
-//! camera (rgb8 frames on `camera/overhead`) and a fake rt-core (Proprio), the worker runs a
-//! random-weight tiny tracker and a random vca-small policy (`--random-weights tiny,vca-small`).
-//! Timings are printed, never asserted.
+//! camera (rgb8 `Image` and, where asked, JPEG `CompressedImage` frames on `camera/overhead`)
+//! and a fake rt-core (Proprio), the worker runs a random-weight tiny tracker and a random
+//! vca-small policy (`--random-weights tiny,vca-small`), as one process or as a tracker process
+//! and a policy process. Timings are printed, never asserted.
 
 use std::collections::BTreeSet;
+use std::io::BufRead;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -12,7 +14,8 @@ use std::time::{Duration, Instant};
 
 use vca_bus::{Bus, BusConfig, Queue, topics};
 use vca_protocol::msg::{
-    ActionChunk, Header, Image, Masks, Prompt, PromptKind, PromptPoint, Proprio, Time, state_dim,
+    ActionChunk, CompressedImage, Header, Image, Masks, Prompt, PromptKind, PromptPoint, Proprio,
+    Time, WorkerHealth, WorkerRole, state_dim,
 };
 
 const ROBOT: &str = "mlsvc_test";
@@ -39,14 +42,78 @@ fn write_config(dir: &Path, endpoint: &str, rate_hz: f64) -> std::path::PathBuf 
 }
 
 fn spawn_worker(config: &Path) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_vca-ml"))
-        .args(["--config", config.to_str().unwrap(), "--role", "both"])
+    spawn_role(config, "both", &[], "warn").0
+}
+
+/// The worker with `role` and `extra` arguments, logging at `log`; its stderr lines are
+/// collected (and echoed) in the returned buffer.
+fn spawn_role(
+    config: &Path,
+    role: &str,
+    extra: &[&str],
+    log: &str,
+) -> (Child, Arc<Mutex<Vec<String>>>) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_vca-ml"))
+        .args(["--config", config.to_str().unwrap(), "--role", role])
         .args(["--random-weights", "tiny,vca-small"])
-        .env("RUST_LOG", "warn")
+        .args(extra)
+        .env("RUST_LOG", log)
+        .env("NO_COLOR", "1")
         .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
+        .stderr(Stdio::piped())
         .spawn()
-        .unwrap()
+        .unwrap();
+    let lines = Arc::new(Mutex::new(Vec::new()));
+    let stderr = child.stderr.take().unwrap();
+    let sink = lines.clone();
+    let role = role.to_owned();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stderr).lines() {
+            let Ok(line) = line else { break };
+            if !line.contains("policy input") {
+                eprintln!("[vca-ml {role}] {line}");
+            }
+            sink.lock().unwrap().push(line);
+        }
+    });
+    (child, lines)
+}
+
+/// `line` without ANSI colour sequences.
+fn plain(line: &str) -> String {
+    let mut out = String::new();
+    let mut chars = line.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for d in chars.by_ref() {
+                if d.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// The integer field `name=` of a log line.
+fn field(line: &str, name: &str) -> Option<i64> {
+    let line = plain(line);
+    let at = line.find(&format!(" {name}="))? + name.len() + 2;
+    let rest = &line[at..];
+    let end = rest
+        .find(|c: char| !(c.is_ascii_digit() || c == '-'))
+        .unwrap_or(rest.len());
+    rest[..end].parse().ok()
+}
+
+fn jpeg(rgb: &[u8], width: u16, height: u16) -> Vec<u8> {
+    let mut out = Vec::new();
+    jpeg_encoder::Encoder::new(&mut out, 90)
+        .encode(rgb, width, height, jpeg_encoder::ColorType::Rgb)
+        .unwrap();
+    out
 }
 
 struct Kill(Child);
@@ -61,6 +128,8 @@ impl Drop for Kill {
 struct Sources {
     stop: Arc<AtomicBool>,
     frames: Arc<Mutex<Vec<i64>>>,
+    /// Stamps of the frames sent as JPEG.
+    jpeg_frames: Arc<Mutex<BTreeSet<i64>>>,
     t_obs: Arc<Mutex<BTreeSet<u64>>>,
     published: Arc<AtomicU64>,
     threads: Vec<std::thread::JoinHandle<()>>,
@@ -69,27 +138,58 @@ struct Sources {
 impl Sources {
     /// Frames at `frame_hz` on average, in bursts of `burst` back to back.
     fn start(bus: &Arc<Bus>, frame_hz: f64, burst: u32, proprio_hz: f64) -> Sources {
+        Self::start_with_jpeg(bus, frame_hz, burst, proprio_hz, false)
+    }
+
+    /// As [`Sources::start`]; with `jpeg`, every other frame goes out as a JPEG
+    /// `CompressedImage` on the same camera.
+    fn start_with_jpeg(
+        bus: &Arc<Bus>,
+        frame_hz: f64,
+        burst: u32,
+        proprio_hz: f64,
+        jpeg_too: bool,
+    ) -> Sources {
         let stop = Arc::new(AtomicBool::new(false));
         let frames = Arc::new(Mutex::new(Vec::new()));
+        let jpeg_frames = Arc::new(Mutex::new(BTreeSet::new()));
         let t_obs = Arc::new(Mutex::new(BTreeSet::new()));
         let published = Arc::new(AtomicU64::new(0));
         let mut threads = Vec::new();
         {
-            let (bus, stop, frames, published) =
-                (bus.clone(), stop.clone(), frames.clone(), published.clone());
+            let (bus, stop, frames, published, jpeg_frames) = (
+                bus.clone(),
+                stop.clone(),
+                frames.clone(),
+                published.clone(),
+                jpeg_frames.clone(),
+            );
             threads.push(std::thread::spawn(move || {
                 let p = bus
                     .publisher(topics::camera_raw(bus.keys(), "overhead").unwrap())
+                    .unwrap();
+                let pj = bus
+                    .publisher(topics::camera_compressed(bus.keys(), "overhead").unwrap())
                     .unwrap();
                 let mut next = Instant::now();
                 let mut i = 0u32;
                 while !stop.load(Ordering::Relaxed) {
                     let stamp = Time::now();
-                    let data = (0..64 * 48 * 3)
+                    let data: Vec<u8> = (0..64 * 48 * 3)
                         .map(|k| ((k as u32 + i) % 251) as u8)
                         .collect();
-                    p.put_blocking(&Image::rgb8(Header::new(stamp, "overhead"), 64, 48, data))
-                        .unwrap();
+                    let header = Header::new(stamp, "overhead");
+                    if jpeg_too && i % 2 == 1 {
+                        let msg = CompressedImage {
+                            header,
+                            format: "jpeg".into(),
+                            data: jpeg(&data, 64, 48),
+                        };
+                        pj.put_blocking(&msg).unwrap();
+                        jpeg_frames.lock().unwrap().insert(stamp.as_nanos());
+                    } else {
+                        p.put_blocking(&Image::rgb8(header, 64, 48, data)).unwrap();
+                    }
                     frames.lock().unwrap().push(stamp.as_nanos());
                     published.fetch_add(1, Ordering::Relaxed);
                     i += 1;
@@ -130,6 +230,7 @@ impl Sources {
         Sources {
             stop,
             frames,
+            jpeg_frames,
             t_obs,
             published,
             threads,
@@ -226,9 +327,11 @@ fn a_prompt_gives_masks_and_chunks_follow_proprio() {
     std::thread::sleep(Duration::from_millis(200));
     prompts.put_blocking(&prompt).unwrap();
     let mut after = 0;
+    // The clicked frame's Masks from before the prompt (no class) may still be queued here: the
+    // one after the prompt carries a class.
     let on_clicked = wait_for(&masks, Duration::from_secs(30), |m| {
         after += 1;
-        m.header.stamp.as_nanos() == clicked
+        m.header.stamp.as_nanos() == clicked && !m.classes.is_empty()
     })
     .expect("no Masks on the clicked frame");
     println!("masks on the clicked frame after {after} Masks messages");
@@ -397,4 +500,200 @@ fn a_missing_checkpoint_is_a_clear_error_at_start() {
         stderr.contains("tracker checkpoint") && stderr.contains("convert-tracker-checkpoint"),
         "{stderr}"
     );
+}
+
+fn health_of(sub: &vca_bus::Subscriber<WorkerHealth>, role: WorkerRole) -> Option<WorkerHealth> {
+    wait_for(sub, Duration::from_secs(60), |h| h.role == role)
+}
+
+#[test]
+fn tracker_and_policy_processes_share_masks_over_the_bus_from_raw_and_jpeg_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let endpoint = free_endpoint();
+    let bus = open_bus(&endpoint);
+    let keys = bus.keys().clone();
+    let masks = bus
+        .subscriber(topics::masks(&keys).with_queue(Queue::Fifo(4096)))
+        .unwrap();
+    let chunks = bus
+        .subscriber(topics::chunk(&keys).with_queue(Queue::Fifo(4096)))
+        .unwrap();
+    let health = bus
+        .subscriber(topics::worker_health(&keys).with_queue(Queue::Fifo(1024)))
+        .unwrap();
+    let prompts = bus.publisher(topics::prompt(&keys)).unwrap();
+    let config = write_config(dir.path(), &endpoint, 20.0);
+    // Peers do not relay for each other: the policy links to the tracker process as well.
+    let tracker_endpoint = free_endpoint();
+    let (tracker, _) = spawn_role(&config, "tracker", &["--listen", &tracker_endpoint], "warn");
+    let _tracker = Kill(tracker);
+    let links = ["--connect", &endpoint, "--connect", &tracker_endpoint];
+    let (policy, log) = spawn_role(&config, "policy", &links, "warn,vca_ml::policy_input=debug");
+    let _policy = Kill(policy);
+    let h = health_of(&health, WorkerRole::Tracker).expect("no tracker health");
+    assert!(h.policy_model_id.is_empty() && h.tracker_model_id.contains("tiny"));
+    let h = health_of(&health, WorkerRole::Policy).expect("no policy health");
+    assert!(h.tracker_model_id.is_empty() && h.policy_model_id.contains("vca-small"));
+    let sources = Sources::start_with_jpeg(&bus, 10.0, 1, 20.0, true);
+
+    // Masks come for raw and for JPEG frames, at frame size.
+    let (mut raw_seen, mut jpeg_seen) = (0, 0);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while (raw_seen == 0 || jpeg_seen == 0) && Instant::now() < deadline {
+        if let Ok(Some(r)) = masks.recv_timeout(Duration::from_millis(100)) {
+            assert_eq!((r.msg.width, r.msg.height), (64, 48));
+            let stamp = r.msg.header.stamp.as_nanos();
+            if sources.jpeg_frames.lock().unwrap().contains(&stamp) {
+                jpeg_seen += 1;
+            } else {
+                raw_seen += 1;
+            }
+        }
+    }
+    assert!(
+        raw_seen > 0 && jpeg_seen > 0,
+        "raw {raw_seen} jpeg {jpeg_seen}"
+    );
+
+    // Before any prompt the policy runs on the empty mask (class -1, no mask stamp).
+    let clicked = *sources.frames.lock().unwrap().last().unwrap();
+    let prompt = Prompt {
+        header: Header::new(Time::from_nanos(clicked), "overhead"),
+        seq: 1,
+        class_id: 1,
+        kind: PromptKind::Points,
+        points: vec![PromptPoint {
+            x: 32.0,
+            y: 24.0,
+            positive: true,
+        }],
+        box_xyxy: [0.0; 4],
+    };
+    prompts.put_blocking(&prompt).unwrap();
+
+    // Stamps of the tracker's Masks that carry class 1, as the test receives them.
+    let mut class1: BTreeSet<i64> = BTreeSet::new();
+    let mut chunk_t_obs: BTreeSet<u64> = BTreeSet::new();
+    let conditioned = |log: &[String]| {
+        log.iter()
+            .filter(|l| l.contains("policy input"))
+            .filter(|l| field(l, "class") == Some(1) && field(l, "mask_stamp_ns") > Some(0))
+            .count()
+    };
+    let deadline = Instant::now() + Duration::from_secs(40);
+    while conditioned(&log.lock().unwrap()[..]) < 5 && Instant::now() < deadline {
+        while let Ok(Some(r)) = masks.try_recv() {
+            if r.msg.classes.iter().any(|c| c.class_id == 1) {
+                class1.insert(r.msg.header.stamp.as_nanos());
+            }
+        }
+        while let Ok(Some(r)) = chunks.try_recv() {
+            chunk_t_obs.insert(r.msg.t_obs);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Let the last masks and chunks in flight arrive.
+    std::thread::sleep(Duration::from_millis(500));
+    while let Ok(Some(r)) = masks.try_recv() {
+        if r.msg.classes.iter().any(|c| c.class_id == 1) {
+            class1.insert(r.msg.header.stamp.as_nanos());
+        }
+    }
+    while let Ok(Some(r)) = chunks.try_recv() {
+        chunk_t_obs.insert(r.msg.t_obs);
+    }
+    drop(sources);
+    let log = log.lock().unwrap().clone();
+    let steps: Vec<(i64, i64, i64)> = log
+        .iter()
+        .filter(|l| l.contains("policy input"))
+        .filter_map(|l| {
+            Some((
+                field(l, "t_obs")?,
+                field(l, "class")?,
+                field(l, "mask_stamp_ns")?,
+            ))
+        })
+        .collect();
+    let n_cond = steps.iter().filter(|&&(_, c, s)| c == 1 && s > 0).count();
+    println!(
+        "{} policy steps, {n_cond} on a class-1 mask; {} Masks with class 1; {} chunks",
+        steps.len(),
+        class1.len(),
+        chunk_t_obs.len()
+    );
+    let tail = &steps[steps.len().saturating_sub(10)..];
+    assert!(
+        n_cond >= 5,
+        "the policy never used the tracker's mask: last steps {tail:?}"
+    );
+    assert!(
+        steps.iter().any(|&(_, c, s)| c == -1 && s == 0),
+        "no step before the prompt ran on the empty mask"
+    );
+    for &(t_obs, class, stamp) in &steps {
+        if stamp != 0 {
+            assert_eq!(class, 1);
+            assert!(
+                class1.contains(&stamp),
+                "step t_obs {t_obs} used mask stamp {stamp}, not one of the tracker's class-1 Masks"
+            );
+        }
+    }
+    // The conditioned steps were published as chunks with their Proprio's t_obs.
+    let published = steps
+        .iter()
+        .filter(|&&(t, c, s)| c == 1 && s > 0 && chunk_t_obs.contains(&(t as u64)))
+        .count();
+    assert!(published >= 3, "{published} conditioned steps published");
+}
+
+#[test]
+fn a_fatal_policy_error_is_reported_and_the_tracker_keeps_running() {
+    let dir = tempfile::tempdir().unwrap();
+    let endpoint = free_endpoint();
+    let bus = open_bus(&endpoint);
+    let keys = bus.keys().clone();
+    let masks = bus
+        .subscriber(topics::masks(&keys).with_queue(Queue::Fifo(1024)))
+        .unwrap();
+    let health = bus
+        .subscriber(topics::worker_health(&keys).with_queue(Queue::Fifo(1024)))
+        .unwrap();
+    let config = write_config(dir.path(), &endpoint, 20.0);
+    let fault = ["--inject-fault", "policy"];
+    let (both, _) = spawn_role(&config, "both", &fault, "warn");
+    let mut both = Kill(both);
+    let _sources = Sources::start(&bus, 10.0, 1, 20.0);
+    let h = wait_for(&health, Duration::from_secs(60), |h| {
+        h.last_error.contains("policy: fatal")
+    })
+    .expect("no fatal policy error in WorkerHealth");
+    println!("reported: {}", h.last_error);
+    assert!(h.last_error.contains("injected fault"));
+    assert_eq!(h.chunks_published, 0);
+    // The tracker serves on: masks of frames published after the report.
+    let after = Time::now().as_nanos();
+    wait_for(&masks, Duration::from_secs(30), |m| {
+        m.header.stamp.as_nanos() > after
+    })
+    .expect("the tracker stopped with the policy");
+    assert!(both.0.try_wait().unwrap().is_none(), "the process exited");
+    drop(both);
+
+    // A policy-only process has nothing left: it reports, then exits non-zero.
+    let (policy, _) = spawn_role(&config, "policy", &fault, "warn");
+    let mut policy = Kill(policy);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let status = loop {
+        if let Some(s) = policy.0.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the policy-only worker did not exit"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert_eq!(status.code(), Some(3), "{status:?}");
 }

@@ -14,11 +14,13 @@ use anyhow::Context;
 use clap::{Parser, ValueEnum};
 use vca_bus::{Bus, BusConfig, Mode, Queue, topics};
 use vca_ml_worker::service::config::MlConfig;
+use vca_ml_worker::service::fatal::Fault;
 use vca_ml_worker::service::frames::{Frame, FrameRing, to_rgb};
 use vca_ml_worker::service::health::{self, HealthInfo};
 use vca_ml_worker::service::models;
 use vca_ml_worker::service::policy_task::PolicyTask;
 use vca_ml_worker::service::stats::ServiceStats;
+use vca_ml_worker::service::targets::TargetSelector;
 use vca_ml_worker::service::tracker_task::TrackerTask;
 use vca_protocol::msg::WorkerRole;
 
@@ -60,7 +62,15 @@ struct Args {
     /// Stop after this many seconds (default: run until Ctrl-C).
     #[arg(long)]
     seconds: Option<f64>,
+    /// Make the first forward pass of `tracker` or `policy` fail as a libtorch error would
+    /// (tests of the fatal-error path: reported in WorkerHealth, the other task keeps running,
+    /// exit status 3 once no model task is left).
+    #[arg(long, value_name = "TASK", hide = true)]
+    inject_fault: Option<Fault>,
 }
+
+/// Exit status when every model task has stopped on a fatal error.
+const EXIT_MODELS_FAILED: i32 = 3;
 
 fn main() -> anyhow::Result<()> {
     vca_bus::logging::init();
@@ -153,7 +163,10 @@ fn main() -> anyhow::Result<()> {
             prompts: bus.subscriber(topics::prompt(&keys).with_queue(Queue::Fifo(64)))?,
             masks: bus.publisher(topics::masks(&keys))?,
             stats: stats.clone(),
+            autocast: t.autocast,
+            fault: args.inject_fault,
         };
+        stats.tracker_running.store(true, Ordering::Relaxed);
         let (stop2, vs) = (stop.clone(), t.var_store);
         threads.push(
             std::thread::Builder::new()
@@ -180,12 +193,16 @@ fn main() -> anyhow::Result<()> {
             model_id: p.model_id,
             cameras,
             proprio: bus.subscriber(topics::proprio(&keys).with_queue(Queue::Latest(1)))?,
-            masks: bus.subscriber(topics::masks(&keys).with_queue(Queue::Latest(1)))?,
+            masks: bus.subscriber(topics::masks(&keys).with_queue(Queue::Fifo(64)))?,
             prompts: bus.subscriber(topics::prompt(&keys).with_queue(Queue::Fifo(64)))?,
+            commands: bus.subscriber(topics::command(&keys).with_queue(Queue::Fifo(64)))?,
+            targets: TargetSelector::new(config.ml.targets),
             chunks: bus.publisher(topics::chunk(&keys))?,
             rate_hz: config.policy_rate_hz,
             stats: stats.clone(),
+            fault: args.inject_fault,
         };
+        stats.policy_running.store(true, Ordering::Relaxed);
         let stop2 = stop.clone();
         threads.push(
             std::thread::Builder::new()
@@ -207,7 +224,7 @@ fn main() -> anyhow::Result<()> {
 
     let seconds = args.seconds;
     let (stats2, ring2) = (stats.clone(), ring.clone());
-    rt.block_on(async move {
+    let failed = rt.block_on(async move {
         let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
         let deadline = async {
             match seconds {
@@ -238,13 +255,30 @@ fn main() -> anyhow::Result<()> {
                 }
             }
         };
-        tokio::select! {
-            _ = tokio::signal::ctrl_c() => tracing::info!("Ctrl-C"),
-            _ = term.recv() => tracing::info!("SIGTERM"),
-            _ = deadline => {}
-            r = receive => r?,
+        // Every model task stopped on a fatal error: nothing left to serve.
+        let all_failed = async {
+            let mut tick = tokio::time::interval(Duration::from_millis(100));
+            loop {
+                tick.tick().await;
+                if !ServiceStats::is_set(&stats2.tracker_running)
+                    && !ServiceStats::is_set(&stats2.policy_running)
+                {
+                    return;
+                }
+            }
+        };
+        let failed = tokio::select! {
+            _ = tokio::signal::ctrl_c() => { tracing::info!("Ctrl-C"); false }
+            _ = term.recv() => { tracing::info!("SIGTERM"); false }
+            _ = deadline => false,
+            r = receive => { r?; false }
+            () = all_failed => true,
+        };
+        if failed {
+            // Let the health thread report the error before going.
+            tokio::time::sleep(2 * health::HEALTH_PERIOD).await;
         }
-        anyhow::Ok(())
+        anyhow::Ok(failed)
     })?;
     stop.store(true, Ordering::Relaxed);
     ring.close();
@@ -258,5 +292,9 @@ fn main() -> anyhow::Result<()> {
         chunks = ServiceStats::get(&stats.chunks_published),
         "stopped"
     );
+    if failed {
+        tracing::error!(error = %stats.last_error(), "every model task failed: exiting");
+        std::process::exit(EXIT_MODELS_FAILED);
+    }
     Ok(())
 }

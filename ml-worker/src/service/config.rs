@@ -52,9 +52,15 @@ pub struct MlSection {
     /// `auto`, `cpu`, `cuda`, `cuda:N`.
     #[serde(default = "default_device")]
     pub device: String,
-    /// Policy precision: `f32`, `autocast-f16`, `bf16` (empty: the checkpoint's).
+    /// Precision of both models: `f32`, `f16` (`autocast-f16` too) or `bf16`
+    /// (`service::precision` says what runs where). Unset: f32 for the tracker, the
+    /// checkpoint's for the policy.
     #[serde(default)]
     pub precision: Option<String>,
+    /// Which class drives the policy: `last` (the last prompted or selected, default) or
+    /// `queue` (prompted classes one after another, `service::targets`).
+    #[serde(default)]
+    pub targets: super::targets::TargetMode,
     /// Camera the tracker follows (default `head`).
     #[serde(default = "default_tracker_camera")]
     pub tracker_camera: String,
@@ -87,6 +93,7 @@ impl Default for MlSection {
             policy_checkpoint: None,
             device: default_device(),
             precision: None,
+            targets: Default::default(),
             tracker_camera: default_tracker_camera(),
             classes: default_classes(),
             policy_rate_hz: None,

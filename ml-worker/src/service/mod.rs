@@ -4,14 +4,18 @@
 //! Modules, one job each: [`config`] (the `[ml]` section and what of the robot config the
 //! worker checks), [`models`] (loading or random-initialising the networks, refusing mismatches),
 //! [`frames`] (camera frames to RGB, the ring of recent frames), [`latency`] (p50/p99 windows),
-//! [`stats`] (counters shared with the health report), [`tracker_task`], [`policy_task`] and
-//! [`health`].
+//! [`stats`] (counters shared with the health report), [`precision`] (`[ml] precision` per
+//! model and device), [`targets`] (which class drives the policy), [`fatal`] (model failures
+//! that end a task), [`tracker_task`], [`policy_task`] and [`health`].
 
 pub mod config;
+pub mod fatal;
 pub mod frames;
 pub mod health;
 pub mod latency;
 pub mod models;
 pub mod policy_task;
+pub mod precision;
 pub mod stats;
+pub mod targets;
 pub mod tracker_task;

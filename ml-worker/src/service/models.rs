@@ -6,8 +6,10 @@ use std::path::{Path, PathBuf};
 use tch::{Device, nn};
 
 use super::config::MlConfig;
+use super::fatal::guarded;
+use super::precision::{ServicePrecision, apply_tracker_precision, policy_precision};
 use crate::device::DeviceRequest;
-use crate::policy::vca::{NormStats, Precision, VcaConfig, VcaPolicy};
+use crate::policy::vca::{Image, Mask, NormStats, Observation, Vca, VcaConfig, VcaPolicy};
 use crate::tracker::{EfficientTam, Tracker, TrackerConfig};
 
 /// Why a model cannot be loaded.
@@ -46,8 +48,21 @@ pub enum ModelError {
         mismatch: String,
     },
     /// An unknown precision name.
-    #[error("unknown precision {0:?} (f32, autocast-f16, bf16)")]
+    #[error("[ml] {0}")]
     Precision(String),
+    /// The precision cannot run for this model on this device.
+    #[error("{0}")]
+    PrecisionUnsupported(String),
+    /// The model loads but its start probe (one forward pass on a blank input) fails.
+    #[error("{what} {model_id} loads but fails its probe forward pass: {message}")]
+    Probe {
+        /// `tracker` or `policy`.
+        what: &'static str,
+        /// The model id.
+        model_id: String,
+        /// The failure.
+        message: String,
+    },
 }
 
 const TRACKER_HINT: &str = "convert an official EfficientTAM checkpoint with \
@@ -65,6 +80,8 @@ pub struct LoadedTracker {
     pub var_store: nn::VarStore,
     /// `config:file` or `config:random`.
     pub model_id: String,
+    /// Run the tracker under CUDA autocast (`precision = "f16"` on CUDA).
+    pub autocast: bool,
 }
 
 /// The loaded policy, with its id for health reports.
@@ -129,11 +146,26 @@ pub fn load_tracker(
             (vs, model, format!("{name}:{}", path.display()))
         }
     };
+    let tracker = Tracker::new(model, config.ml.classes);
+    let mut var_store = var_store;
+    let autocast = apply_tracker_precision(&tracker, &mut var_store, precision(config)?, device)
+        .map_err(ModelError::PrecisionUnsupported)?;
     Ok(LoadedTracker {
-        tracker: Tracker::new(model, config.ml.classes),
+        tracker,
         var_store,
         model_id,
+        autocast,
     })
+}
+
+/// `[ml] precision` (f32 when unset).
+pub fn precision(config: &MlConfig) -> Result<ServicePrecision, ModelError> {
+    config
+        .ml
+        .precision
+        .as_deref()
+        .map_or(Ok(ServicePrecision::F32), str::parse)
+        .map_err(ModelError::Precision)
 }
 
 /// The policy: from `[ml] policy_checkpoint`, or random weights of the named config (e.g.
@@ -153,9 +185,8 @@ pub fn load_policy(
                 Device::Cuda(n) => format!("cuda:{n}"),
                 _ => "cpu".into(),
             };
-            if let Some(p) = &config.ml.precision {
-                c.precision = parse_precision(p)?;
-            }
+            c.precision = policy_precision(precision(config)?, device)
+                .map_err(ModelError::PrecisionUnsupported)?;
             if config.arms > 0 {
                 // Random weights fit any dimensions: take the robot's.
                 let arms = u8::try_from(config.arms).unwrap_or(u8::MAX);
@@ -180,28 +211,76 @@ pub fn load_policy(
             let dir = dir.unwrap_or_default();
             let p = VcaPolicy::load(&dir, Some(device))?;
             let id = format!("{}:{}", p.config().name, dir.display());
-            (p, id)
+            match &config.ml.precision {
+                Some(_) => {
+                    let wanted = policy_precision(precision(config)?, device)
+                        .map_err(ModelError::PrecisionUnsupported)?;
+                    (with_precision(p, wanted)?, id)
+                }
+                None => (p, id),
+            }
         }
     };
-    if let Some(p) = &config.ml.precision {
-        let precision = parse_precision(p)?;
-        if precision != policy.config().precision {
-            return Err(ModelError::Mismatch {
-                checkpoint: model_id,
-                mismatch: format!(
-                    "[ml] precision {p:?} differs from the checkpoint's {:?} (set it in its config.json)",
-                    policy.config().precision
-                ),
-            });
-        }
-    }
     check_fit(config, policy.config(), &model_id)?;
+    probe_policy(&policy, &model_id)?;
     Ok(LoadedPolicy { policy, model_id })
 }
 
-fn parse_precision(p: &str) -> Result<Precision, ModelError> {
-    serde_json::from_value(serde_json::Value::String(p.to_owned()))
-        .map_err(|_| ModelError::Precision(p.to_owned()))
+/// `policy` at precision `wanted` (its weights copied into a network built with that
+/// precision; the policy casts them where the precision says so).
+fn with_precision(
+    policy: VcaPolicy,
+    wanted: crate::policy::vca::Precision,
+) -> Result<VcaPolicy, ModelError> {
+    if policy.config().precision == wanted {
+        return Ok(policy);
+    }
+    let mut c = policy.config().clone();
+    c.precision = wanted;
+    let mut vs = nn::VarStore::new(policy.device());
+    let model = Vca::new(&vs.root(), &c);
+    vs.copy(policy.var_store())
+        .map_err(crate::policy::vca::VcaCheckpointError::from)?;
+    Ok(VcaPolicy::from_parts(c, vs, model, policy.stats().clone()))
+}
+
+/// A blank observation of the policy's sizes (probe input).
+pub fn blank_observation(c: &VcaConfig) -> Observation {
+    let mut obs = Observation {
+        proprio: vec![0.0; c.proprio_dim as usize],
+        ..Default::default()
+    };
+    for cam in &c.cameras {
+        let (h, w) = (cam.height as usize, cam.width as usize);
+        obs.images.insert(
+            cam.name.clone(),
+            Image {
+                height: h,
+                width: w,
+                data: vec![0; h * w * 3],
+            },
+        );
+        if cam.masked {
+            obs.masks.insert(cam.name.clone(), Mask::empty(h, w));
+        }
+    }
+    obs
+}
+
+/// One forward pass on a blank observation: a checkpoint that loads but cannot run (a bad
+/// shape, a precision the device lacks) is refused at start.
+fn probe_policy(policy: &VcaPolicy, model_id: &str) -> Result<(), ModelError> {
+    let obs = blank_observation(policy.config());
+    let probe = |message: String| ModelError::Probe {
+        what: "policy",
+        model_id: model_id.to_owned(),
+        message,
+    };
+    match guarded(|| policy.predict_chunk(&obs)) {
+        Ok(Ok(_)) => Ok(()),
+        Ok(Err(e)) => Err(probe(e.to_string())),
+        Err(panic) => Err(probe(panic.lines().next().unwrap_or("").to_owned())),
+    }
 }
 
 /// Checks the policy's cameras (by name, in the robot config), action and proprio dimensions

@@ -1,6 +1,11 @@
-//! The policy thread: pairs the newest frame of every policy camera, the newest mask of the
-//! selected class (the last prompted one; an empty mask when none) and the newest Proprio, and
-//! publishes one chunk per new Proprio, at most at the policy rate.
+//! The policy thread: wakes on each new Proprio (at most at the policy rate), pairs it with the
+//! newest frame of every policy camera and the newest mask of the selected class (an empty
+//! mask when none), and publishes one chunk per new Proprio.
+//!
+//! Each step logs its inputs at debug level on the target [`INPUT_LOG_TARGET`]
+//! (`t_obs`, `class`, `mask_stamp_ns`: the stamp of the `Masks` the mask came from, 0 when the
+//! mask is the empty one, and `mask_pixels`), so that a test or an operator can check which
+//! tracker output a chunk was conditioned on.
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -8,12 +13,20 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use vca_bus::{BusError, CameraSubscriber, Publisher, Subscriber};
-use vca_protocol::msg::{ActionChunk, Header, Masks, Prompt, Proprio, Time};
+use vca_protocol::msg::{ActionChunk, Header, Masks, OperatorCommand, Prompt, Proprio, Time};
 use vca_protocol::rle;
 
+use super::fatal::{Fault, guarded, maybe_inject};
 use super::frames::{resize_image, resize_mask, to_rgb};
 use super::stats::ServiceStats;
+use super::targets::TargetSelector;
 use crate::policy::vca::{Image, Mask, Observation, VcaPolicy};
+
+/// `tracing` target of the per-step input log (debug level).
+pub const INPUT_LOG_TARGET: &str = "vca_ml::policy_input";
+
+/// Longest wait for a Proprio before the stop flag is looked at again.
+const WAIT: Duration = Duration::from_millis(50);
 
 /// Everything the policy thread owns.
 #[derive(Debug)]
@@ -26,93 +39,122 @@ pub struct PolicyTask {
     pub cameras: BTreeMap<String, CameraSubscriber>,
     /// Proprio (newest only).
     pub proprio: Subscriber<Proprio>,
-    /// Masks (newest only).
+    /// Masks (FIFO: every one feeds the target selection; the newest is used).
     pub masks: Subscriber<Masks>,
     /// Prompts (to follow the selected class).
     pub prompts: Subscriber<Prompt>,
+    /// Operator commands (`SelectClass`).
+    pub commands: Subscriber<OperatorCommand>,
+    /// Which class drives the policy.
+    pub targets: TargetSelector,
     /// Where chunks go.
     pub chunks: Publisher<ActionChunk>,
     /// Steps per second at most, Hz; also the chunks' `policy_rate_hz`.
     pub rate_hz: f64,
     /// Shared counters.
     pub stats: Arc<ServiceStats>,
+    /// Injected failure (tests).
+    pub fault: Option<Fault>,
 }
 
-fn newest<M: vca_protocol::Message>(sub: &Subscriber<M>) -> Option<M> {
-    let mut last = None;
+/// Every queued message of `sub`, oldest first (rejected ones skipped).
+fn drain<M: vca_protocol::Message>(sub: &Subscriber<M>) -> Vec<M> {
+    let mut out = Vec::new();
     loop {
         match sub.try_recv() {
-            Ok(Some(r)) => last = Some(r.msg),
-            Ok(None) => return last,
+            Ok(Some(r)) => out.push(r.msg),
             Err(BusError::Rejected { .. }) => continue,
-            Err(_) => return last,
+            Ok(None) | Err(_) => return out,
         }
     }
 }
 
-/// The mask of `class` in `masks`, an empty `height x width` mask when none.
-pub fn class_mask(masks: Option<&Masks>, class: Option<u8>, height: usize, width: usize) -> Mask {
+/// The mask of `class` in `masks` resized to `height x width`, with the stamp (ns) of the
+/// `Masks` it came from; an empty mask and stamp 0 when there is none.
+pub fn class_mask(
+    masks: Option<&Masks>,
+    class: Option<u8>,
+    height: usize,
+    width: usize,
+) -> (Mask, i64) {
     let found = masks.zip(class).and_then(|(m, c)| {
         let cm = m.classes.iter().find(|x| x.class_id == c)?;
         let (h, w) = (m.height as usize, m.width as usize);
         let data = rle::decode(&cm.rle, h * w).ok()?;
-        Some(Mask {
+        let mask = Mask {
             height: h,
             width: w,
             data,
-        })
+        };
+        Some((mask, m.header.stamp.as_nanos()))
     });
-    found.map_or_else(
-        || Mask::empty(height, width),
-        |m| resize_mask(&m, height, width),
-    )
+    match found {
+        Some((m, stamp)) => (resize_mask(&m, height, width), stamp),
+        None => (Mask::empty(height, width), 0),
+    }
 }
 
 impl PolicyTask {
-    /// Runs until `stop`.
-    pub fn run(self, stop: &AtomicBool) {
-        let period = Duration::from_secs_f64(1.0 / self.rate_hz);
-        let mut images: BTreeMap<String, (i64, Image)> = BTreeMap::new();
-        let (mut last_masks, mut class, mut obs_proprio) =
-            (None::<Masks>, None::<u8>, None::<(Instant, Proprio)>);
-        let (mut last_t_obs, mut seq) = (None::<u64>, 0u64);
-        let mut next = Instant::now();
-        while !stop.load(Ordering::Relaxed) {
-            std::thread::sleep(next.saturating_duration_since(Instant::now()));
-            next = (next + period).max(Instant::now());
-            if let Some(p) = newest(&self.prompts) {
-                class = Some(p.class_id);
-                self.stats.set_selected_class(class);
-            }
-            if let Some(m) = newest(&self.masks) {
-                last_masks = Some(m);
-            }
-            if let Some(p) = newest(&self.proprio) {
-                obs_proprio = Some((Instant::now(), p));
-            }
-            for (name, sub) in &self.cameras {
-                if let Ok(Some(r)) = sub.try_recv() {
-                    match to_rgb(&r.msg) {
-                        Ok(img) => {
-                            images.insert(name.clone(), (r.msg.header().stamp.as_nanos(), img));
-                        }
-                        Err(e) => self.stats.set_error(format!("camera {name}: {e}")),
+    fn take_inputs(&mut self, images: &mut BTreeMap<String, (i64, Image)>) -> Option<Masks> {
+        for p in drain(&self.prompts) {
+            self.targets.on_prompt(&p);
+        }
+        for c in drain(&self.commands) {
+            self.targets.on_command(&c);
+        }
+        let mut last = None;
+        for m in drain(&self.masks) {
+            self.targets.on_masks(&m);
+            last = Some(m);
+        }
+        self.stats.set_selected_class(self.targets.selected());
+        for (name, sub) in &self.cameras {
+            if let Ok(Some(r)) = sub.try_recv() {
+                match to_rgb(&r.msg) {
+                    Ok(img) => {
+                        images.insert(name.clone(), (r.msg.header().stamp.as_nanos(), img));
                     }
+                    Err(e) => self.stats.set_error(format!("camera {name}: {e}")),
                 }
             }
-            let Some((arrived, proprio)) = &obs_proprio else {
-                continue;
+        }
+        last
+    }
+
+    /// Runs until `stop`, or until a fatal model error (reported in the stats).
+    pub fn run(mut self, stop: &AtomicBool) {
+        let period = Duration::from_secs_f64(1.0 / self.rate_hz);
+        let mut images: BTreeMap<String, (i64, Image)> = BTreeMap::new();
+        let mut last_masks = None::<Masks>;
+        let (mut last_t_obs, mut seq) = (None::<u64>, 0u64);
+        let mut last_step = None::<Instant>;
+        while !stop.load(Ordering::Relaxed) {
+            // At most the policy rate: the next step starts a period after the previous one.
+            if let Some(t) = last_step {
+                std::thread::sleep(period.saturating_sub(t.elapsed()));
+            }
+            // Wake on the Proprio itself (no tick to wait for once it is there).
+            let proprio = match self.proprio.recv_timeout(WAIT) {
+                Ok(Some(r)) => r.msg,
+                Ok(None) | Err(BusError::Rejected { .. }) => continue,
+                Err(_) => return,
             };
+            let arrived = Instant::now();
+            if let Some(m) = self.take_inputs(&mut images) {
+                last_masks = Some(m);
+            }
             if last_t_obs == Some(proprio.t_obs) || images.len() < self.cameras.len() {
                 continue;
             }
             last_t_obs = Some(proprio.t_obs);
+            last_step = Some(arrived);
+            let class = self.targets.selected();
             let mut obs = Observation {
                 proprio: proprio.state.clone(),
                 ..Default::default()
             };
             let p_ns = proprio.header.stamp.as_nanos();
-            let mut skew_ns = 0i64;
+            let (mut skew_ns, mut mask_stamp, mut mask_pixels) = (0i64, 0i64, 0usize);
             for cam in &self.policy.config().cameras {
                 let (h, w) = (cam.height as usize, cam.width as usize);
                 if let Some((stamp, img)) = images.get(&cam.name) {
@@ -120,23 +162,36 @@ impl PolicyTask {
                     obs.images.insert(cam.name.clone(), resize_image(img, h, w));
                 }
                 if cam.masked {
-                    if let Some(m) = &last_masks {
-                        skew_ns = skew_ns.max((m.header.stamp.as_nanos() - p_ns).abs());
+                    let (mask, stamp) = class_mask(last_masks.as_ref(), class, h, w);
+                    if stamp != 0 {
+                        skew_ns = skew_ns.max((stamp - p_ns).abs());
+                        mask_stamp = stamp;
                     }
-                    obs.masks.insert(
-                        cam.name.clone(),
-                        class_mask(last_masks.as_ref(), class, h, w),
-                    );
+                    mask_pixels += mask.data.iter().filter(|&&v| v != 0).count();
+                    obs.masks.insert(cam.name.clone(), mask);
                 }
             }
             self.stats.set_skew_ms(skew_ns as f32 / 1e6);
+            tracing::debug!(target: INPUT_LOG_TARGET, t_obs = proprio.t_obs,
+                class = class.map_or(-1, i32::from), mask_stamp_ns = mask_stamp, mask_pixels,
+                "policy input");
             let t0 = Instant::now();
-            let chunk = match self.policy.predict_chunk(&obs) {
-                Ok(c) => c,
-                Err(e) => {
+            let fault = self.fault;
+            let result = guarded(|| {
+                maybe_inject(fault, Fault::Policy);
+                self.policy.predict_chunk(&obs)
+            });
+            let chunk = match result {
+                Ok(Ok(c)) => c,
+                Ok(Err(e)) => {
                     tracing::warn!(error = %e, "policy step refused");
                     self.stats.set_error(format!("policy: {e}"));
                     continue;
+                }
+                Err(message) => {
+                    self.stats
+                        .set_fatal("policy", &self.stats.policy_running, &message);
+                    return;
                 }
             };
             let inference_us = t0.elapsed().as_micros();

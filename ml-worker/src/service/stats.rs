@@ -2,7 +2,7 @@
 //! reads.
 
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use super::latency::LatencyWindow;
 
@@ -18,11 +18,16 @@ pub struct ServiceStats {
     pub frames_dropped: AtomicU64,
     /// Chunks published.
     pub chunks_published: AtomicU64,
+    /// Model tasks running (set when started, cleared when a fatal error ends one).
+    pub tracker_running: AtomicBool,
+    /// See `tracker_running`.
+    pub policy_running: AtomicBool,
     tracker: Mutex<LatencyWindow>,
     policy: Mutex<LatencyWindow>,
     skew_ms: Mutex<f32>,
     selected_class: Mutex<Option<u8>>,
     last_error: Mutex<String>,
+    fatal: Mutex<String>,
 }
 
 impl Default for ServiceStats {
@@ -31,11 +36,14 @@ impl Default for ServiceStats {
             frames_received: AtomicU64::new(0),
             frames_dropped: AtomicU64::new(0),
             chunks_published: AtomicU64::new(0),
+            tracker_running: AtomicBool::new(false),
+            policy_running: AtomicBool::new(false),
             tracker: Mutex::new(LatencyWindow::new(LATENCY_WINDOW)),
             policy: Mutex::new(LatencyWindow::new(LATENCY_WINDOW)),
             skew_ms: Mutex::new(0.0),
             selected_class: Mutex::new(None),
             last_error: Mutex::new(String::new()),
+            fatal: Mutex::new(String::new()),
         }
     }
 }
@@ -89,8 +97,32 @@ impl ServiceStats {
     pub fn set_error(&self, error: impl Into<String>) {
         *lock(&self.last_error) = error.into();
     }
-    /// The newest error, empty when none.
+    /// Records a fatal error of one model task (`what`: `tracker` or `policy`) and marks it
+    /// stopped; logged here.
+    pub fn set_fatal(&self, what: &str, running: &AtomicBool, message: &str) {
+        tracing::error!(
+            task = what,
+            error = message,
+            "fatal model error: task stopped"
+        );
+        running.store(false, Ordering::Relaxed);
+        let mut fatal = lock(&self.fatal);
+        if !fatal.is_empty() {
+            fatal.push_str("; ");
+        }
+        fatal.push_str(&format!("{what}: fatal: {message}"));
+    }
+    /// Whether a flag (`tracker_running`, `policy_running`) is set.
+    pub fn is_set(flag: &AtomicBool) -> bool {
+        flag.load(Ordering::Relaxed)
+    }
+    /// The fatal errors when a task has stopped (they stay), else the newest error; empty
+    /// when none.
     pub fn last_error(&self) -> String {
+        let fatal = lock(&self.fatal);
+        if !fatal.is_empty() {
+            return fatal.clone();
+        }
         lock(&self.last_error).clone()
     }
 }

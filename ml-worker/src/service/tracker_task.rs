@@ -11,6 +11,7 @@ use vca_bus::{Publisher, Subscriber};
 use vca_protocol::msg::{ClassMask, Header, Masks, Prompt as PromptMsg, PromptKind, Time};
 use vca_protocol::rle;
 
+use super::fatal::{Fault, guarded, maybe_inject};
 use super::frames::{Frame, FrameRing, image_tensor};
 use super::stats::ServiceStats;
 use crate::tracker::{FrameOutput, Prompt, Tracker, TrackerError};
@@ -69,10 +70,44 @@ pub struct TrackerTask {
     pub masks: Publisher<Masks>,
     /// Shared counters.
     pub stats: Arc<ServiceStats>,
+    /// Run the forward passes under libtorch's CUDA autocast (`precision = "f16"` on CUDA).
+    pub autocast: bool,
+    /// Injected failure (tests).
+    pub fault: Option<Fault>,
+}
+
+/// Why a tracker step failed.
+enum StepError {
+    /// The input was refused (the task goes on).
+    Refused(TrackerError),
+    /// libtorch failed inside the model (the task stops).
+    Fatal(String),
 }
 
 impl TrackerTask {
-    /// Runs until `stop`.
+    /// One model call, guarded against libtorch failures, under autocast when configured.
+    fn model_call(
+        &mut self,
+        f: impl FnOnce(&mut Tracker) -> Result<FrameOutput, TrackerError>,
+    ) -> Result<FrameOutput, StepError> {
+        let (fault, autocast) = (self.fault, self.autocast);
+        let tracker = &mut self.tracker;
+        match guarded(|| {
+            maybe_inject(fault, Fault::Tracker);
+            tch::autocast(autocast, || f(tracker))
+        }) {
+            Ok(Ok(out)) => Ok(out),
+            Ok(Err(e)) => Err(StepError::Refused(e)),
+            Err(message) => Err(StepError::Fatal(message)),
+        }
+    }
+
+    fn fatal(&self, message: &str) {
+        self.stats
+            .set_fatal("tracker", &self.stats.tracker_running, message);
+    }
+
+    /// Runs until `stop`, or until a fatal model error (reported in the stats).
     pub fn run(mut self, stop: &AtomicBool) {
         let mut pending: VecDeque<PromptMsg> = VecDeque::new();
         let mut current: Option<i64> = None;
@@ -87,9 +122,13 @@ impl TrackerTask {
             }
             if current.is_some() {
                 while let Some(p) = pending.pop_front() {
-                    if let Err(e) = self.apply(&p, &mut current) {
-                        tracing::warn!(seq = p.seq, class = p.class_id, error = %e, "prompt refused");
-                        self.stats.set_error(format!("prompt {}: {e}", p.seq));
+                    match self.apply(&p, &mut current) {
+                        Ok(()) => {}
+                        Err(StepError::Refused(e)) => {
+                            tracing::warn!(seq = p.seq, class = p.class_id, error = %e, "prompt refused");
+                            self.stats.set_error(format!("prompt {}: {e}", p.seq));
+                        }
+                        Err(StepError::Fatal(message)) => return self.fatal(&message),
                     }
                 }
             }
@@ -97,23 +136,25 @@ impl TrackerTask {
                 continue;
             };
             ServiceStats::add(&self.stats.frames_dropped, taken.skipped);
-            match self.tracker.track(&image_tensor(&taken.frame.image)) {
+            let image = image_tensor(&taken.frame.image);
+            match self.model_call(|t| t.track(&image)) {
                 Ok(out) => {
                     current = Some(taken.frame.stamp_ns);
                     self.publish(&out, &taken.frame);
                 }
-                Err(e) => {
+                Err(StepError::Refused(e)) => {
                     tracing::warn!(error = %e, "frame refused");
                     self.stats.set_error(format!("frame: {e}"));
                 }
+                Err(StepError::Fatal(message)) => return self.fatal(&message),
             }
         }
     }
 
-    fn apply(&mut self, p: &PromptMsg, current: &mut Option<i64>) -> Result<(), TrackerError> {
+    fn apply(&mut self, p: &PromptMsg, current: &mut Option<i64>) -> Result<(), StepError> {
         let stamp = p.header.stamp.as_nanos();
         let Some((frame, exact)) = self.ring.find(stamp) else {
-            return Err(TrackerError::NoFrame);
+            return Err(StepError::Refused(TrackerError::NoFrame));
         };
         if !exact {
             tracing::info!(
@@ -122,13 +163,14 @@ impl TrackerTask {
             );
         }
         if *current != Some(frame.stamp_ns) {
-            self.tracker.track(&image_tensor(&frame.image))?;
+            let image = image_tensor(&frame.image);
+            self.model_call(|t| t.track(&image))?;
             *current = Some(frame.stamp_ns);
         }
         let class = usize::from(p.class_id);
         let out = match to_tracker_prompt(p) {
-            Some(prompt) => self.tracker.prompt(class, &prompt)?,
-            None => self.tracker.reset(class)?,
+            Some(prompt) => self.model_call(|t| t.prompt(class, &prompt))?,
+            None => self.model_call(|t| t.reset(class))?,
         };
         tracing::info!(seq = p.seq, class, exact, "prompt applied");
         self.publish(&out, &frame);
