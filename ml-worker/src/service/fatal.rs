@@ -38,6 +38,14 @@ pub fn guarded<T>(f: impl FnOnce() -> T) -> Result<T, String> {
     })
 }
 
+/// The first line of a failure message (libtorch's messages carry a C++ backtrace after the
+/// first line, escaped as `\n` inside tch's `Torch("...")`), at most 300 characters.
+pub fn first_line(message: &str) -> String {
+    let line = message.lines().next().unwrap_or("");
+    let line = line.split("\\n").next().unwrap_or(line);
+    line.chars().take(300).collect()
+}
+
 /// Panics with an injected-fault message when `fault` is `Some(which)` (inside [`guarded`]).
 pub fn maybe_inject(fault: Option<Fault>, which: Fault) {
     if fault == Some(which) {
@@ -59,5 +67,9 @@ mod tests {
             Ok(())
         );
         assert!("gpu".parse::<Fault>().is_err());
+        assert_eq!(
+            first_line("Torch(\"bad type\\nException raised from conv\")\nmore"),
+            "Torch(\"bad type"
+        );
     }
 }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use tch::{Device, nn};
 
 use super::config::MlConfig;
-use super::fatal::guarded;
+use super::fatal::{first_line, guarded};
 use super::precision::{ServicePrecision, apply_tracker_precision, policy_precision};
 use crate::device::DeviceRequest;
 use crate::policy::vca::{Image, Mask, NormStats, Observation, Vca, VcaConfig, VcaPolicy};
@@ -279,7 +279,7 @@ fn probe_policy(policy: &VcaPolicy, model_id: &str) -> Result<(), ModelError> {
     match guarded(|| policy.predict_chunk(&obs)) {
         Ok(Ok(_)) => Ok(()),
         Ok(Err(e)) => Err(probe(e.to_string())),
-        Err(panic) => Err(probe(panic.lines().next().unwrap_or("").to_owned())),
+        Err(panic) => Err(probe(first_line(&panic))),
     }
 }
 

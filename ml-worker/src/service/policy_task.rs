@@ -112,6 +112,17 @@ impl PolicyTask {
             if let Ok(Some(r)) = sub.try_recv() {
                 match to_rgb(&r.msg) {
                     Ok(img) => {
+                        // Resized once on arrival, not at every step that uses it.
+                        let img = match self
+                            .policy
+                            .config()
+                            .cameras
+                            .iter()
+                            .find(|c| &c.name == name)
+                        {
+                            Some(c) => resize_image(&img, c.height as usize, c.width as usize),
+                            None => img,
+                        };
                         images.insert(name.clone(), (r.msg.header().stamp.as_nanos(), img));
                     }
                     Err(e) => self.stats.set_error(format!("camera {name}: {e}")),
@@ -159,7 +170,7 @@ impl PolicyTask {
                 let (h, w) = (cam.height as usize, cam.width as usize);
                 if let Some((stamp, img)) = images.get(&cam.name) {
                     skew_ns = skew_ns.max((stamp - p_ns).abs());
-                    obs.images.insert(cam.name.clone(), resize_image(img, h, w));
+                    obs.images.insert(cam.name.clone(), img.clone());
                 }
                 if cam.masked {
                     let (mask, stamp) = class_mask(last_masks.as_ref(), class, h, w);

@@ -15,7 +15,7 @@
 
 use tch::{Device, Kind, Tensor};
 
-use super::fatal::guarded;
+use super::fatal::{first_line, guarded};
 use crate::policy::vca::Precision;
 use crate::tracker::Tracker;
 
@@ -98,7 +98,7 @@ pub fn apply_tracker_precision(
         })
     });
     probe.map(|()| autocast).map_err(|e| {
-        let first = e.lines().next().unwrap_or("").to_owned();
+        let first = first_line(&e);
         format!(
             "precision {p} does not run for the tracker on {device:?} (the tracker computes in \
              f32{}): the probe forward pass failed: {first}",

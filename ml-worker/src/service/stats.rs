@@ -105,6 +105,7 @@ impl ServiceStats {
             error = message,
             "fatal model error: task stopped"
         );
+        let message = super::fatal::first_line(message);
         running.store(false, Ordering::Relaxed);
         let mut fatal = lock(&self.fatal);
         if !fatal.is_empty() {
