@@ -146,14 +146,19 @@ impl PolicyTask {
             }
             // Wake on the Proprio itself (no tick to wait for once it is there).
             let proprio = match self.proprio.recv_timeout(WAIT) {
-                Ok(Some(r)) => r.msg,
-                Ok(None) | Err(BusError::Rejected { .. }) => continue,
+                Ok(Some(r)) => Some(r.msg),
+                Ok(None) | Err(BusError::Rejected { .. }) => None,
                 Err(_) => return,
             };
             let arrived = Instant::now();
+            // Drained at least every WAIT even without Proprio: a full FIFO would hold up the
+            // session's receiving thread.
             if let Some(m) = self.take_inputs(&mut images) {
                 last_masks = Some(m);
             }
+            let Some(proprio) = proprio else {
+                continue;
+            };
             if last_t_obs == Some(proprio.t_obs) || images.len() < self.cameras.len() {
                 continue;
             }
