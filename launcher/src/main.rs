@@ -563,6 +563,7 @@ async fn demo(a: DemoArgs) -> Result<()> {
                         actions,
                         model_id: "scripted-demo".into(),
                         inference_time_us: 0,
+                        handover: false,
                     })
                     .await?;
             }

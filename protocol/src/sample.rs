@@ -43,6 +43,7 @@ pub fn action_chunk(length: u32, dim: u32) -> ActionChunk {
         actions,
         model_id: "vca-small@3f2a9c".into(),
         inference_time_us: 31_250,
+        handover: true,
     }
 }
 

@@ -10,7 +10,12 @@ use crate::error::DecodeError;
 
 /// Version of the messages and their semantics this build speaks. Bumped on any change to a
 /// `.msg` definition or to the meaning of a field.
-pub const PROTOCOL_VERSION: u16 = 1;
+///
+/// Version notes:
+/// - 1: the first set of messages.
+/// - 2: `ActionChunk.handover` (`bool`, appended after `inference_time_us`): the policy flags
+///   a handover between the arms (additive: every other field keeps its place and meaning).
+pub const PROTOCOL_VERSION: u16 = 2;
 
 /// Key of the protocol version in MCAP channel metadata (value: the decimal version).
 pub const MCAP_METADATA_KEY: &str = "vca_protocol_version";
@@ -54,7 +59,7 @@ mod tests {
     #[test]
     fn tags() {
         let t = tag("vca_msgs/msg/Prompt");
-        assert_eq!(&t[..4], b"vc\x01\x00");
+        assert_eq!(&t[..4], b"vc\x02\x00");
         assert_eq!(check_tag(&t), Ok("vca_msgs/msg/Prompt"));
         assert_eq!(check_tag(b""), Err(DecodeError::MissingVersion));
         assert_eq!(check_tag(b"vc\x01"), Err(DecodeError::MissingVersion));
@@ -63,12 +68,20 @@ mod tests {
             Err(DecodeError::MissingVersion)
         );
         assert_eq!(
-            check_tag(b"vc\x01\x00\xff"),
+            check_tag(b"vc\x02\x00\xff"),
             Err(DecodeError::MissingVersion)
         );
         assert_eq!(
-            check_tag(&[b"vc\x01\x00".as_slice(), &[b'a'; 200]].concat()),
+            check_tag(&[b"vc\x02\x00".as_slice(), &[b'a'; 200]].concat()),
             Err(DecodeError::MissingVersion)
+        );
+        // A version-1 sender (before ActionChunk.handover) is told apart, not misread.
+        assert_eq!(
+            check_tag(b"vc\x01\x00vca_msgs/msg/ActionChunk"),
+            Err(DecodeError::UnknownVersion {
+                got: 1,
+                supported: PROTOCOL_VERSION
+            })
         );
         assert_eq!(
             check_tag(b"vc\x09\x00vca_msgs/msg/Prompt"),

@@ -69,6 +69,7 @@ fn eight_byte_fields_align_to_eight() {
         actions: vec![0.5],
         model_id: "m".into(),
         inference_time_us: 7,
+        handover: false,
     };
     let b = encode(&chunk).unwrap();
     // payload: sec(4) nanosec(4) frame_id len(4) NUL(1) -> 13, pad to 16, seq at 16.
@@ -77,6 +78,31 @@ fn eight_byte_fields_align_to_eight() {
     assert_eq!(&b[4 + 16..4 + 24], &0x0102_0304_0506_0708u64.to_le_bytes());
     assert_eq!(&b[4 + 24..4 + 32], &9u64.to_le_bytes());
     assert_eq!(&b[4 + 32..4 + 36], &50.0f32.to_le_bytes());
+}
+
+#[test]
+fn the_handover_flag_is_the_chunks_last_byte() {
+    // Protocol version 2 appended `bool handover` after `inference_time_us`: one byte, 0 or 1,
+    // and every field before it where version 1 had it.
+    let mut chunk = sample::action_chunk(3, 2);
+    for flag in [false, true] {
+        chunk.handover = flag;
+        let b = encode(&chunk).unwrap();
+        assert_eq!(b.last(), Some(&u8::from(flag)));
+        assert_eq!(
+            &b[b.len() - 5..b.len() - 1],
+            &chunk.inference_time_us.to_le_bytes()
+        );
+        assert_eq!(decode::<ActionChunk>(&b, DecodeLimits::DEFAULT).unwrap(), chunk);
+        // A version-1 payload (without the flag) is a typed error, not a silent default.
+        let e = decode::<ActionChunk>(&b[..b.len() - 1], DecodeLimits::DEFAULT).unwrap_err();
+        assert_eq!(e.reason(), RejectReason::Malformed, "{e}");
+        // Any other byte is not a bool.
+        let mut bad = b.clone();
+        *bad.last_mut().unwrap() = 2;
+        assert!(decode::<ActionChunk>(&bad, DecodeLimits::DEFAULT).is_err());
+    }
+    assert!(ActionChunk::DEF.text.ends_with("bool handover\n"));
 }
 
 #[test]
@@ -348,6 +374,7 @@ proptest! {
             actions: (0..k * d).map(|i| (i ^ seed) as f32 * 1e-3 - 2.0).collect(),
             model_id: model,
             inference_time_us: seed,
+            handover: seed % 3 == 0,
         };
         let bytes = encode(&chunk).unwrap();
         prop_assert_eq!(decode::<ActionChunk>(&bytes, DecodeLimits::DEFAULT).unwrap(), chunk);

@@ -140,7 +140,10 @@ impl CartesianGuard {
         Ok(g)
     }
 
-    /// Flags a handover (the operator's or the policy's): the smaller handover minimum applies.
+    /// Flags a handover: the smaller handover minimum applies to the pairs of capsules that
+    /// involve a wrist or tool segment (see [`crate::safety::arm_distance`]); the workspace and
+    /// every other pair are unchanged. The controller sets it every tick from the flag of the
+    /// chunk being executed ([`vca_protocol::msg::ActionChunk::handover`]). Real-time safe.
     pub fn set_handover(&mut self, handover: bool) {
         self.handover = handover;
     }

@@ -22,7 +22,13 @@
 //! smoothly) and after it (what the braking itself would do). Held commands are counted
 //! ([`Snapshot::workspace_holds`], [`Snapshot::arm_distance_holds`]); a limit that cannot be
 //! kept any more (an arm outside already, capsules intersecting) is the lifecycle's
-//! `limit_unkeepable`. A gripper whose measured torque reaches its force limit is not closed
+//! `limit_unkeepable`. **Handovers**: while chunks are followed, the arm-distance check uses the
+//! [`ActionChunk::handover`] flag of the chunk being executed ([`ChunkExecutor::handover`]):
+//! the smaller `safety.handover_min_arm_distance` then applies to the pairs of capsules that
+//! involve a wrist or tool segment, and only to them (every other pair keeps
+//! `safety.min_arm_distance`; the workspace, table, joint and force limits are unchanged). In
+//! every other source (hold, teleoperation, homing) the flag is off ([`Snapshot::handover_ticks`]
+//! counts the ticks it was on). A gripper whose measured torque reaches its force limit is not closed
 //! further. Contact detection runs on the torque feedback while the drives are powered.
 //!
 //! Action spaces: joint chunks are followed as they are; end-effector chunks
@@ -143,6 +149,9 @@ pub struct Snapshot {
     pub workspace_holds: u64,
     /// Ticks whose command was held for the minimum distance between the arms, so far.
     pub arm_distance_holds: u64,
+    /// Ticks the arm-distance check ran with the handover minimum (a chunk flagged a
+    /// handover), so far.
+    pub handover_ticks: u64,
     /// Ticks a gripper was kept from closing further at its force limit, so far.
     pub gripper_force_holds: u64,
     /// Following the teleoperation source instead of chunks.
@@ -329,6 +338,7 @@ pub struct Controller<T: CanTransport> {
     limit_unkeepable: bool,
     workspace_holds: u64,
     arm_distance_holds: u64,
+    handover_ticks: u64,
     gripper_force_holds: u64,
     /// Ticks left for a pending `ClearFault` (0: none pending).
     clear_pending: u32,
@@ -388,6 +398,7 @@ impl<T: CanTransport> Controller<T> {
             limit_unkeepable: false,
             workspace_holds: 0,
             arm_distance_holds: 0,
+            handover_ticks: 0,
             gripper_force_holds: 0,
             clear_pending: 0,
             restarting: [0; MAX_BUSES],
@@ -638,6 +649,7 @@ impl<T: CanTransport> Controller<T> {
             feedback_received: received,
             workspace_holds: self.workspace_holds,
             arm_distance_holds: self.arm_distance_holds,
+            handover_ticks: self.handover_ticks,
             gripper_force_holds: self.gripper_force_holds,
             teleop: self.teleop_mode,
             restarting: {
@@ -825,6 +837,12 @@ impl<T: CanTransport> Cycle for Controller<T> {
                 if checked {
                     self.limit_grip(&mut d);
                 }
+                // The handover minimum only while a flagged chunk is being executed.
+                let handover = out.source == ServoSource::FollowChunks
+                    && !self.teleop_mode
+                    && self.executor.handover();
+                self.supervision.cartesian.set_handover(handover);
+                self.handover_ticks += u64::from(handover);
                 if out.source == ServoSource::FollowChunks {
                     // Before the limiter: a command that would leave the workspace or bring
                     // the arms too close becomes a hold the limiter brakes to smoothly.

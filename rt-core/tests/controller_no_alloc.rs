@@ -59,6 +59,7 @@ fn chunk(seq: u64, t_obs: u64, base: &[f64]) -> Box<ActionChunk> {
         actions,
         model_id: "no-alloc".into(),
         inference_time_us: 0,
+        handover: false,
     })
 }
 

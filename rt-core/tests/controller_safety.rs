@@ -3,6 +3,8 @@
 //! allocation-free with a counting global allocator:
 //! - a chunk that would take an arm into the table is held above it (counted), and one that
 //!   would bring the arms together is held apart (counted), without an e-stop;
+//! - a chunk flagged as a handover lets the wrists and tools come to the handover minimum (and
+//!   no closer), its flag ends with the next unflagged chunk, and the table still holds it;
 //! - a drive fault on one axis quick-stops both arms, and one ClearFault clears it;
 //! - a drive whose heartbeat was lost comes back with ClearFault + Enable (its bus's start-up
 //!   re-run), without restarting the controller;
@@ -41,6 +43,16 @@ const HOME: [f64; 7] = [
 fn hold_chunk(seq: u64, t_obs: u64, len: u32, q: &[f64]) -> ActionChunk {
     let f = |_: u64, j: usize| q[j] as f32;
     common::chunk(seq, t_obs, len, q.len() as u32, f)
+}
+
+/// A joint-space chunk of `len` actions from `from` to `to` (14 values each, linearly),
+/// observed at `t_obs`.
+fn lerp_chunk(seq: u64, t_obs: u64, len: u32, from: &[f64], to: &[f64]) -> ActionChunk {
+    let f = |t: u64, j: usize| {
+        let s = ((t - t_obs) as f64 / f64::from(len - 1)).min(1.0);
+        (from[j] + (to[j] - from[j]) * s) as f32
+    };
+    common::chunk(seq, t_obs, len, from.len() as u32, f)
 }
 
 /// Lowest height of an arm's checked points (elbow to tool) at the joint angles `q`, m.
@@ -171,6 +183,133 @@ fn arms_moving_into_each_other_are_held_apart() {
         worst >= -0.01,
         "the commanded arms keep (nearly) {min_clearance} m: margin {worst} m"
     );
+    assert_eq!(rig.allocations, 0, "the servo cycle called the allocator");
+}
+
+#[test]
+fn a_handover_chunk_gets_the_handover_minimum_and_nothing_else() {
+    let mut rig = Rig::new(&HOME, "");
+    rig.enable_and_home();
+    let s = rig.last.unwrap();
+    let home: Vec<f64> = s.command[..14].to_vec();
+    let normal = assemble::supervision(&rig.cfg, &rig.kin).unwrap().cartesian;
+    let mut handover = normal.clone();
+    handover.set_handover(true);
+    let margin = |g: &vca_rt_core::cartesian::CartesianGuard, q: &[f64]| {
+        let mut a = [0.0; MAX_AXES];
+        a[..14].copy_from_slice(q);
+        g.check(&a).1
+    };
+    let (min, hand) = (
+        rig.cfg.safety.min_arm_distance,
+        rig.cfg.safety.handover_min_arm_distance,
+    );
+    assert!(hand < min - 0.02, "the config relaxes handovers: {hand} < {min}");
+    // Both arms reach forward with wrist 1 at `wrist`, then swing their shoulder pans toward
+    // each other by 0.6 rad in a flagged chunk (the guard brakes the swing where the margin
+    // ends). Returns the worst normal and handover margins of the commands during the swing.
+    let mut seq = 0;
+    let mut swing = |rig: &mut Rig, wrist: f64| {
+        let from: Vec<f64> = rig.last.unwrap().command[..14].to_vec();
+        let mut reach = home.clone();
+        for arm in 0..2 {
+            reach[arm * 7..arm * 7 + 6].copy_from_slice(&[0.0, -1.2, 1.5, wrist, 0.0, 0.0]);
+        }
+        assert!(margin(&normal, &reach) > 0.0, "apart when reaching forward");
+        seq += 1;
+        rig.chunk(lerp_chunk(seq, rig.tick / 5, 100, &from, &reach));
+        for _ in 0..700 {
+            rig.cycle();
+        }
+        let mut swung = reach.clone();
+        swung[0] -= 0.6;
+        swung[7] += 0.6;
+        assert!(margin(&handover, &swung) < -0.02, "the swing breaks every minimum");
+        seq += 1;
+        let mut flagged = lerp_chunk(seq, rig.tick / 5, 100, &reach, &swung);
+        flagged.handover = true;
+        rig.chunk(flagged);
+        let (mut worst_normal, mut worst_handover) = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..700 {
+            rig.cycle();
+            let s = rig.last.unwrap();
+            assert_ne!(s.state, RtState::EStop, "{:?}", s.estop);
+            worst_normal = worst_normal.min(margin(&normal, &s.command[..14]));
+            worst_handover = worst_handover.min(margin(&handover, &s.command[..14]));
+        }
+        (worst_normal, worst_handover)
+    };
+    // Wrists bent down: the first pair to meet is a forearm and the other arm's tool segment, a
+    // handover pair. The tools come closer than the normal minimum, down to the handover one.
+    let holds = rig.last.unwrap().arm_distance_holds;
+    let (worst_normal, worst_handover) = swing(&mut rig, -1.5);
+    let s = rig.last.unwrap();
+    assert!(s.handover_ticks > 0, "the flag was applied");
+    assert!(s.arm_distance_holds > holds, "held at the handover minimum");
+    assert!(
+        worst_normal < -(min - hand) / 2.0,
+        "the tools came closer than {min} m: margin {worst_normal} m"
+    );
+    assert!(
+        worst_handover >= -0.005,
+        "the commanded arms keep (nearly) {hand} m: margin {worst_handover} m"
+    );
+    // Wrists straight: the first pair to meet is a forearm and the other arm's first wrist
+    // segment, not a handover pair: the flag relaxes nothing, the normal minimum holds.
+    let holds = rig.last.unwrap().arm_distance_holds;
+    let (worst_normal, _) = swing(&mut rig, -0.3);
+    let s = rig.last.unwrap();
+    assert!(s.arm_distance_holds > holds, "held at the normal minimum");
+    assert!(
+        worst_normal >= -0.005,
+        "a pair without a wrist or tool keeps (nearly) {min} m: margin {worst_normal} m"
+    );
+    // An unflagged chunk takes over: the flag ends (going back home apart passes).
+    let ticks = s.handover_ticks;
+    let t2 = rig.tick / 5;
+    let now: Vec<f64> = s.command[..14].to_vec();
+    rig.chunk(lerp_chunk(5, t2, 100, &now, &home));
+    for _ in 0..20 {
+        rig.cycle();
+    }
+    let after = rig.last.unwrap().handover_ticks;
+    assert!(after - ticks <= 2, "the flag ended with the unflagged chunk");
+    for _ in 0..600 {
+        rig.cycle();
+    }
+    assert_eq!(rig.last.unwrap().handover_ticks, after);
+    assert!(margin(&normal, &rig.last.unwrap().command[..14]) >= 0.0);
+    // The table still holds a flagged chunk (only the arm distance is relaxed).
+    let kin = rig.kin[0].clone();
+    let s = rig.last.unwrap();
+    let home: Vec<f64> = s.command[..14].to_vec();
+    let mut down = home.clone();
+    let mut up = home.clone();
+    down[1] += 1.2;
+    up[1] -= 1.2;
+    let into_table = if lowest_point(&kin, &down) < lowest_point(&kin, &up) {
+        down
+    } else {
+        up
+    };
+    assert!(lowest_point(&kin, &into_table) < -0.05);
+    let floor = rig.cfg.safety.table_z + rig.cfg.safety.table_clearance;
+    let holds = s.workspace_holds;
+    let t3 = rig.tick / 5;
+    let mut flagged = hold_chunk(6, t3, 100, &into_table);
+    flagged.handover = true;
+    rig.chunk(flagged);
+    let mut lowest = f64::INFINITY;
+    for _ in 0..500 {
+        rig.cycle();
+        let s = rig.last.unwrap();
+        assert_ne!(s.state, RtState::EStop, "{:?}", s.estop);
+        lowest = lowest.min(lowest_point(&kin, &s.command[..6]));
+    }
+    let s = rig.last.unwrap();
+    assert!(s.handover_ticks > after, "flagged");
+    assert!(s.workspace_holds > holds, "held for the table");
+    assert!(lowest >= floor - 1e-3, "{lowest} m above the floor {floor} m");
     assert_eq!(rig.allocations, 0, "the servo cycle called the allocator");
 }
 

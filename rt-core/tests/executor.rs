@@ -471,3 +471,42 @@ fn rtc_keeps_the_previous_plan_through_the_inference_delay() {
         }
     }
 }
+
+#[test]
+fn the_handover_flag_is_the_executed_chunks_and_holds_until_an_unflagged_one_takes_over() {
+    let mut ex = executor(TemporalEnsembler::default(), config());
+    let sub = u64::from(SUB);
+    assert!(!ex.handover(), "off before any chunk");
+    // A flagged chunk observed at tick 0, 20 actions (ticks 0..=19).
+    let mut flagged = chunk(1, 0, 20, DIM as u32, traj);
+    flagged.handover = true;
+    ex.on_chunk(&flagged, 0).unwrap();
+    ex.target(0).unwrap();
+    assert!(ex.handover(), "the chunk being executed is flagged");
+    // A newer unflagged chunk covering the same ticks takes over at once.
+    ex.on_chunk(&chunk(2, 5, 20, DIM as u32, traj), 5).unwrap();
+    ex.target(5 * sub).unwrap();
+    assert!(!ex.handover(), "the newest covering chunk is unflagged");
+    // A newer flagged chunk: on again, and it holds through its ticks...
+    let mut again = chunk(3, 10, 10, DIM as u32, traj);
+    again.handover = true;
+    ex.on_chunk(&again, 10).unwrap();
+    for p in 10..20 {
+        ex.target(p * sub).unwrap();
+        assert!(ex.handover(), "tick {p}");
+    }
+    // ...past its end the older unflagged chunk (ticks 5..=24) is executed again.
+    ex.target(20 * sub).unwrap();
+    assert!(!ex.handover(), "the flag ended with its chunk");
+    // Starved: off.
+    assert!(ex.target(30 * sub).is_none());
+    assert!(!ex.handover());
+    // Cleared: off.
+    let mut late = chunk(4, 30, 10, DIM as u32, traj);
+    late.handover = true;
+    ex.on_chunk(&late, 30).unwrap();
+    ex.target(30 * sub + 1).unwrap();
+    assert!(ex.handover());
+    ex.clear();
+    assert!(!ex.handover());
+}

@@ -247,6 +247,7 @@ async fn vca_rt_executes_chunks_on_simulated_drives_and_latches_an_estop() {
             actions,
             model_id: "test-ramp".into(),
             inference_time_us: 0,
+            handover: false,
         })
         .await
         .unwrap();
@@ -327,6 +328,7 @@ async fn vca_rt_executes_chunks_on_simulated_drives_and_latches_an_estop() {
             actions: back,
             model_id: "test-ramp".into(),
             inference_time_us: 0,
+            handover: false,
         })
         .await
         .unwrap();

@@ -150,6 +150,9 @@ impl PolicyTask {
                 actions: chunk.actions,
                 model_id: self.model_id.clone(),
                 inference_time_us: u32::try_from(inference_us).unwrap_or(u32::MAX),
+                // A learned policy flags no handover today: rt-core keeps the normal arm
+                // distance (docs/sim.md, "Handovers through rt-core").
+                handover: false,
                 ..Default::default()
             };
             match self.chunks.put_blocking(&msg) {

@@ -58,6 +58,13 @@ pub struct ActionChunk {
     pub model_id: String,
     /// Wall time of the forward pass, µs.
     pub inference_time_us: u32,
+    /// The policy flags a **handover** between the arms while these actions run: rt-core then
+    /// applies the smaller handover minimum distance to the pairs of capsules that involve a
+    /// wrist or tool segment (every other limit still applies). The flag of the chunk whose
+    /// actions are being executed (the newest stored one covering the tick) holds until a chunk
+    /// without it takes over. Added in protocol version 2 (appended last, so the layout of the
+    /// fields before it is unchanged); a policy that does not know of handovers sends `false`.
+    pub handover: bool,
 }
 
 impl ActionChunk {
@@ -90,7 +97,10 @@ impl Message for ActionChunk {
                float32[] actions\n\
                string model_id\n\
                # forward pass wall time, microseconds\n\
-               uint32 inference_time_us\n",
+               uint32 inference_time_us\n\
+               # a handover between the arms is under way: the handover minimum distance\n\
+               # applies to the wrists and tools (protocol version 2)\n\
+               bool handover\n",
         deps: &[Header::DEF],
     };
 

@@ -21,6 +21,12 @@
 //! reference (no jump), after `blend_in_ticks` ticks the plan alone is followed. The safety
 //! limiter bounds what remains.
 //!
+//! **Handover flag**: [`ChunkExecutor::handover`] is the [`ActionChunk::handover`] flag of the
+//! chunk whose actions are being executed: the newest stored chunk that covers the current
+//! policy tick (the one that took over last). A chunk's flag therefore holds until a newer chunk
+//! without it takes over, and it is `false` while starved. The controller passes it to the
+//! arm-distance check (smaller minimum for the wrists and tools only).
+//!
 //! **Real-time safety**: [`ChunkExecutor::new`] allocates the inbox's ring (once); every other
 //! method is real-time safe: no allocation, no locks, bounded time (`on_chunk` `O(K * D)`,
 //! `target` `O(S * D)` on the first servo tick of a policy tick or after a new chunk, `O(D)`
@@ -99,6 +105,8 @@ pub struct ChunkExecutor<A, const K: usize, const D: usize, const S: usize> {
     have0: bool,
     /// Whether a chunk covers `p + 1`.
     have1: bool,
+    /// The handover flag of the newest stored chunk covering `p`.
+    handover: bool,
     /// Interpolated plan before the blend-in offset (scratch).
     raw: [f64; D],
     /// Last target returned (or held).
@@ -140,6 +148,7 @@ impl<A: Aggregator, const K: usize, const D: usize, const S: usize> ChunkExecuto
             a1: [0.0; D],
             have0: false,
             have1: false,
+            handover: false,
             raw: [0.0; D],
             command: [0.0; D],
             prev_command: [0.0; D],
@@ -202,9 +211,16 @@ impl<A: Aggregator, const K: usize, const D: usize, const S: usize> ChunkExecuto
                 && self
                     .aggregator
                     .aggregate(&self.inbox, p.saturating_add(1), &mut self.a1);
+            self.handover = self
+                .inbox
+                .iter()
+                .rev()
+                .find(|c| c.covers(p))
+                .is_some_and(|c| c.handover());
             self.cached_tick = Some(p);
         }
         if !self.have0 {
+            self.handover = false;
             if !self.status.starved {
                 self.status.starved = true;
                 self.status.starvations += 1;
@@ -247,6 +263,13 @@ impl<A: Aggregator, const K: usize, const D: usize, const S: usize> ChunkExecuto
         }
         self.status.blend_left = self.blend_left;
         Some(&self.command[..dim])
+    }
+
+    /// The handover flag of the chunk being executed at the last [`Self::target`] call (see the
+    /// module doc): `false` before any target, while starved and after [`Self::clear`].
+    /// Real-time safe.
+    pub fn handover(&self) -> bool {
+        self.handover
     }
 
     /// The last target (what to hold while starved), `dim` values.
@@ -298,5 +321,6 @@ impl<A: Aggregator, const K: usize, const D: usize, const S: usize> ChunkExecuto
         self.inbox.clear();
         self.cached_tick = None;
         self.blend_left = 0;
+        self.handover = false;
     }
 }

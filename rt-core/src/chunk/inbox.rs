@@ -165,6 +165,8 @@ pub struct StoredChunk<const K: usize, const D: usize> {
     len: usize,
     /// Values per action (the first `dim` of each row are meaningful).
     dim: usize,
+    /// The policy flagged a handover ([`ActionChunk::handover`]).
+    handover: bool,
     /// Row `i` = action for tick `t_obs + i`.
     actions: [[f32; D]; K],
 }
@@ -176,6 +178,7 @@ impl<const K: usize, const D: usize> StoredChunk<K, D> {
         arrival_tick: 0,
         len: 0,
         dim: 0,
+        handover: false,
         actions: [[0.0; D]; K],
     };
 
@@ -197,6 +200,12 @@ impl<const K: usize, const D: usize> StoredChunk<K, D> {
     /// Number of actions.
     pub fn len(&self) -> usize {
         self.len
+    }
+
+    /// Whether the policy flagged a handover for this chunk's actions
+    /// ([`ActionChunk::handover`]).
+    pub fn handover(&self) -> bool {
+        self.handover
     }
 
     /// Always false for a stored chunk (a slot holds at least one action); for clippy's sake.
@@ -448,6 +457,7 @@ impl<const K: usize, const D: usize, const S: usize> Inbox<K, D, S> {
         slot.arrival_tick = now;
         slot.len = chunk.length as usize;
         slot.dim = dim;
+        slot.handover = chunk.handover;
         for (row, values) in slot.actions.iter_mut().zip(chunk.actions.chunks_exact(dim)) {
             row[..dim].copy_from_slice(values);
         }

@@ -6,8 +6,8 @@
 //! radius [`ArmDistanceConfig::radii`]`[arm][i]` (m). The clearance of a pair of capsules is
 //! their axes' distance (exact, closed form: [`segment_distance`]) minus both radii; the arms'
 //! clearance is the smallest over all pairs, each pair measured against its own minimum:
-//! [`ArmDistanceConfig::min_clearance`], or during a handover (flagged by the operator or the
-//! policy) [`ArmDistanceConfig::handover_min_clearance`] for pairs that involve one of the last
+//! [`ArmDistanceConfig::min_clearance`], or during a handover (flagged by the policy on its
+//! chunks, `ActionChunk::handover`) [`ArmDistanceConfig::handover_min_clearance`] for pairs that involve one of the last
 //! [`ArmDistanceConfig::handover_segments`] segments of either arm (the wrists and tools, where
 //! the arms meet to hand an object over). The arm bases are fixed and not part of the chain.
 //!
