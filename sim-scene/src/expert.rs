@@ -13,6 +13,12 @@
 //!   carried is let go of at home: the reset cancels the task);
 //! - a prompt while an object is held is queued and planned when the current plan ends.
 //!
+//! **Handover flag**: its chunks carry `ActionChunk::handover` during the handover phase only
+//! ([`Expert::handover`]): from the joint move that brings both arms to the handover point until
+//! the giving arm has let go and lifted away. rt-core then keeps the wrists and tools at the
+//! smaller handover distance instead of the normal one (and every other limit as always), so the
+//! arms can meet; outside the phase the normal distance applies.
+//!
 //! The plan is a joint-space trajectory at the policy rate, built from segments: straight
 //! Cartesian lines (approach, descend, lift: IK per row, seeded by the previous row) and joint
 //! interpolations (large moves), each with a minimum-jerk time law and a duration chosen so no
@@ -117,8 +123,15 @@ pub struct Expert {
     queued: Option<u16>,
     /// What to hold when no plan covers a tick.
     hold: Vec<f64>,
+    /// Rows `[begin, end)` of the plan that are the handover phase, if the plan has one.
+    handover_rows: Option<(usize, usize)>,
     ik: IkSettings,
 }
+
+/// Policy ticks a chunk's handover flag leads the handover phase: a chunk is flagged when the
+/// phase begins within this many ticks of its observation, so the flag is at rt-core (chunks
+/// come every few ticks, a few ticks late) when the first flagged row is executed.
+pub const HANDOVER_LEAD_TICKS: u64 = 10;
 
 /// Minimum-jerk time law on [0, 1].
 fn min_jerk(s: f64) -> f64 {
@@ -158,6 +171,8 @@ struct Builder<'a> {
     config: &'a ExpertConfig,
     ik: &'a IkSettings,
     rows: Vec<Vec<f64>>,
+    /// Rows `[begin, end)` of the handover phase, once planned.
+    handover: Option<(usize, usize)>,
 }
 
 impl Builder<'_> {
@@ -376,6 +391,7 @@ impl Expert {
             arms_used: (0, 0),
             queued: None,
             hold: scene.positions().to_vec(),
+            handover_rows: None,
             ik: IkSettings {
                 max_iterations: 60,
                 ..IkSettings::default()
@@ -441,13 +457,15 @@ impl Expert {
         } else {
             self.row_at(t).to_vec()
         };
-        let rows = self.plan_task(scene, i, from)?;
+        let (rows, handover) = self.plan_task(scene, i, from)?;
         tracing::info!(
             target,
             rows = rows.len(),
+            handover = handover.is_some(),
             "scripted expert: planned pick and place"
         );
         self.rows = rows;
+        self.handover_rows = handover;
         self.start = t;
         self.mode = Mode::Task(target);
         Ok(())
@@ -462,11 +480,13 @@ impl Expert {
         };
         self.queued = None;
         self.replan_from = None;
+        self.handover_rows = None;
         let mut b = Builder {
             scene,
             config: &self.config,
             ik: &self.ik,
             rows: vec![from],
+            handover: None,
         };
         // Lift any tool that is low (near objects) before swinging home.
         let mut lifts = Vec::new();
@@ -509,7 +529,7 @@ impl Expert {
         scene: &Scene,
         i: usize,
         from: Vec<f64>,
-    ) -> Result<Vec<Vec<f64>>, ExpertError> {
+    ) -> Result<(Vec<Vec<f64>>, Option<(usize, usize)>), ExpertError> {
         let o = &scene.objects[i];
         let c = o.center();
         let (goal_xy, goal_z, placer) = self.goal(scene, i)?;
@@ -523,6 +543,7 @@ impl Expert {
             config: &self.config,
             ik: &self.ik,
             rows: vec![from],
+            handover: None,
         };
         // Fingers across the block's faces (its yaw modulo 90 deg, nearest to across the arm's
         // reach), or any direction for a ring.
@@ -555,7 +576,7 @@ impl Expert {
         b.grip(&[(picker, 0.0)]);
         self.replan_from = Some(b.rows.len());
         self.place_rest(&mut b, scene, i, picker, placer, goal_xy, goal_z, None)?;
-        Ok(b.rows)
+        Ok((b.rows, b.handover))
     }
 
     /// Goal of object `i`: (x, y), height of the object's centre when let go, and the arm that
@@ -647,6 +668,8 @@ impl Expert {
             )?;
             let take_rot = pre.rotation;
             let take = tcp_pose(obj_at, take_rot);
+            // The handover phase: both arms to the handover point, the take, the giver away.
+            let begin = b.rows.len();
             b.joint_move(&[(picker, q_give, None), (placer, q_pre, Some(1.0))]);
             b.line(&[(placer, take)], "handover (taker)")?;
             b.grip(&[(placer, 0.0)]);
@@ -654,6 +677,7 @@ impl Expert {
             let mut away = b.tcp(picker);
             away.translation.z += 0.10;
             b.line(&[(picker, away)], "after the handover (giver)")?;
+            b.handover = Some((begin, b.rows.len()));
             let home = scene.arms[picker].home[..scene.arms[picker].joints()].to_vec();
             b.joint_move(&[(picker, home, None)]);
             // In the taker's hand the object sits at its TCP (it closed on the object's centre).
@@ -703,6 +727,7 @@ impl Expert {
                         config: &self.config,
                         ik: &self.ik,
                         rows: vec![self.rows[cut].clone()],
+                        handover: None,
                     };
                     // Hold the gripper closed until the planned close has finished.
                     let remaining_close = from.saturating_sub(cut);
@@ -724,6 +749,9 @@ impl Expert {
                             Some(rel),
                         ) {
                             Ok(()) => {
+                                // Row k of the builder is row cut + k of the plan.
+                                self.handover_rows =
+                                    b.handover.map(|(h0, h1)| (cut + h0, cut + h1));
                                 self.rows.truncate(cut);
                                 self.rows.extend(b.rows);
                             }
@@ -747,6 +775,7 @@ impl Expert {
                 .cloned()
                 .unwrap_or_else(|| measured.to_vec());
             self.rows.clear();
+            self.handover_rows = None;
             self.mode = Mode::Idle;
             if let Some(next) = self.queued.take()
                 && let Err(e) = self.on_prompt(scene, next, t, measured)
@@ -766,8 +795,109 @@ impl Expert {
         out
     }
 
+    /// Whether the chunk for policy tick `t_obs` is flagged as a handover
+    /// (`ActionChunk::handover`): the plan's handover phase overlaps ticks
+    /// `t_obs ..= t_obs + HANDOVER_LEAD_TICKS` (see [`HANDOVER_LEAD_TICKS`]). False for plans
+    /// without a handover, after a reset and while idle.
+    pub fn handover(&self, t_obs: u64) -> bool {
+        let Some((h0, h1)) = self.handover_rows else {
+            return false;
+        };
+        if self.rows.is_empty() {
+            return false;
+        }
+        let (begin, end) = (self.start + h0 as u64, self.start + h1 as u64);
+        t_obs < end && t_obs + HANDOVER_LEAD_TICKS >= begin
+    }
+
     /// Whether the expert is idle (no plan running).
     pub fn is_idle(&self) -> bool {
         self.mode == Mode::Idle
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use vca_rt_core::config::RobotConfig;
+
+    use super::*;
+    use crate::lockstep::LockstepSim;
+    use crate::scene::SceneEvent;
+    use crate::task::{TaskSpec, Variant};
+
+    fn needs_handover(scene: &Scene, id: u16) -> bool {
+        let o = &scene.objects[scene.object_index(id).unwrap()];
+        let bin = scene
+            .bins
+            .iter()
+            .find(|b| b.color == o.color.bin_class())
+            .unwrap();
+        arm_on_side(scene, o.center().y) != arm_on_side(scene, bin.center[1])
+    }
+
+    /// Picks a block of seed 1 (one that needs a handover, or not) on the lock-step simulation
+    /// until the expert is idle; returns the handover flag of each policy tick's chunk and the
+    /// tick index of the handover event.
+    fn flags(handover: bool) -> (Vec<bool>, Option<usize>) {
+        let cfg =
+            RobotConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/sim.toml"))
+                .unwrap();
+        let spec = TaskSpec {
+            kind: TaskKind::BlockSorting,
+            variant: Variant::Basic,
+            seed: 1,
+        };
+        let mut sim = LockstepSim::new(&cfg, &spec).unwrap();
+        let target = sim
+            .scene
+            .objects
+            .iter()
+            .map(|o| o.id)
+            .find(|&id| needs_handover(&sim.scene, id) == handover)
+            .unwrap();
+        sim.prompt_instance(target).unwrap();
+        let (mut out, mut handed) = (Vec::new(), None);
+        while out.len() < 50 * 90 {
+            let p = sim.policy_tick();
+            while sim.policy_tick() == p {
+                sim.servo_tick();
+            }
+            out.push(sim.expert.handover(sim.policy_tick()));
+            for e in sim.take_events() {
+                if matches!(e, SceneEvent::HandedOver { .. }) {
+                    handed.get_or_insert(out.len() - 1);
+                }
+            }
+            if sim.expert.is_idle() {
+                break;
+            }
+        }
+        assert!(sim.expert.is_idle(), "the pick did not finish");
+        (out, handed)
+    }
+
+    #[test]
+    fn chunks_are_flagged_during_the_handover_phase_only() {
+        let (f, handed) = flags(true);
+        let handed = handed.expect("the block was handed over");
+        assert!(f[handed], "flagged when the object passes between the arms");
+        let first = f.iter().position(|&x| x).unwrap();
+        let last = f.iter().rposition(|&x| x).unwrap();
+        assert!(f[first..=last].iter().all(|&x| x), "one phase, no gaps");
+        assert!(
+            first > 50,
+            "not from the start: the pick comes first ({first})"
+        );
+        assert!(
+            last + 50 < f.len(),
+            "not to the end: the placing arm goes on alone ({last} of {})",
+            f.len()
+        );
+        // A pick without a handover is never flagged.
+        let (f, handed) = flags(false);
+        assert!(handed.is_none());
+        assert!(f.iter().all(|&x| !x), "a one-arm pick flagged a handover");
     }
 }

@@ -188,6 +188,7 @@ impl LockstepSim {
             actions,
             model_id: MODEL_ID.into(),
             inference_time_us: 0,
+            handover: self.expert.handover(t),
         };
         if let Err(e) = self.executor.on_chunk(&chunk, t) {
             tracing::warn!(?e, "lockstep: chunk rejected");

@@ -222,6 +222,7 @@ impl SimService {
             actions,
             model_id: MODEL_ID.into(),
             inference_time_us: started.elapsed().as_micros() as u32,
+            handover: self.expert.handover(t_obs),
         }
     }
 
