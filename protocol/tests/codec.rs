@@ -93,7 +93,10 @@ fn the_handover_flag_is_the_chunks_last_byte() {
             &b[b.len() - 5..b.len() - 1],
             &chunk.inference_time_us.to_le_bytes()
         );
-        assert_eq!(decode::<ActionChunk>(&b, DecodeLimits::DEFAULT).unwrap(), chunk);
+        assert_eq!(
+            decode::<ActionChunk>(&b, DecodeLimits::DEFAULT).unwrap(),
+            chunk
+        );
         // A version-1 payload (without the flag) is a typed error, not a silent default.
         let e = decode::<ActionChunk>(&b[..b.len() - 1], DecodeLimits::DEFAULT).unwrap_err();
         assert_eq!(e.reason(), RejectReason::Malformed, "{e}");

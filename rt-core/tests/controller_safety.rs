@@ -204,7 +204,10 @@ fn a_handover_chunk_gets_the_handover_minimum_and_nothing_else() {
         rig.cfg.safety.min_arm_distance,
         rig.cfg.safety.handover_min_arm_distance,
     );
-    assert!(hand < min - 0.02, "the config relaxes handovers: {hand} < {min}");
+    assert!(
+        hand < min - 0.02,
+        "the config relaxes handovers: {hand} < {min}"
+    );
     // Both arms reach forward with wrist 1 at `wrist`, then swing their shoulder pans toward
     // each other by 0.6 rad in a flagged chunk (the guard brakes the swing where the margin
     // ends). Returns the worst normal and handover margins of the commands during the swing.
@@ -224,7 +227,10 @@ fn a_handover_chunk_gets_the_handover_minimum_and_nothing_else() {
         let mut swung = reach.clone();
         swung[0] -= 0.6;
         swung[7] += 0.6;
-        assert!(margin(&handover, &swung) < -0.02, "the swing breaks every minimum");
+        assert!(
+            margin(&handover, &swung) < -0.02,
+            "the swing breaks every minimum"
+        );
         seq += 1;
         let mut flagged = lerp_chunk(seq, rig.tick / 5, 100, &reach, &swung);
         flagged.handover = true;
@@ -273,7 +279,10 @@ fn a_handover_chunk_gets_the_handover_minimum_and_nothing_else() {
         rig.cycle();
     }
     let after = rig.last.unwrap().handover_ticks;
-    assert!(after - ticks <= 2, "the flag ended with the unflagged chunk");
+    assert!(
+        after - ticks <= 2,
+        "the flag ended with the unflagged chunk"
+    );
     for _ in 0..600 {
         rig.cycle();
     }
@@ -309,7 +318,10 @@ fn a_handover_chunk_gets_the_handover_minimum_and_nothing_else() {
     let s = rig.last.unwrap();
     assert!(s.handover_ticks > after, "flagged");
     assert!(s.workspace_holds > holds, "held for the table");
-    assert!(lowest >= floor - 1e-3, "{lowest} m above the floor {floor} m");
+    assert!(
+        lowest >= floor - 1e-3,
+        "{lowest} m above the floor {floor} m"
+    );
     assert_eq!(rig.allocations, 0, "the servo cycle called the allocator");
 }
 
