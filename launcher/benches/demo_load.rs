@@ -60,6 +60,9 @@ fn family(root: u32) -> Vec<(u32, String)> {
     out
 }
 
+/// When, each process's (name, CPU ticks) by pid, and vca-sim-scene's frames so far.
+type Sample = (Instant, BTreeMap<u32, (String, u64)>, u64);
+
 fn clock_ticks_per_s() -> f64 {
     Command::new("getconf")
         .arg("CLK_TCK")
@@ -131,8 +134,8 @@ fn main() {
     let start = Instant::now();
     let warmup = Duration::from_secs(5);
     let end = Duration::from_secs_f64(seconds - 5.0).max(warmup + Duration::from_secs(1));
-    let mut first: Option<(Instant, BTreeMap<u32, (String, u64)>, u64)> = None;
-    let mut last: Option<(Instant, BTreeMap<u32, (String, u64)>, u64)> = None;
+    let mut first: Option<Sample> = None;
+    let mut last: Option<Sample> = None;
     let (mut overruns, mut windows, mut worst_p99, mut p50s) = (0u64, 0u64, 0.0f32, Vec::new());
     let mut frames = 0u64;
     let (mut next_click, mut placed, mut clicked) = (0usize, 0u64, false);

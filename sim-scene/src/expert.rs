@@ -124,9 +124,12 @@ pub struct Expert {
     /// What to hold when no plan covers a tick.
     hold: Vec<f64>,
     /// Rows `[begin, end)` of the plan that are the handover phase, if the plan has one.
-    handover_rows: Option<(usize, usize)>,
+    handover_rows: Option<Span>,
     ik: IkSettings,
 }
+
+/// Rows `[begin, end)` of a plan.
+type Span = (usize, usize);
 
 /// Policy ticks a chunk's handover flag leads the handover phase: a chunk is flagged when the
 /// phase begins within this many ticks of its observation, so the flag is at rt-core (chunks
@@ -172,7 +175,7 @@ struct Builder<'a> {
     ik: &'a IkSettings,
     rows: Vec<Vec<f64>>,
     /// Rows `[begin, end)` of the handover phase, once planned.
-    handover: Option<(usize, usize)>,
+    handover: Option<Span>,
 }
 
 impl Builder<'_> {
@@ -529,7 +532,7 @@ impl Expert {
         scene: &Scene,
         i: usize,
         from: Vec<f64>,
-    ) -> Result<(Vec<Vec<f64>>, Option<(usize, usize)>), ExpertError> {
+    ) -> Result<(Vec<Vec<f64>>, Option<Span>), ExpertError> {
         let o = &scene.objects[i];
         let c = o.center();
         let (goal_xy, goal_z, placer) = self.goal(scene, i)?;
