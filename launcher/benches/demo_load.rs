@@ -12,7 +12,8 @@
 //!
 //! `cargo bench -p vca-launcher --bench demo_load` (release; the sibling binaries must be built
 //! in release too: `cargo build --release -p vca-launcher -p vca-rt-core -p vca-sim-mock
-//! -p vca-sim-scene -p vca-console --bins`).
+//! -p vca-sim-scene -p vca-console --bins`). `VCA_BIN_DIR=<folder>` measures the binaries
+//! there instead (e.g. a debug-built benchmark measuring `$CARGO_TARGET_DIR/release`).
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -23,7 +24,9 @@ use std::process::{Command, Stdio};
 use std::sync::mpsc::channel;
 use std::time::{Duration, Instant};
 
-use common::{click, click_point, scene_for, sibling, siblings_built, sim_config_as_shipped};
+use common::{
+    click, click_point, scene_for, sibling, siblings_built, sim_config, sim_config_as_shipped,
+};
 use vca_bus::{Bus, BusConfig, topics};
 
 /// utime + stime of `pid`, clock ticks; `None` once it is gone.
@@ -84,12 +87,20 @@ fn main() {
     siblings_built(&["vca-rt", "vca-sim-drives", "vca-sim-scene"]);
     let with_console = sibling("vca-console").exists();
     let dir = tempfile::tempdir().unwrap();
-    let config = sim_config_as_shipped(dir.path());
+    // `VCA_BENCH_RELAXED_WATCHDOGS=1`: the tests' tenfold drive watchdogs (for a machine too
+    // loaded for 20 ms feedback), else config/sim.toml as shipped.
+    let relaxed = std::env::var_os("VCA_BENCH_RELAXED_WATCHDOGS").is_some_and(|v| v == "1");
+    let config = if relaxed {
+        sim_config(dir.path())
+    } else {
+        sim_config_as_shipped(dir.path())
+    };
+    println!("demo_relaxed_watchdogs {} bool", u8::from(relaxed));
     let mut scene = scene_for(&config, 1);
     let ids: Vec<u16> = scene.objects.iter().map(|o| o.id).collect();
     let clicks: Vec<(f32, f32)> = ids.iter().map(|&id| click_point(&mut scene, id)).collect();
 
-    let mut demo = Command::new(env!("CARGO_BIN_EXE_vca"));
+    let mut demo = Command::new(common::vca_exe());
     demo.arg("demo").arg("--config").arg(&config).args([
         "--seed",
         "1",

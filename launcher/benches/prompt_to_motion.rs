@@ -11,7 +11,8 @@
 //! `cargo bench -p vca-launcher --bench prompt_to_motion` (release; the sibling binaries must be
 //! built in release too: `cargo build --release -p vca-launcher -p vca-rt-core -p vca-sim-mock
 //! -p vca-sim-scene --bins`). `VCA_BENCH_PROMPTS=N` sets the number of prompts (default 50; 5 is
-//! the CI-sized run).
+//! the CI-sized run). `VCA_BIN_DIR=<folder>` measures the binaries there instead (e.g. a
+//! debug-built benchmark measuring `$CARGO_TARGET_DIR/release`).
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -38,7 +39,14 @@ fn main() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(50);
     let started = Instant::now();
-    let mut rig = SimRig::start_with(1, 2.0, false);
+    // `VCA_BENCH_RELAXED_WATCHDOGS=1`: the tests' tenfold drive watchdogs (for a machine too
+    // loaded for 20 ms feedback), else config/sim.toml as shipped.
+    let relaxed = std::env::var_os("VCA_BENCH_RELAXED_WATCHDOGS").is_some_and(|v| v == "1");
+    println!(
+        "prompt_to_motion_relaxed_watchdogs {} bool",
+        u8::from(relaxed)
+    );
+    let mut rig = SimRig::start_with(1, 2.0, relaxed);
     let blocks: Vec<u16> = rig.scene.objects.iter().map(|o| o.id).collect();
     let home = rig.home.clone();
     let mut latencies = Vec::with_capacity(n);

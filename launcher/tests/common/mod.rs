@@ -106,9 +106,27 @@ pub fn sim_config_as_shipped(dir: &Path) -> PathBuf {
     config
 }
 
-/// A binary built beside `vca` (the same target folder and profile).
+/// The folder of the binaries under test: `VCA_BIN_DIR` if set (e.g. `$CARGO_TARGET_DIR/release`
+/// for a measurement of release builds from a debug-built benchmark), else the one of `vca`
+/// (the same target folder and profile as this test).
+pub fn bin_dir() -> PathBuf {
+    match std::env::var_os("VCA_BIN_DIR") {
+        Some(d) => PathBuf::from(d),
+        None => Path::new(env!("CARGO_BIN_EXE_vca"))
+            .parent()
+            .unwrap()
+            .to_path_buf(),
+    }
+}
+
+/// `vca` (see [`bin_dir`]).
+pub fn vca_exe() -> PathBuf {
+    bin_dir().join("vca")
+}
+
+/// A binary beside `vca` (see [`bin_dir`]).
 pub fn sibling(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_BIN_EXE_vca")).with_file_name(name)
+    bin_dir().join(name)
 }
 
 /// Fails clearly when a sibling binary is not built.
