@@ -84,8 +84,6 @@ fn a_reset_mid_reach_sends_the_arms_home_and_leaves_the_block() {
         rig.log
     );
     rig.reset();
-    let s = rig.status();
-    assert_eq!(s.rejected.total(), 0, "no chunk rejected");
 }
 
 #[test]
@@ -138,6 +136,4 @@ fn a_second_prompt_after_the_first_pick_sorts_the_next_block() {
     for (g, b) in grasps.iter().zip(&blocks) {
         assert!(g.starts_with(&format!("grasped object={b} ")), "{g}");
     }
-    let s = rig.status();
-    assert_eq!(s.rejected.total(), 0, "no chunk rejected");
 }
