@@ -12,8 +12,11 @@
 //! connect = ["tcp/192.168.1.20:7447"]    # whom it links to
 //! multicast_scouting = false             # discovery on the LAN; off unless asked
 //! [zenoh.overrides]                      # any zenoh setting, as JSON5, by its path
-//! "transport/link/tls/root_ca_certificate" = '"/etc/vca/ca.pem"'
+//! "transport/link/tls/close_link_on_expiration" = 'true'
 //! ```
+//!
+//! `tls/` endpoints need `[zenoh.tls]` (certificates, mutual TLS); `[zenoh.access]` limits who
+//! may publish what: see [`crate::security`].
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -22,6 +25,7 @@ use serde::Deserialize;
 use vca_protocol::Keys;
 
 use crate::error::ConfigError;
+use crate::security::{AccessSection, TlsSection, program_name};
 
 /// How the process joins the zenoh network.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
@@ -54,6 +58,12 @@ pub struct ZenohSection {
     /// Raw zenoh settings (path -> JSON5 value), applied last, e.g. TLS certificates.
     #[serde(default)]
     pub overrides: BTreeMap<String, String>,
+    /// TLS and mutual TLS on `tls/` endpoints (required by them).
+    #[serde(default)]
+    pub tls: Option<TlsSection>,
+    /// Access control: who may publish on the keys that move the robot (off by default).
+    #[serde(default)]
+    pub access: AccessSection,
 }
 
 impl Default for ZenohSection {
@@ -64,6 +74,8 @@ impl Default for ZenohSection {
             connect: Vec::new(),
             multicast_scouting: false,
             overrides: BTreeMap::new(),
+            tls: None,
+            access: AccessSection::default(),
         }
     }
 }
@@ -87,8 +99,11 @@ pub struct BusConfig {
     pub keys: Keys,
     /// The `[zenoh]` section.
     pub zenoh: ZenohSection,
-    /// File the config came from (for messages), if any.
+    /// File the config came from (for messages; relative TLS paths start at its folder).
     pub origin: Option<PathBuf>,
+    /// The program's name, which picks its certificate in `[zenoh.tls.identities]` (default:
+    /// the running executable's file name, e.g. `vca-rt`).
+    pub program: String,
 }
 
 impl BusConfig {
@@ -121,6 +136,7 @@ impl BusConfig {
             keys,
             zenoh: file.zenoh,
             origin: origin.map(Path::to_owned),
+            program: program_name(),
         };
         cfg.check()
             .map_err(|(field, message)| ConfigError::Invalid {
@@ -151,7 +167,62 @@ impl BusConfig {
                 ..ZenohSection::default()
             },
             origin: None,
+            program: program_name(),
         })
+    }
+
+    /// The same config with TLS: `tls` as `[zenoh.tls]` (relative paths from the current
+    /// folder unless the config has a file), for tests and tools.
+    pub fn with_tls(mut self, tls: TlsSection) -> BusConfig {
+        self.zenoh.tls = Some(tls);
+        self
+    }
+
+    /// The folder relative paths of the config start at.
+    pub fn base_dir(&self) -> PathBuf {
+        self.origin
+            .as_ref()
+            .and_then(|p| p.parent())
+            .map(Path::to_owned)
+            .unwrap_or_default()
+    }
+
+    /// Checks the TLS and access sections against the current endpoints (after a program
+    /// changed them): certificate files readable, a certificate where one is needed. Run by
+    /// [`BusConfig::parse`]; `Bus::open` runs it again.
+    pub fn check_security(&self) -> Result<(), ConfigError> {
+        self.check_security_fields()
+            .map_err(|(field, message)| ConfigError::Invalid {
+                file: self.file_name(),
+                field,
+                message,
+            })
+    }
+
+    fn file_name(&self) -> String {
+        self.origin
+            .as_ref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_else(|| "<config>".into())
+    }
+
+    fn check_security_fields(&self) -> Result<(), (&'static str, String)> {
+        let is_tls = |ep: &String| ep.starts_with("tls/");
+        let listens_tls = self.zenoh.listen.iter().any(is_tls);
+        let uses_tls = listens_tls || self.zenoh.connect.iter().any(is_tls);
+        match &self.zenoh.tls {
+            None if uses_tls => {
+                return Err((
+                    "zenoh.tls",
+                    "a tls/ endpoint needs [zenoh.tls] (root_ca_certificate, certificate, \
+                     private_key)"
+                        .into(),
+                ));
+            }
+            None => {}
+            Some(t) => t.check(&self.program, listens_tls, &self.base_dir())?,
+        }
+        self.zenoh.access.check(self.zenoh.tls.as_ref())
     }
 
     /// The zenoh configuration this describes.
@@ -188,6 +259,27 @@ impl BusConfig {
         };
         c.insert_json5("scouting/multicast/enabled", scouting)
             .map_err(|e| invalid("zenoh.multicast_scouting", e))?;
+        if let Some(tls) = &self.zenoh.tls {
+            for (path, value) in tls.zenoh_settings(&self.program, &self.base_dir()) {
+                c.insert_json5(path, &value)
+                    .map_err(|e| invalid("zenoh.tls", e))?;
+            }
+        }
+        if self.zenoh.access.enabled {
+            let rules = match &self.zenoh.access.file {
+                Some(f) => {
+                    let path = self.base_dir().join(f);
+                    std::fs::read_to_string(&path).map_err(|e| ConfigError::Invalid {
+                        file: file.clone(),
+                        field: "zenoh.access.file",
+                        message: format!("cannot read {}: {e}", path.display()),
+                    })?
+                }
+                None => self.zenoh.access.generated_rules(&self.keys).to_string(),
+            };
+            c.insert_json5("access_control", &rules)
+                .map_err(|e| invalid("zenoh.access", e))?;
+        }
         for (path, value) in &self.zenoh.overrides {
             c.insert_json5(path, value)
                 .map_err(|e| invalid("zenoh.overrides", e))?;
@@ -223,6 +315,7 @@ impl BusConfig {
                     .into(),
             ));
         }
+        self.check_security_fields()?;
         self.to_zenoh().map(|_| ()).map_err(|e| match e {
             ConfigError::Invalid { field, message, .. } => (field, message),
             other => ("zenoh", other.to_string()),

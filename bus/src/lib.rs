@@ -10,16 +10,21 @@
 //! ([`vca_protocol::version`]). Receivers check both before decoding; rejected messages are
 //! counted by reason and returned as typed errors, never passed on.
 //!
+//! [`security`]: TLS, mutual TLS and access control by certificate common name
+//! (`[zenoh.tls]`, `[zenoh.access]`; docs/security.md).
+//!
 //! [`ping`] measures the round trip between two processes (`vca-ping`).
 
 pub mod config;
 pub mod error;
 pub mod logging;
 pub mod ping;
+pub mod security;
 mod session;
 pub mod topic;
 
 pub use config::{BusConfig, Mode, ZenohSection};
 pub use error::{BusError, ConfigError};
+pub use security::{AccessSection, Identity, TlsSection};
 pub use session::{Bus, CameraSubscriber, Publisher, Received, RejectCounts, Subscriber};
 pub use topic::{Qos, Queue, Topic, topics};

@@ -26,9 +26,11 @@ pub struct Bus {
 }
 
 impl Bus {
-    /// Opens the session the config describes (links are made in the background; use
+    /// Opens the session the config describes, after checking its TLS and access sections
+    /// against the endpoints it has now (links are made in the background; use
     /// [`Publisher::wait_for_subscribers`] to wait for a peer).
     pub async fn open(config: &BusConfig) -> Result<Bus, BusError> {
+        config.check_security()?;
         let session = zenoh::open(config.to_zenoh()?)
             .await
             .map_err(BusError::zenoh)?;
@@ -57,6 +59,7 @@ impl Bus {
 
     /// [`Bus::open`] for threads without an async runtime.
     pub fn open_blocking(config: &BusConfig) -> Result<Bus, BusError> {
+        config.check_security()?;
         let session = zenoh::open(config.to_zenoh()?)
             .wait()
             .map_err(BusError::zenoh)?;
