@@ -377,4 +377,175 @@ mod tests {
         let e = BusConfig::load(Path::new("/nonexistent/robot.toml")).unwrap_err();
         assert!(e.to_string().contains("/nonexistent/robot.toml"), "{e}");
     }
+
+    /// A folder with a fake CA and certificate (PEM blocks, not real keys: parsing checks only).
+    fn pem_dir() -> tempfile::TempDir {
+        let d = tempfile::tempdir().unwrap();
+        let cert = "-----BEGIN CERTIFICATE-----\nAA==\n-----END CERTIFICATE-----\n";
+        std::fs::write(d.path().join("ca.pem"), cert).unwrap();
+        std::fs::write(d.path().join("me.pem"), cert).unwrap();
+        std::fs::write(
+            d.path().join("me.key"),
+            "-----BEGIN PRIVATE KEY-----\nAA==\n-----END PRIVATE KEY-----\n",
+        )
+        .unwrap();
+        d
+    }
+
+    fn parse_in(dir: &Path, text: &str) -> Result<BusConfig, ConfigError> {
+        let file = dir.join("robot.toml");
+        std::fs::write(&file, text).unwrap();
+        BusConfig::load(&file)
+    }
+
+    const TLS: &str = "[robot]\nname = \"r\"\n[zenoh]\nlisten = [\"tls/127.0.0.1:7447\"]\n\
+                       [zenoh.tls]\nroot_ca_certificate = \"ca.pem\"\n";
+
+    #[test]
+    fn tls_maps_to_zenohs_settings_with_paths_from_the_config_folder() {
+        let d = pem_dir();
+        let text = format!(
+            "{TLS}certificate = \"me.pem\"\nprivate_key = \"me.key\"\n\
+             [zenoh.access]\nenabled = true\nworker = [\"w\"]\nconsole = [\"c\"]\n"
+        );
+        let c = parse_in(d.path(), &text).unwrap();
+        let tls = c.zenoh.tls.as_ref().unwrap();
+        assert!(tls.mtls && tls.verify_name_on_connect, "secure defaults");
+        let z = c.to_zenoh().unwrap();
+        let get = |k: &str| z.get_json(k).unwrap();
+        let ca = d.path().join("ca.pem").display().to_string();
+        assert_eq!(
+            get("transport/link/tls/root_ca_certificate"),
+            format!("{ca:?}")
+        );
+        let me = d.path().join("me.pem").display().to_string();
+        assert_eq!(
+            get("transport/link/tls/listen_certificate"),
+            format!("{me:?}")
+        );
+        assert_eq!(
+            get("transport/link/tls/connect_certificate"),
+            format!("{me:?}")
+        );
+        assert_eq!(get("transport/link/tls/enable_mtls"), "true");
+        assert_eq!(get("access_control/enabled"), "true");
+        assert_eq!(get("access_control/default_permission"), "\"deny\"");
+        let subjects = get("access_control/subjects");
+        assert!(
+            subjects.contains("\"w\"") && subjects.contains("\"c\""),
+            "{subjects}"
+        );
+    }
+
+    #[test]
+    fn the_running_programs_identity_wins() {
+        let d = pem_dir();
+        let text = format!(
+            "{TLS}[zenoh.tls.identities.someone-else]\ncertificate = \"x.pem\"\n\
+             private_key = \"x.key\"\n"
+        );
+        // This program has no certificate: a TLS listener needs one.
+        let e = parse_in(d.path(), &text).unwrap_err().to_string();
+        assert!(
+            e.contains("zenoh.tls.certificate") && e.contains("listens"),
+            "{e}"
+        );
+        // The entry of another program is not checked, the one of this program is.
+        let me = crate::security::program_name();
+        let text = format!(
+            "{TLS}[zenoh.tls.identities.{me:?}]\ncertificate = \"me.pem\"\n\
+             private_key = \"me.key\"\n"
+        );
+        let c = parse_in(d.path(), &text).unwrap();
+        let id = c.zenoh.tls.as_ref().unwrap().identity(&me).unwrap();
+        assert_eq!(id.certificate, Path::new("me.pem"));
+    }
+
+    #[test]
+    fn security_errors_name_the_field() {
+        let d = pem_dir();
+        let e = |text: &str| parse_in(d.path(), text).unwrap_err().to_string();
+        let plain = "[robot]\nname = \"r\"\n[zenoh]\nconnect = [\"tls/127.0.0.1:7447\"]\n";
+        assert!(e(plain).contains("`zenoh.tls`"), "{}", e(plain));
+        let no_ca = TLS.replace("ca.pem", "missing.pem");
+        let m = e(&no_ca);
+        assert!(
+            m.contains("zenoh.tls.root_ca_certificate") && m.contains("missing.pem"),
+            "{m}"
+        );
+        let key_as_cert = format!("{TLS}certificate = \"me.key\"\nprivate_key = \"me.key\"\n");
+        let m = e(&key_as_cert);
+        assert!(
+            m.contains("zenoh.tls.certificate") && m.contains("CERTIFICATE"),
+            "{m}"
+        );
+        let half = format!("{TLS}certificate = \"me.pem\"\n");
+        assert!(e(&half).contains("zenoh.tls.private_key"), "{}", e(&half));
+        let typo = format!("{TLS}mtsl = true\n");
+        assert!(e(&typo).contains("mtsl"), "{}", e(&typo));
+        let ok = format!("{TLS}certificate = \"me.pem\"\nprivate_key = \"me.key\"\n");
+        let m = e(&format!(
+            "{ok}[zenoh.access]\nenabled = true\nconsole = [\"c\"]\n"
+        ));
+        assert!(
+            m.contains("zenoh.access.worker") && m.contains("nobody"),
+            "{m}"
+        );
+        let m = e(&format!(
+            "{}mtls = false\n[zenoh.access]\nenabled = true\nworker = [\"w\"]\nconsole = [\"c\"]\n",
+            ok
+        ));
+        assert!(m.contains("zenoh.access") && m.contains("mtls"), "{m}");
+        let m = e(&format!(
+            "{ok}[zenoh.access]\nenabled = true\nfile = \"acl.json5\"\nworker = [\"w\"]\n"
+        ));
+        assert!(
+            m.contains("zenoh.access.worker") && m.contains("file"),
+            "{m}"
+        );
+        let m = e(&format!(
+            "{ok}[zenoh.access]\nenabled = true\nfile = \"acl.json5\"\n"
+        ));
+        assert!(
+            m.contains("zenoh.access.file") && m.contains("acl.json5"),
+            "{m}"
+        );
+        let m = e(
+            "[robot]\nname = \"r\"\n[zenoh]\nlisten = [\"tcp/127.0.0.1:1\"]\n\
+             [zenoh.access]\nenabled = true\nworker = [\"w\"]\nconsole = [\"c\"]\n",
+        );
+        assert!(
+            m.contains("zenoh.access") && m.contains("[zenoh.tls]"),
+            "{m}"
+        );
+    }
+
+    #[test]
+    fn an_acl_file_is_used_as_it_is() {
+        let d = pem_dir();
+        std::fs::write(
+            d.path().join("acl.json5"),
+            "{ enabled: true, default_permission: 'allow', rules: [], subjects: [], policies: [] }",
+        )
+        .unwrap();
+        let text = format!(
+            "{TLS}certificate = \"me.pem\"\nprivate_key = \"me.key\"\n\
+             [zenoh.access]\nenabled = true\nfile = \"acl.json5\"\n"
+        );
+        let c = parse_in(d.path(), &text).unwrap();
+        let z = c.to_zenoh().unwrap();
+        assert_eq!(
+            z.get_json("access_control/default_permission").unwrap(),
+            "\"allow\""
+        );
+    }
+
+    #[test]
+    fn existing_configs_stay_valid() {
+        let text =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/robot.toml"))
+                .unwrap();
+        let c = BusConfig::parse(&text, None).unwrap();
+        assert!(c.zenoh.tls.is_none() && !c.zenoh.access.enabled);
+    }
 }
