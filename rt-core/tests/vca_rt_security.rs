@@ -349,4 +349,23 @@ async fn only_the_console_and_worker_certificates_move_the_arms() {
     })
     .await;
     assert_eq!(s.estop_source, EStopSource::Operator);
+    // Rows of `scripts/faults`' summary table.
+    for (fault, observed) in [
+        (
+            "zenoh peer without a certificate / with another CA's, sending commands and chunks",
+            "never linked (no subscriber matched); vca-rt stayed Disabled",
+        ),
+        (
+            "zenoh peer with a valid certificate, wrong common name, sending Enable/Home/EStop, health, chunks",
+            "all dropped by the ACL: Disabled, then Idle at home, 0 chunks accepted or rejected, its EStop ignored",
+        ),
+        (
+            "the worker's certificate sending an EStop command",
+            "dropped: kept executing; the console's EStop latched",
+        ),
+    ] {
+        println!(
+            "FAULT|{fault}|refused; the arms move only on the console's and worker's certificates|{observed}|yes (arms at home until the worker's chunks)|none (nothing recorded)"
+        );
+    }
 }
