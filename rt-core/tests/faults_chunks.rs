@@ -126,31 +126,34 @@ fn watch_commands(c: &Console, stop: Arc<AtomicBool>) -> std::thread::JoinHandle
     let sub = c.bus.subscriber(vca_bus::topics::action(&k)).unwrap();
     std::thread::spawn(move || {
         let mut out = Commanded::default();
-        let mut last: Option<Vec<f32>> = None;
-        let step = VELOCITY_MAX / 50.0 * 1.5; // one policy tick, 50 % margin for rounding
+        let mut last: Option<(u64, Vec<f32>)> = None;
+        // One policy tick's worth at the fastest axis's limit, 50 % margin for rounding.
+        let step = VELOCITY_MAX / 50.0 * 1.5;
         while !stop.load(Ordering::Relaxed) {
             let Ok(Some(a)) = sub.recv_timeout(Duration::from_millis(100)) else {
                 continue;
             };
             out.actions += 1;
-            let v = a.msg.values;
+            let (t, v) = (a.msg.t_obs, a.msg.values);
             for (j, x) in v.iter().enumerate() {
                 if !x.is_finite() || f64::from(x.abs()) > POSITION_MAX {
                     out.violations
                         .push(format!("action {} value {j} = {x}", out.actions));
                 }
             }
-            if let Some(l) = &last {
+            if let Some((lt, l)) = &last {
+                // Telemetry may drop a message under load: the limit is per tick between them.
+                let ticks = t.saturating_sub(*lt).max(1) as f64;
                 for (j, (x, y)) in v.iter().zip(l).enumerate() {
-                    if f64::from((x - y).abs()) > step {
+                    if f64::from((x - y).abs()) > step * ticks {
                         out.violations.push(format!(
-                            "action {} value {j} jumped {y} -> {x}",
+                            "action {} (t_obs {t}) value {j} moved {y} -> {x} in {ticks} ticks",
                             out.actions
                         ));
                     }
                 }
             }
-            last = Some(v);
+            last = Some((t, v));
         }
         out
     })

@@ -365,7 +365,7 @@ async fn only_the_console_and_worker_certificates_move_the_arms() {
         ),
     ] {
         println!(
-            "FAULT|{fault}|refused; the arms move only on the console's and worker's certificates|{observed}|yes (arms at home until the worker's chunks)|none (nothing recorded)"
+            "FAULT|{fault}|refused; the arms move only on the console's and worker's certificates|{observed}|yes (nothing executed but the worker's chunks)|none (nothing recorded)"
         );
     }
 }
