@@ -12,8 +12,11 @@
 //! connect = ["tcp/192.168.1.20:7447"]    # whom it links to
 //! multicast_scouting = false             # discovery on the LAN; off unless asked
 //! [zenoh.overrides]                      # any zenoh setting, as JSON5, by its path
-//! "transport/link/tls/root_ca_certificate" = '"/etc/vca/ca.pem"'
+//! "transport/link/tls/close_link_on_expiration" = 'true'
 //! ```
+//!
+//! `tls/` endpoints need `[zenoh.tls]` (certificates, mutual TLS); `[zenoh.access]` limits who
+//! may publish what: see [`crate::security`].
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -22,6 +25,7 @@ use serde::Deserialize;
 use vca_protocol::Keys;
 
 use crate::error::ConfigError;
+use crate::security::{AccessSection, TlsSection, program_name};
 
 /// How the process joins the zenoh network.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
@@ -54,6 +58,12 @@ pub struct ZenohSection {
     /// Raw zenoh settings (path -> JSON5 value), applied last, e.g. TLS certificates.
     #[serde(default)]
     pub overrides: BTreeMap<String, String>,
+    /// TLS and mutual TLS on `tls/` endpoints (required by them).
+    #[serde(default)]
+    pub tls: Option<TlsSection>,
+    /// Access control: who may publish on the keys that move the robot (off by default).
+    #[serde(default)]
+    pub access: AccessSection,
 }
 
 impl Default for ZenohSection {
@@ -64,6 +74,8 @@ impl Default for ZenohSection {
             connect: Vec::new(),
             multicast_scouting: false,
             overrides: BTreeMap::new(),
+            tls: None,
+            access: AccessSection::default(),
         }
     }
 }
@@ -87,8 +99,11 @@ pub struct BusConfig {
     pub keys: Keys,
     /// The `[zenoh]` section.
     pub zenoh: ZenohSection,
-    /// File the config came from (for messages), if any.
+    /// File the config came from (for messages; relative TLS paths start at its folder).
     pub origin: Option<PathBuf>,
+    /// The program's name, which picks its certificate in `[zenoh.tls.identities]` (default:
+    /// the running executable's file name, e.g. `vca-rt`).
+    pub program: String,
 }
 
 impl BusConfig {
@@ -121,6 +136,7 @@ impl BusConfig {
             keys,
             zenoh: file.zenoh,
             origin: origin.map(Path::to_owned),
+            program: program_name(),
         };
         cfg.check()
             .map_err(|(field, message)| ConfigError::Invalid {
@@ -151,7 +167,62 @@ impl BusConfig {
                 ..ZenohSection::default()
             },
             origin: None,
+            program: program_name(),
         })
+    }
+
+    /// The same config with TLS: `tls` as `[zenoh.tls]` (relative paths from the current
+    /// folder unless the config has a file), for tests and tools.
+    pub fn with_tls(mut self, tls: TlsSection) -> BusConfig {
+        self.zenoh.tls = Some(tls);
+        self
+    }
+
+    /// The folder relative paths of the config start at.
+    pub fn base_dir(&self) -> PathBuf {
+        self.origin
+            .as_ref()
+            .and_then(|p| p.parent())
+            .map(Path::to_owned)
+            .unwrap_or_default()
+    }
+
+    /// Checks the TLS and access sections against the current endpoints (after a program
+    /// changed them): certificate files readable, a certificate where one is needed. Run by
+    /// [`BusConfig::parse`]; `Bus::open` runs it again.
+    pub fn check_security(&self) -> Result<(), ConfigError> {
+        self.check_security_fields()
+            .map_err(|(field, message)| ConfigError::Invalid {
+                file: self.file_name(),
+                field,
+                message,
+            })
+    }
+
+    fn file_name(&self) -> String {
+        self.origin
+            .as_ref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_else(|| "<config>".into())
+    }
+
+    fn check_security_fields(&self) -> Result<(), (&'static str, String)> {
+        let is_tls = |ep: &String| ep.starts_with("tls/");
+        let listens_tls = self.zenoh.listen.iter().any(is_tls);
+        let uses_tls = listens_tls || self.zenoh.connect.iter().any(is_tls);
+        match &self.zenoh.tls {
+            None if uses_tls => {
+                return Err((
+                    "zenoh.tls",
+                    "a tls/ endpoint needs [zenoh.tls] (root_ca_certificate, certificate, \
+                     private_key)"
+                        .into(),
+                ));
+            }
+            None => {}
+            Some(t) => t.check(&self.program, listens_tls, &self.base_dir())?,
+        }
+        self.zenoh.access.check(self.zenoh.tls.as_ref())
     }
 
     /// The zenoh configuration this describes.
@@ -188,6 +259,27 @@ impl BusConfig {
         };
         c.insert_json5("scouting/multicast/enabled", scouting)
             .map_err(|e| invalid("zenoh.multicast_scouting", e))?;
+        if let Some(tls) = &self.zenoh.tls {
+            for (path, value) in tls.zenoh_settings(&self.program, &self.base_dir()) {
+                c.insert_json5(path, &value)
+                    .map_err(|e| invalid("zenoh.tls", e))?;
+            }
+        }
+        if self.zenoh.access.enabled {
+            let rules = match &self.zenoh.access.file {
+                Some(f) => {
+                    let path = self.base_dir().join(f);
+                    std::fs::read_to_string(&path).map_err(|e| ConfigError::Invalid {
+                        file: file.clone(),
+                        field: "zenoh.access.file",
+                        message: format!("cannot read {}: {e}", path.display()),
+                    })?
+                }
+                None => self.zenoh.access.generated_rules(&self.keys).to_string(),
+            };
+            c.insert_json5("access_control", &rules)
+                .map_err(|e| invalid("zenoh.access", e))?;
+        }
         for (path, value) in &self.zenoh.overrides {
             c.insert_json5(path, value)
                 .map_err(|e| invalid("zenoh.overrides", e))?;
@@ -223,6 +315,7 @@ impl BusConfig {
                     .into(),
             ));
         }
+        self.check_security_fields()?;
         self.to_zenoh().map(|_| ()).map_err(|e| match e {
             ConfigError::Invalid { field, message, .. } => (field, message),
             other => ("zenoh", other.to_string()),
@@ -283,5 +376,176 @@ mod tests {
     fn a_missing_file_is_named() {
         let e = BusConfig::load(Path::new("/nonexistent/robot.toml")).unwrap_err();
         assert!(e.to_string().contains("/nonexistent/robot.toml"), "{e}");
+    }
+
+    /// A folder with a fake CA and certificate (PEM blocks, not real keys: parsing checks only).
+    fn pem_dir() -> tempfile::TempDir {
+        let d = tempfile::tempdir().unwrap();
+        let cert = "-----BEGIN CERTIFICATE-----\nAA==\n-----END CERTIFICATE-----\n";
+        std::fs::write(d.path().join("ca.pem"), cert).unwrap();
+        std::fs::write(d.path().join("me.pem"), cert).unwrap();
+        std::fs::write(
+            d.path().join("me.key"),
+            "-----BEGIN PRIVATE KEY-----\nAA==\n-----END PRIVATE KEY-----\n",
+        )
+        .unwrap();
+        d
+    }
+
+    fn parse_in(dir: &Path, text: &str) -> Result<BusConfig, ConfigError> {
+        let file = dir.join("robot.toml");
+        std::fs::write(&file, text).unwrap();
+        BusConfig::load(&file)
+    }
+
+    const TLS: &str = "[robot]\nname = \"r\"\n[zenoh]\nlisten = [\"tls/127.0.0.1:7447\"]\n\
+                       [zenoh.tls]\nroot_ca_certificate = \"ca.pem\"\n";
+
+    #[test]
+    fn tls_maps_to_zenohs_settings_with_paths_from_the_config_folder() {
+        let d = pem_dir();
+        let text = format!(
+            "{TLS}certificate = \"me.pem\"\nprivate_key = \"me.key\"\n\
+             [zenoh.access]\nenabled = true\nworker = [\"w\"]\nconsole = [\"c\"]\n"
+        );
+        let c = parse_in(d.path(), &text).unwrap();
+        let tls = c.zenoh.tls.as_ref().unwrap();
+        assert!(tls.mtls && tls.verify_name_on_connect, "secure defaults");
+        let z = c.to_zenoh().unwrap();
+        let get = |k: &str| z.get_json(k).unwrap();
+        let ca = d.path().join("ca.pem").display().to_string();
+        assert_eq!(
+            get("transport/link/tls/root_ca_certificate"),
+            format!("{ca:?}")
+        );
+        let me = d.path().join("me.pem").display().to_string();
+        assert_eq!(
+            get("transport/link/tls/listen_certificate"),
+            format!("{me:?}")
+        );
+        assert_eq!(
+            get("transport/link/tls/connect_certificate"),
+            format!("{me:?}")
+        );
+        assert_eq!(get("transport/link/tls/enable_mtls"), "true");
+        assert_eq!(get("access_control/enabled"), "true");
+        assert_eq!(get("access_control/default_permission"), "\"deny\"");
+        let subjects = get("access_control/subjects");
+        assert!(
+            subjects.contains("\"w\"") && subjects.contains("\"c\""),
+            "{subjects}"
+        );
+    }
+
+    #[test]
+    fn the_running_programs_identity_wins() {
+        let d = pem_dir();
+        let text = format!(
+            "{TLS}[zenoh.tls.identities.someone-else]\ncertificate = \"x.pem\"\n\
+             private_key = \"x.key\"\n"
+        );
+        // This program has no certificate: a TLS listener needs one.
+        let e = parse_in(d.path(), &text).unwrap_err().to_string();
+        assert!(
+            e.contains("zenoh.tls.certificate") && e.contains("listens"),
+            "{e}"
+        );
+        // The entry of another program is not checked, the one of this program is.
+        let me = crate::security::program_name();
+        let text = format!(
+            "{TLS}[zenoh.tls.identities.{me:?}]\ncertificate = \"me.pem\"\n\
+             private_key = \"me.key\"\n"
+        );
+        let c = parse_in(d.path(), &text).unwrap();
+        let id = c.zenoh.tls.as_ref().unwrap().identity(&me).unwrap();
+        assert_eq!(id.certificate, Path::new("me.pem"));
+    }
+
+    #[test]
+    fn security_errors_name_the_field() {
+        let d = pem_dir();
+        let e = |text: &str| parse_in(d.path(), text).unwrap_err().to_string();
+        let plain = "[robot]\nname = \"r\"\n[zenoh]\nconnect = [\"tls/127.0.0.1:7447\"]\n";
+        assert!(e(plain).contains("`zenoh.tls`"), "{}", e(plain));
+        let no_ca = TLS.replace("ca.pem", "missing.pem");
+        let m = e(&no_ca);
+        assert!(
+            m.contains("zenoh.tls.root_ca_certificate") && m.contains("missing.pem"),
+            "{m}"
+        );
+        let key_as_cert = format!("{TLS}certificate = \"me.key\"\nprivate_key = \"me.key\"\n");
+        let m = e(&key_as_cert);
+        assert!(
+            m.contains("zenoh.tls.certificate") && m.contains("CERTIFICATE"),
+            "{m}"
+        );
+        let half = format!("{TLS}certificate = \"me.pem\"\n");
+        assert!(e(&half).contains("zenoh.tls.private_key"), "{}", e(&half));
+        let typo = format!("{TLS}mtsl = true\n");
+        assert!(e(&typo).contains("mtsl"), "{}", e(&typo));
+        let ok = format!("{TLS}certificate = \"me.pem\"\nprivate_key = \"me.key\"\n");
+        let m = e(&format!(
+            "{ok}[zenoh.access]\nenabled = true\nconsole = [\"c\"]\n"
+        ));
+        assert!(
+            m.contains("zenoh.access.worker") && m.contains("nobody"),
+            "{m}"
+        );
+        let m = e(&format!(
+            "{}mtls = false\n[zenoh.access]\nenabled = true\nworker = [\"w\"]\nconsole = [\"c\"]\n",
+            ok
+        ));
+        assert!(m.contains("zenoh.access") && m.contains("mtls"), "{m}");
+        let m = e(&format!(
+            "{ok}[zenoh.access]\nenabled = true\nfile = \"acl.json5\"\nworker = [\"w\"]\n"
+        ));
+        assert!(
+            m.contains("zenoh.access.worker") && m.contains("file"),
+            "{m}"
+        );
+        let m = e(&format!(
+            "{ok}[zenoh.access]\nenabled = true\nfile = \"acl.json5\"\n"
+        ));
+        assert!(
+            m.contains("zenoh.access.file") && m.contains("acl.json5"),
+            "{m}"
+        );
+        let m = e(
+            "[robot]\nname = \"r\"\n[zenoh]\nlisten = [\"tcp/127.0.0.1:1\"]\n\
+             [zenoh.access]\nenabled = true\nworker = [\"w\"]\nconsole = [\"c\"]\n",
+        );
+        assert!(
+            m.contains("zenoh.access") && m.contains("[zenoh.tls]"),
+            "{m}"
+        );
+    }
+
+    #[test]
+    fn an_acl_file_is_used_as_it_is() {
+        let d = pem_dir();
+        std::fs::write(
+            d.path().join("acl.json5"),
+            "{ enabled: true, default_permission: 'allow', rules: [], subjects: [], policies: [] }",
+        )
+        .unwrap();
+        let text = format!(
+            "{TLS}certificate = \"me.pem\"\nprivate_key = \"me.key\"\n\
+             [zenoh.access]\nenabled = true\nfile = \"acl.json5\"\n"
+        );
+        let c = parse_in(d.path(), &text).unwrap();
+        let z = c.to_zenoh().unwrap();
+        assert_eq!(
+            z.get_json("access_control/default_permission").unwrap(),
+            "\"allow\""
+        );
+    }
+
+    #[test]
+    fn existing_configs_stay_valid() {
+        let text =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/robot.toml"))
+                .unwrap();
+        let c = BusConfig::parse(&text, None).unwrap();
+        assert!(c.zenoh.tls.is_none() && !c.zenoh.access.enabled);
     }
 }
