@@ -8,10 +8,12 @@
 //! - [`writer`]: the file layout ([`EpisodeWriter`]), chunking and crash safety;
 //! - [`session`]: the state machine ([`Recorder`]), file names, the episode and idle metadata;
 //! - [`mod@recover`]: reading a file cut short by a crash, up to its last complete chunk;
-//! - [`dataset`]: the training dataset over a folder of episodes ([`dataset::Dataset`]).
+//! - [`dataset`]: the training dataset over a folder of episodes ([`dataset::Dataset`]);
+//! - [`lerobot`]: LeRobot v3 datasets exported from and imported into episodes (`vca-dataset`).
 
 pub mod dataset;
 pub mod error;
+pub mod lerobot;
 pub mod recover;
 pub mod session;
 pub mod writer;

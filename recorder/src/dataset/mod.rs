@@ -227,6 +227,13 @@ impl Dataset {
         self.samples.get(index).copied()
     }
 
+    /// The proprio stamp (ns since the epoch) of sample `index`, from the index alone (no
+    /// chunk is read).
+    pub fn t_obs_ns(&self, index: usize) -> Option<u64> {
+        let (e, s) = self.locate(index)?;
+        Some(self.episodes[e as usize].steps[s as usize].t_obs_ns)
+    }
+
     /// Whether sample `index` is an idle timestep, from the index alone (no chunk is read).
     pub fn is_idle(&self, index: usize) -> Option<bool> {
         let (e, s) = self.locate(index)?;

@@ -1,0 +1,169 @@
+"""LeRobot 0.4.4's own LeRobotDataset against our LeRobot v3 interchange (recorder/src/lerobot/).
+
+Run with the LeRobot venv's python (python/crosscheck/setup-lerobot-venv), offline:
+
+  check DATASET_ROOT DUMP.json   loads our export with LeRobotDataset(repo_id, root=...) (plain,
+                                 then with delta_timestamps for the action chunk) and compares
+                                 every frame to what our reader dumped: state, action, the
+                                 action chunk t..t+K with its padding flags, episode and frame
+                                 indices, the task, and the SHA-256 of every image and mask
+                                 (HWC uint8, masks 0/255). Exits non-zero on the first mismatch.
+  make DATASET_ROOT DUMP.json    writes a dataset with LeRobotDataset.create / add_frame /
+                                 save_episode / finalize (two cameras, a mask as a grey PIL
+                                 image, a 10-value state, 7 actions, two tasks) and dumps what it
+                                 wrote, for our import to be compared against.
+  bench DATASET_ROOT K N SEED    samples/s of LeRobotDataset with delta_timestamps for an action
+                                 chunk of K, N random indices (images decoded), printed as
+                                 `name value unit`.
+"""
+
+import hashlib
+import json
+import os
+import random
+import sys
+import time
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("HF_DATASETS_OFFLINE", "1")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
+
+REPO_ID = "local/vca_interchange"
+
+
+def chw_to_hwc_u8(t: torch.Tensor) -> np.ndarray:
+    """LeRobot's image tensor (C, H, W float in [0, 1], from PIL through ToTensor) to HWC uint8."""
+    return (t.permute(1, 2, 0) * 255.0).round().to(torch.uint8).numpy()
+
+
+def sha(a: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
+
+
+def fail(msg: str) -> None:
+    print(f"MISMATCH: {msg}", file=sys.stderr)
+    sys.exit(1)
+
+
+def check(root: str, dump_path: str) -> None:
+    dump = json.load(open(dump_path))
+    frames = dump["frames"]
+    k = dump["chunk"]
+    ds = LeRobotDataset(REPO_ID, root=root)
+    if ds.fps != dump["fps"]:
+        fail(f"fps {ds.fps} != {dump['fps']}")
+    if len(ds) != len(frames):
+        fail(f"{len(ds)} frames, our reader has {len(frames)}")
+    if ds.meta.total_episodes != dump["episodes"]:
+        fail(f"{ds.meta.total_episodes} episodes != {dump['episodes']}")
+    delta = {"action": [i / ds.fps for i in range(k)]}
+    chunked = LeRobotDataset(REPO_ID, root=root, delta_timestamps=delta)
+    for i, want in enumerate(frames):
+        got = ds[i]
+        for key in ("index", "episode_index", "frame_index"):
+            if int(got[key]) != want[key]:
+                fail(f"frame {i}: {key} {int(got[key])} != {want[key]}")
+        if got["task"] != want["task"]:
+            fail(f"frame {i}: task {got['task']!r} != {want['task']!r}")
+        for key, ours in (("observation.state", want["state"]), ("action", want["action"])):
+            theirs = got[key].numpy()
+            if theirs.dtype != np.float32 or not np.array_equal(theirs, np.float32(ours)):
+                fail(f"frame {i}: {key} {theirs} != {ours}")
+        for key, digest in want["images"].items():
+            img = chw_to_hwc_u8(got[key])
+            if list(img.shape) != want["shapes"][key]:
+                fail(f"frame {i}: {key} shape {img.shape} != {want['shapes'][key]}")
+            if sha(img) != digest:
+                fail(f"frame {i}: {key} pixels differ")
+        c = chunked[i]
+        theirs = c["action"].numpy()
+        ours = np.float32(want["action_chunk"]).reshape(theirs.shape)
+        if not np.array_equal(theirs, ours):
+            fail(f"frame {i}: action chunk differs:\n{theirs}\n{ours}")
+        if c["action_is_pad"].tolist() != want["action_is_pad"]:
+            fail(f"frame {i}: action_is_pad {c['action_is_pad'].tolist()} != {want['action_is_pad']}")
+    stats = ds.meta.stats
+    for key in ("observation.state", "action"):
+        vals = np.float64([f["state" if key == "observation.state" else "action"] for f in frames])
+        if not np.allclose(stats[key]["mean"], vals.mean(0), rtol=1e-6, atol=1e-9):
+            fail(f"stats.json {key} mean {stats[key]['mean']} != {vals.mean(0)}")
+        if not np.allclose(stats[key]["std"], vals.std(0), rtol=1e-6, atol=1e-9):
+            fail(f"stats.json {key} std {stats[key]['std']} != {vals.std(0)}")
+    print(f"lerobot_dataset_check: {len(frames)} frames of {ds.meta.total_episodes} episodes equal")
+
+
+def make(root: str, dump_path: str) -> None:
+    from PIL import Image
+
+    h, w = 12, 16
+    feats = {
+        "observation.state": {"dtype": "float32", "shape": (10,), "names": [f"s{i}" for i in range(10)]},
+        "action": {"dtype": "float32", "shape": (7,), "names": [f"a{i}" for i in range(7)]},
+        "observation.images.head": {"dtype": "image", "shape": (h, w, 3), "names": ["height", "width", "channels"]},
+        "observation.images.wrist_left": {"dtype": "image", "shape": (h, w, 3), "names": ["height", "width", "channels"]},
+        "observation.mask.head": {"dtype": "image", "shape": (h, w, 1), "names": ["height", "width", "channels"]},
+    }
+    ds = LeRobotDataset.create(REPO_ID, fps=30, root=root, features=feats, use_videos=False, robot_type="so100")
+    rng = np.random.default_rng(7)
+    frames = []
+    index = 0
+    for ep, (task, n) in enumerate([("pick the cube", 9), ("open the drawer", 6), ("pick the cube", 4)]):
+        for f in range(n):
+            state = rng.random(10, dtype=np.float32)
+            action = rng.standard_normal(7).astype(np.float32)
+            head = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+            wrist = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+            mask = np.zeros((h, w), dtype=np.uint8)
+            mask[f % 6 : f % 6 + 4, ep * 3 : ep * 3 + 5] = 255
+            ds.add_frame({
+                "observation.state": state,
+                "action": action,
+                "observation.images.head": head,
+                "observation.images.wrist_left": wrist,
+                "observation.mask.head": Image.fromarray(mask, mode="L"),
+                "task": task,
+            })
+            frames.append({
+                "index": index, "episode_index": ep, "frame_index": f, "task": task,
+                "state": state.tolist(), "action": action.tolist(),
+                "images": {"head": sha(head), "wrist_left": sha(wrist)},
+                "mask_head": sha((mask != 0).astype(np.uint8)),
+            })
+            index += 1
+        ds.save_episode()
+    ds.finalize()
+    json.dump({"fps": 30, "episodes": 3, "frames": frames}, open(dump_path, "w"))
+    print(f"lerobot_dataset_check: wrote {index} frames with LeRobotDataset.create to {root}")
+
+
+def bench(root: str, k: int, n: int, seed: int) -> None:
+    torch.set_num_threads(1)
+    meta = LeRobotDataset(REPO_ID, root=root)
+    delta = {"action": [i / meta.fps for i in range(k)]}
+    ds = LeRobotDataset(REPO_ID, root=root, delta_timestamps=delta)
+    rng = random.Random(seed)
+    idx = [rng.randrange(len(ds)) for _ in range(n)]
+    for i in idx[:8]:
+        ds[i]  # warm up (memory map, decoders)
+    t0 = time.perf_counter()
+    for i in idx:
+        item = ds[i]
+        assert item["action"].shape[0] == k
+    dt = time.perf_counter() - t0
+    print(f"lerobot_dataset_sample_random {n / dt:.1f} samples/s")
+    print(f"lerobot_dataset_sample_random_us {dt / n * 1e6:.0f} us/sample")
+
+
+if __name__ == "__main__":
+    cmd, args = sys.argv[1], sys.argv[2:]
+    if cmd == "check":
+        check(*args)
+    elif cmd == "make":
+        make(*args)
+    elif cmd == "bench":
+        bench(args[0], int(args[1]), int(args[2]), int(args[3]))
+    else:
+        sys.exit(f"unknown command {cmd}")

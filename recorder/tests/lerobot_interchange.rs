@@ -1,0 +1,416 @@
+//! LeRobot v3 interchange (`vca_recorder::lerobot`):
+//! - MCAP -> LeRobot -> MCAP: every sample of the re-imported episodes equals the original's
+//!   (states, actions and action chunks, images bit-exact through PNG, masks exact);
+//! - LeRobot 0.4.4's own `LeRobotDataset` loads our export and agrees with our reader frame by
+//!   frame, plain and with `delta_timestamps` for the action chunk
+//!   (`python/crosscheck/lerobot_dataset_check.py check`);
+//! - a dataset written by LeRobot itself (`LeRobotDataset.create`, `add_frame`, `save_episode`)
+//!   imported by us equals what LeRobot was given;
+//! - a bad info.json field is named in the error.
+//!
+//! The Python checks need the LeRobot venv (`python/crosscheck/setup-lerobot-venv`, run here);
+//! it failing to build is a test failure. `VCA_SKIP_PY_ORACLES=1` skips them deliberately.
+
+mod lerobot_support;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use lerobot_support::{Shape, record};
+use serde_json::{Value, json};
+use vca_recorder::dataset::{Dataset, DatasetOptions, Hwc};
+use vca_recorder::lerobot::{ExportOptions, ImportOptions, LeRobotError, export, import};
+use vca_recorder::sha256_hex;
+
+const SHAPE: Shape = Shape {
+    width: 16,
+    height: 12,
+    steps: 24,
+    prompt_at: 6,
+    wrists: 1,
+};
+const K: usize = 5;
+
+fn cameras() -> Vec<String> {
+    vec!["head".into(), "wrist_left".into()]
+}
+
+fn options(mask_class: u8) -> DatasetOptions {
+    DatasetOptions {
+        cameras: cameras(),
+        masked_views: vec!["head".into()],
+        mask_class,
+        chunk_len: K,
+        ..DatasetOptions::default()
+    }
+}
+
+fn export_options() -> ExportOptions {
+    ExportOptions {
+        cameras: cameras(),
+        masked_views: vec!["head".into()],
+        mask_class: 1,
+        ..ExportOptions::default()
+    }
+}
+
+/// Three recorded episodes (two tasks, the last one shorter) in `dir/episodes`, exported to
+/// `dir/lerobot`.
+fn recorded_and_exported(dir: &Path) -> (PathBuf, PathBuf) {
+    let episodes = dir.join("episodes");
+    std::fs::create_dir_all(&episodes).unwrap();
+    record(&episodes, 0, "pick cube", SHAPE);
+    record(&episodes, 1, "open drawer", SHAPE);
+    record(&episodes, 2, "pick cube", Shape { steps: 9, ..SHAPE });
+    let out = dir.join("lerobot");
+    let s = export(&episodes, &out, &export_options(), &mut |_, _| {}).unwrap();
+    assert_eq!((s.episodes, s.frames, s.tasks, s.fps), (3, 57, 2, 50));
+    assert!(s.skipped.is_empty(), "{:?}", s.skipped);
+    (episodes, out)
+}
+
+#[test]
+fn mcap_to_lerobot_to_mcap_is_exact() {
+    let dir = tempfile::tempdir().unwrap();
+    let (episodes, lerobot) = recorded_and_exported(dir.path());
+    for f in [
+        "meta/info.json",
+        "meta/stats.json",
+        "meta/tasks.parquet",
+        "meta/episodes/chunk-000/file-000.parquet",
+        "data/chunk-000/file-000.parquet",
+    ] {
+        assert!(lerobot.join(f).is_file(), "{f}");
+    }
+    let info: Value =
+        serde_json::from_str(&std::fs::read_to_string(lerobot.join("meta/info.json")).unwrap())
+            .unwrap();
+    assert_eq!(info["codebase_version"], "v3.0");
+    assert_eq!(info["total_frames"], 57);
+    assert_eq!(info["robot_type"], "testbot");
+    assert_eq!(
+        info["features"]["observation.images.head"]["shape"],
+        json!([12, 16, 3])
+    );
+    assert_eq!(
+        info["features"]["observation.mask.head"]["shape"],
+        json!([12, 16, 1])
+    );
+    assert_eq!(info["features"]["observation.state"]["shape"], json!([10]));
+
+    let back = dir.path().join("back");
+    let s = import(
+        &lerobot,
+        &back,
+        &ImportOptions {
+            robot: None,
+            mask_class: 1,
+        },
+        &mut |_, _| {},
+    )
+    .unwrap();
+    assert_eq!((s.files.len(), s.frames), (3, 57));
+    assert_eq!(s.cameras, cameras());
+    assert_eq!(s.masked_views, ["head"]);
+    assert!(s.ignored.is_empty(), "{:?}", s.ignored);
+
+    let a = Dataset::open(&episodes, options(1)).unwrap();
+    let b = Dataset::open(&back, options(1)).unwrap();
+    assert_eq!(a.len(), 57);
+    assert_eq!(b.len(), a.len());
+    assert_eq!(a.dims(), b.dims());
+    let mut masked = 0;
+    for i in 0..a.len() {
+        let (x, y) = (a.get(i).unwrap(), b.get(i).unwrap());
+        assert_eq!(x.episode, y.episode, "sample {i}");
+        assert_eq!(x.proprio, y.proprio, "state of sample {i}");
+        assert_eq!(x.actions, y.actions, "action chunk of sample {i}");
+        assert_eq!(x.action_is_pad, y.action_is_pad, "pads of sample {i}");
+        assert_eq!(x.images, y.images, "images of sample {i}");
+        assert_eq!(x.masks, y.masks, "mask of sample {i}");
+        masked += usize::from(x.masks[0].data.contains(&1));
+    }
+    assert!(masked > 30, "the masks are not all empty ({masked})");
+    // Tasks and the robot come back through the episode metadata.
+    let names: Vec<String> = b
+        .episode_files()
+        .iter()
+        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "testbot_lerobot_ep000000_pick_cube.mcap",
+            "testbot_lerobot_ep000001_open_drawer.mcap",
+            "testbot_lerobot_ep000002_pick_cube.mcap"
+        ]
+    );
+}
+
+/// HWC bytes of a sample's image, masks as 0/255 (what LeRobot's PIL decoding gives).
+fn digest(img: &Hwc, mask: bool) -> String {
+    if mask {
+        let d: Vec<u8> = img
+            .data
+            .iter()
+            .map(|&p| if p != 0 { 255 } else { 0 })
+            .collect();
+        sha256_hex(&d)
+    } else {
+        sha256_hex(&img.data)
+    }
+}
+
+/// The LeRobot venv's python (None when skipped deliberately).
+fn lerobot_python() -> Option<PathBuf> {
+    if std::env::var_os("VCA_SKIP_PY_ORACLES").is_some_and(|v| v == "1") {
+        eprintln!("VCA_SKIP_PY_ORACLES=1: skipping the LeRobotDataset checks");
+        return None;
+    }
+    let setup = crosscheck_script("setup-lerobot-venv");
+    let out = Command::new(&setup)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}", setup.display()));
+    assert!(
+        out.status.success(),
+        "{} failed:\n{}",
+        setup.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let venv = String::from_utf8(out.stdout).unwrap();
+    let venv = venv.lines().last().expect("the venv path on the last line");
+    Some(Path::new(venv.trim()).join("bin/python"))
+}
+
+fn run_check(python: &Path, args: &[&std::ffi::OsStr]) -> String {
+    let out = Command::new(python)
+        .arg(crosscheck_script("lerobot_dataset_check.py"))
+        .args(args)
+        .env("OMP_NUM_THREADS", "1")
+        .output()
+        .expect("run python");
+    assert!(
+        out.status.success(),
+        "lerobot_dataset_check.py {:?} failed:\n{}",
+        args,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+#[test]
+fn lerobot_dataset_reads_our_export_as_our_reader_does() {
+    let Some(python) = lerobot_python() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let (episodes, lerobot) = recorded_and_exported(dir.path());
+    let ds = Dataset::open(&episodes, options(1)).unwrap();
+    let tasks = ["pick cube", "open drawer", "pick cube"];
+    let mut frames = Vec::new();
+    let mut frame_index = 0;
+    for i in 0..ds.len() {
+        let s = ds.get(i).unwrap();
+        if i > 0 && ds.locate(i - 1).unwrap().0 != s.episode {
+            frame_index = 0;
+        }
+        let mut images = serde_json::Map::new();
+        let mut shapes = serde_json::Map::new();
+        for (c, img) in s.images.iter().enumerate() {
+            let key = format!("observation.images.{}", cameras()[c]);
+            images.insert(key.clone(), json!(digest(img, false)));
+            shapes.insert(key, json!([img.height, img.width, 3]));
+        }
+        images.insert(
+            "observation.mask.head".into(),
+            json!(digest(&s.masks[0], true)),
+        );
+        shapes.insert(
+            "observation.mask.head".into(),
+            json!([s.masks[0].height, s.masks[0].width, 1]),
+        );
+        frames.push(json!({
+            "index": i,
+            "episode_index": s.episode,
+            "frame_index": frame_index,
+            "task": tasks[s.episode as usize],
+            "state": s.proprio,
+            "action": s.actions[..7],
+            "action_chunk": s.actions,
+            "action_is_pad": s.action_is_pad,
+            "images": images,
+            "shapes": shapes,
+        }));
+        frame_index += 1;
+    }
+    let dump = dir.path().join("dump.json");
+    std::fs::write(
+        &dump,
+        json!({"fps": 50, "chunk": K, "episodes": 3, "frames": frames}).to_string(),
+    )
+    .unwrap();
+    let out = run_check(
+        &python,
+        &["check".as_ref(), lerobot.as_os_str(), dump.as_os_str()],
+    );
+    assert!(out.contains("57 frames of 3 episodes equal"), "{out}");
+}
+
+#[test]
+fn a_dataset_written_by_lerobot_imports_equal() {
+    let Some(python) = lerobot_python() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("made");
+    let dump = dir.path().join("made.json");
+    run_check(
+        &python,
+        &["make".as_ref(), root.as_os_str(), dump.as_os_str()],
+    );
+    let want: Value = serde_json::from_str(&std::fs::read_to_string(&dump).unwrap()).unwrap();
+    let frames = want["frames"].as_array().unwrap();
+    let out = dir.path().join("episodes");
+    let s = import(&root, &out, &ImportOptions::default(), &mut |_, _| {}).unwrap();
+    assert_eq!((s.files.len(), s.frames), (3, frames.len()));
+    assert_eq!(s.cameras, ["head", "wrist_left"]);
+    let ds = Dataset::open(&out, options(0)).unwrap();
+    assert_eq!(ds.len(), frames.len());
+    for (i, f) in frames.iter().enumerate() {
+        let s = ds.get(i).unwrap();
+        assert_eq!(i64::from(s.episode), f["episode_index"].as_i64().unwrap());
+        let floats = |v: &Value| -> Vec<f32> {
+            v.as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap() as f32)
+                .collect()
+        };
+        assert_eq!(s.proprio, floats(&f["state"]), "state of frame {i}");
+        assert_eq!(
+            &s.actions[..7],
+            floats(&f["action"]).as_slice(),
+            "frame {i}"
+        );
+        assert_eq!(
+            digest(&s.images[0], false),
+            f["images"]["head"],
+            "frame {i}"
+        );
+        assert_eq!(
+            digest(&s.images[1], false),
+            f["images"]["wrist_left"],
+            "frame {i}"
+        );
+        assert_eq!(
+            sha256_hex(&s.masks[0].data),
+            f["mask_head"],
+            "mask of frame {i}"
+        );
+    }
+    // Each episode's task is in its metadata.
+    let tasks: Vec<String> = ds
+        .episode_files()
+        .iter()
+        .map(|p| {
+            vca_recorder::dataset::file::McapFile::open(p)
+                .unwrap()
+                .metadata("vca_episode")
+                .unwrap()
+                .unwrap()["task_name"]
+                .clone()
+        })
+        .collect();
+    assert_eq!(tasks, ["pick the cube", "open the drawer", "pick the cube"]);
+    // The robot type became the robot name of the topics and files.
+    assert!(
+        s.files[0]
+            .file_name()
+            .unwrap()
+            .to_string_lossy()
+            .starts_with("so100_lerobot_ep000000_pick_the_cube")
+    );
+}
+
+/// An edit of info.json.
+type Edit = fn(&mut Value);
+
+#[test]
+fn bad_info_json_fields_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, lerobot) = recorded_and_exported(dir.path());
+    let info_path = lerobot.join("meta/info.json");
+    let original = std::fs::read_to_string(&info_path).unwrap();
+    let cases: [(&str, Edit); 4] = [
+        ("codebase_version", |d| {
+            d["codebase_version"] = json!("v2.1")
+        }),
+        ("features.observation.images.head.dtype", |d| {
+            d["features"]["observation.images.head"]["dtype"] = json!("video")
+        }),
+        ("features.observation.state.shape", |d| {
+            d["features"]["observation.state"]["shape"] = json!([6])
+        }),
+        ("features.action", |d| {
+            d["features"].as_object_mut().unwrap().remove("action");
+        }),
+    ];
+    for (field, edit) in cases {
+        let mut doc: Value = serde_json::from_str(&original).unwrap();
+        edit(&mut doc);
+        std::fs::write(&info_path, doc.to_string()).unwrap();
+        let err = import(
+            &lerobot,
+            &dir.path().join("never"),
+            &ImportOptions::default(),
+            &mut |_, _| {},
+        )
+        .unwrap_err();
+        assert!(
+            matches!(&err, LeRobotError::Field { field: f, file, .. }
+                if f == field && file.ends_with("meta/info.json")),
+            "{field}: {err}"
+        );
+        let text = err.to_string();
+        assert!(
+            text.contains("meta/info.json") && text.contains(field),
+            "{text}"
+        );
+    }
+    // A column of the wrong type in a data file is named with the file.
+    std::fs::write(&info_path, &original).unwrap();
+    let mut doc: Value = serde_json::from_str(&original).unwrap();
+    doc["features"]["observation.state"]["shape"] = json!([29]);
+    std::fs::write(&info_path, doc.to_string()).unwrap();
+    let err = import(
+        &lerobot,
+        &dir.path().join("never2"),
+        &ImportOptions::default(),
+        &mut |_, _| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("data/chunk-000/file-000.parquet")
+            && err.contains("observation.state")
+            && err.contains("info.json says 29"),
+        "{err}"
+    );
+    // Exporting onto a non-empty folder is refused.
+    let again = export(
+        &dir.path().join("episodes"),
+        &lerobot,
+        &export_options(),
+        &mut |_, _| {},
+    );
+    assert!(matches!(again, Err(LeRobotError::Invalid(m)) if m.contains("not empty")));
+}
+
+/// A script of `python/crosscheck/` (this crate sits in the workspace root).
+fn crosscheck_script(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("the workspace root")
+        .join("python/crosscheck")
+        .join(name)
+}
