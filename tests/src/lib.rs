@@ -18,3 +18,5 @@ pub fn free_loopback_port() -> u16 {
 pub fn loopback_endpoint() -> String {
     format!("tcp/127.0.0.1:{}", free_loopback_port())
 }
+
+pub mod soak;

@@ -3,7 +3,11 @@
 //!
 //! ```text
 //! vca-can-hub [--listen 127.0.0.1:20000] [--peer 127.0.0.1:20001]... [--stats-every-s 10]
+//!             [--drop P] [--duplicate P] [--delay-ms N --delay-probability P] [--seed N]
 //! ```
+//!
+//! The noise options make the hub lose, duplicate or delay frames (see `HubNoise`), for soak
+//! and fault tests across processes.
 //!
 //! `--peer` adds a static peer that is relayed to without registering first (the `cannelloni`
 //! tool). Runs until killed; prints the hub counters every `--stats-every-s` seconds (0: never).
@@ -12,15 +16,31 @@ use std::net::SocketAddr;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use vca_hw_drivers::can::UdpHub;
+use vca_hw_drivers::can::{HubNoise, UdpHub};
 
 struct Args {
     listen: SocketAddr,
     peers: Vec<SocketAddr>,
     stats_every: Duration,
+    noise: HubNoise,
 }
 
-const USAGE: &str = "usage: vca-can-hub [--listen ADDR] [--peer ADDR]... [--stats-every-s N]";
+const USAGE: &str = "usage: vca-can-hub [--listen ADDR] [--peer ADDR]... [--stats-every-s N] \
+                     [--drop P] [--duplicate P] [--delay-ms N] [--delay-probability P] [--seed N]\n\
+  --drop P               probability that a frame is lost (0..1)\n\
+  --duplicate P          probability that a frame is delivered twice\n\
+  --delay-ms N           hold delayed packets N ms ...\n\
+  --delay-probability P  ... with this probability per packet\n\
+  --seed N               seed of the noise";
+
+/// A probability argument.
+fn prob(flag: &str, v: &str) -> Result<f64, String> {
+    let p: f64 = v.parse().map_err(|e| format!("{flag}: {e}"))?;
+    if !(0.0..=1.0).contains(&p) {
+        return Err(format!("{flag} must be in [0, 1]"));
+    }
+    Ok(p)
+}
 
 /// The arguments, or `None` for `--help`.
 fn parse_args() -> Result<Option<Args>, String> {
@@ -28,6 +48,7 @@ fn parse_args() -> Result<Option<Args>, String> {
         listen: "127.0.0.1:20000".parse().map_err(|e| format!("{e}"))?,
         peers: Vec::new(),
         stats_every: Duration::from_secs(10),
+        noise: HubNoise::NONE,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -43,6 +64,17 @@ fn parse_args() -> Result<Option<Args>, String> {
                     .map_err(|e| format!("--stats-every-s: {e}"))?;
                 args.stats_every = Duration::from_secs(s);
             }
+            "--drop" => args.noise.drop_probability = prob(&flag, &value()?)?,
+            "--duplicate" => args.noise.duplicate_probability = prob(&flag, &value()?)?,
+            "--delay-probability" => args.noise.delay_probability = prob(&flag, &value()?)?,
+            "--delay-ms" => {
+                let ms: f64 = value()?.parse().map_err(|e| format!("--delay-ms: {e}"))?;
+                if !(ms.is_finite() && ms >= 0.0) {
+                    return Err("--delay-ms must be >= 0".into());
+                }
+                args.noise.delay = Duration::from_secs_f64(ms / 1000.0);
+            }
+            "--seed" => args.noise.seed = value()?.parse().map_err(|e| format!("--seed: {e}"))?,
             "-h" | "--help" => return Ok(None),
             other => return Err(format!("unknown argument {other:?} (see --help)")),
         }
@@ -62,7 +94,7 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let hub = match UdpHub::bind_with_peers(args.listen, &args.peers) {
+    let hub = match UdpHub::bind_with_noise(args.listen, &args.peers, args.noise) {
         Ok(h) => h,
         Err(e) => {
             eprintln!("vca-can-hub: {e}");

@@ -10,7 +10,7 @@
 //!      seeded fault injection, on an injectable [`Clock`] (unit and hardware-in-the-loop tests);
 //!    - [`udp_bus`]: cross-process bus over UDP in the cannelloni format through a [`UdpHub`]
 //!      (separate processes, e.g. rt-core and the simulated drives), with the [`cannelloni`]
-//!      codec beside it;
+//!      codec beside it, and [`hub_noise`] for frame loss, duplication and delay in the hub;
 //!    - `socketcan` (feature `socketcan`, Linux): real interfaces (`can0`, `vcan0`).
 //!
 //! Time is in nanoseconds on a [`Clock`]: [`MonotonicClock`] for real transports,
@@ -20,6 +20,7 @@ pub mod cannelloni;
 mod clock;
 mod error;
 pub mod frame;
+pub mod hub_noise;
 mod ring;
 #[cfg(all(feature = "socketcan", target_os = "linux"))]
 pub mod socketcan;
@@ -33,6 +34,7 @@ pub use frame::{
     BitRate, BusState, CanFrame, CanId, ErrorFrame, ExtendedId, FdFlags, FrameKind, StandardId,
     Stuffing, WireBits, classic_frame_bits, wire_bits,
 };
+pub use hub_noise::HubNoise;
 #[cfg(all(feature = "socketcan", target_os = "linux"))]
 pub use socketcan::SocketCan;
 pub use transport::{CanTransport, Received, TimestampSource};

@@ -60,6 +60,7 @@ use super::cannelloni::{self, HEADER_LEN, MAX_FRAME_LEN, PacketBuilder};
 use super::clock::{Clock, MonotonicClock};
 use super::error::CanError;
 use super::frame::{BusState, CanFrame};
+use super::hub_noise::{HubNoise, Noise};
 use super::ring::Ring;
 use super::transport::{BusStateTracker, CanTransport, Received, TimestampSource};
 
@@ -460,6 +461,12 @@ pub struct HubStats {
     pub refused_peers: u64,
     /// Relays that failed with an OS error.
     pub send_errors: u64,
+    /// Frames the hub's noise dropped ([`UdpHub::bind_with_noise`]).
+    pub noise_dropped: u64,
+    /// Frames the hub's noise duplicated.
+    pub noise_duplicated: u64,
+    /// Packets the hub's noise delayed.
+    pub noise_delayed: u64,
 }
 
 /// One endpoint the hub relays to.
@@ -500,6 +507,21 @@ impl UdpHub {
     /// # Errors
     /// As [`UdpHub::bind`], and [`CanError::InvalidConfig`] for more than [`MAX_HUB_PEERS`].
     pub fn bind_with_peers(addr: SocketAddr, peers: &[SocketAddr]) -> Result<Self, CanError> {
+        Self::bind_with_noise(addr, peers, HubNoise::NONE)
+    }
+
+    /// [`UdpHub::bind_with_peers`] with CAN noise added to everything relayed (frame loss,
+    /// duplication, delayed packets: see [`HubNoise`]), for soak and fault tests.
+    ///
+    /// # Errors
+    /// As [`UdpHub::bind_with_peers`], and [`CanError::InvalidConfig`] for probabilities
+    /// outside `[0, 1]`.
+    pub fn bind_with_noise(
+        addr: SocketAddr,
+        peers: &[SocketAddr],
+        noise: HubNoise,
+    ) -> Result<Self, CanError> {
+        noise.validate()?;
         if peers.len() > MAX_HUB_PEERS {
             return Err(CanError::InvalidConfig("too many static hub peers"));
         }
@@ -524,7 +546,10 @@ impl UdpHub {
             let (stop, stats) = (Arc::clone(&stop), Arc::clone(&stats));
             std::thread::Builder::new()
                 .name("vca-can-udp-hub".into())
-                .spawn(move || relay(&socket, peers, &stop, &stats))
+                .spawn(move || {
+                    let noise = (!noise.is_none()).then(|| Noise::new(noise));
+                    relay(&socket, peers, noise, &stop, &stats)
+                })
                 .map_err(|e| CanError::io("spawning the hub thread", e))?
         };
         Ok(Self {
@@ -555,16 +580,57 @@ impl Drop for UdpHub {
     }
 }
 
+/// A packet the hub's noise holds back: relayed from `src` at `due`.
+struct Delayed {
+    due: Instant,
+    src: SocketAddr,
+    bytes: Vec<u8>,
+}
+
 /// The hub's loop: receive a packet, learn its sender, relay it to every other peer with that
-/// peer's sequence number.
-fn relay(socket: &UdpSocket, mut peers: Vec<Peer>, stop: &AtomicBool, stats: &Mutex<HubStats>) {
+/// peer's sequence number (after the noise, if any: dropped and duplicated frames, delayed
+/// packets relayed when due).
+fn relay(
+    socket: &UdpSocket,
+    mut peers: Vec<Peer>,
+    mut noise: Option<Noise>,
+    stop: &AtomicBool,
+    stats: &Mutex<HubStats>,
+) {
     peers.reserve_exact(MAX_HUB_PEERS.saturating_sub(peers.len()));
     let mut buf = vec![0u8; MAX_DATAGRAM];
+    // Room for every frame of a full datagram twice (duplicates).
+    let mut noisy = vec![0u8; 2 * MAX_DATAGRAM];
+    let mut delayed: Vec<Delayed> = Vec::new();
     let mut local = HubStats {
         peers: peers.len(),
         ..HubStats::default()
     };
     while !stop.load(Ordering::Acquire) {
+        // Relay what is due, then wait at most until the next one is.
+        if !delayed.is_empty() {
+            let now = Instant::now();
+            let mut i = 0;
+            while i < delayed.len() {
+                if delayed[i].due <= now {
+                    let mut d = delayed.swap_remove(i);
+                    if let Some(src) = peers.iter().position(|p| p.addr == d.src) {
+                        relay_to_others(socket, &mut peers, src, &mut d.bytes, &mut local);
+                    }
+                } else {
+                    i += 1;
+                }
+            }
+            let next = delayed.iter().map(|d| d.due).min();
+            let wait = next.map_or(Duration::from_millis(20), |due| {
+                due.saturating_duration_since(Instant::now())
+                    .clamp(Duration::from_micros(100), Duration::from_millis(20))
+            });
+            let _ = socket.set_read_timeout(Some(wait));
+            publish(stats, local);
+        } else if noise.is_some() {
+            let _ = socket.set_read_timeout(Some(Duration::from_millis(20)));
+        }
         let (n, from) = match socket.recv_from(&mut buf) {
             Ok(v) => v,
             Err(_) => continue, // timeout (to check `stop`), or ICMP noise from a dead peer
@@ -595,21 +661,51 @@ fn relay(socket: &UdpSocket, mut peers: Vec<Peer>, stop: &AtomicBool, stats: &Mu
         if header.count > 0 {
             local.packets_in += 1;
             local.lost_packets += peers[src].rx_seq.observe(header.seq);
-            for (i, p) in peers.iter_mut().enumerate() {
-                if i == src {
-                    continue;
-                }
-                buf[2] = p.tx_seq;
-                match socket.send_to(&buf[..n], p.addr) {
-                    Ok(_) => {
-                        p.tx_seq = p.tx_seq.wrapping_add(1);
-                        local.packets_out += 1;
+            match noise.as_mut() {
+                None => relay_to_others(socket, &mut peers, src, &mut buf[..n], &mut local),
+                Some(noise) => {
+                    if let Ok((m, applied)) = noise.apply(&packet, &mut noisy) {
+                        local.noise_dropped += applied.dropped;
+                        local.noise_duplicated += applied.duplicated;
+                        let has_frames = m > HEADER_LEN && noisy[3..5] != [0, 0];
+                        if applied.delay {
+                            local.noise_delayed += 1;
+                            delayed.push(Delayed {
+                                due: Instant::now() + noise.delay(),
+                                src: from,
+                                bytes: noisy[..m].to_vec(),
+                            });
+                        } else if has_frames {
+                            relay_to_others(socket, &mut peers, src, &mut noisy[..m], &mut local);
+                        }
                     }
-                    Err(_) => local.send_errors += 1,
                 }
             }
         }
         publish(stats, local);
+    }
+}
+
+/// Sends `packet` to every peer but `src`, each with its own next sequence number.
+fn relay_to_others(
+    socket: &UdpSocket,
+    peers: &mut [Peer],
+    src: usize,
+    packet: &mut [u8],
+    local: &mut HubStats,
+) {
+    for (i, p) in peers.iter_mut().enumerate() {
+        if i == src {
+            continue;
+        }
+        packet[2] = p.tx_seq;
+        match socket.send_to(packet, p.addr) {
+            Ok(_) => {
+                p.tx_seq = p.tx_seq.wrapping_add(1);
+                local.packets_out += 1;
+            }
+            Err(_) => local.send_errors += 1,
+        }
     }
 }
 

@@ -1,0 +1,460 @@
+//! What a soak saw, its pass/fail checks, and the summary it prints (`name value unit` lines,
+//! then a table per process).
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use vca_hw_drivers::can::HubStats;
+use vca_protocol::msg::{Proprio, RtStatus};
+use vca_rt_core::config::RobotConfig;
+
+use super::Options;
+use super::procs::RssTrack;
+
+/// Position and speed limits of every axis (arm by arm: joints, then the gripper).
+#[derive(Debug, Clone)]
+pub struct Limits {
+    /// `(min, max, max_velocity)` per axis: rad and rad/s (gripper: 0..1 and 1/s).
+    pub axes: Vec<(f64, f64, f64)>,
+}
+
+/// Slack on measured positions, rad: the drives' position loop may overshoot a command at the
+/// limit by its following error (the commands themselves are exact: see the fuzz target
+/// `chunk_executor` and rt-core's limiter tests).
+pub const POSITION_SLACK: f64 = 0.02;
+/// Slack on measured gripper openings (stroke fractions): the simulated gripper's position loop
+/// overshoots its open end stop by up to 0.03 when commanded fully open (measured), as a
+/// real jaw against its stop would show compliance.
+pub const GRIPPER_SLACK: f64 = 0.05;
+/// Slack on measured speeds: a fraction of `max_velocity` plus this many rad/s (measured speed
+/// is a difference of encoder positions over one PDO period, so it carries quantisation and
+/// jitter that the command does not).
+pub const SPEED_SLACK_FRACTION: f64 = 0.15;
+/// See [`SPEED_SLACK_FRACTION`].
+pub const SPEED_SLACK_ABS: f64 = 0.05;
+
+impl Limits {
+    /// The limits of `cfg`.
+    pub fn from_config(cfg: &RobotConfig) -> Self {
+        let axes = cfg
+            .arms
+            .iter()
+            .flat_map(|a| {
+                a.joint
+                    .iter()
+                    .map(|j| (j.position_min, j.position_max, j.velocity_max))
+                    .chain(std::iter::once((0.0, 1.0, a.gripper.velocity_max)))
+            })
+            .collect();
+        Self { axes }
+    }
+
+    /// Counts the axes of `p` outside their limits (with the slack above) into `report`.
+    pub fn check(&self, p: &Proprio, report: &mut Report) {
+        for (i, &(lo, hi, vmax)) in self.axes.iter().enumerate() {
+            let (Some(&q), Some(&v)) = (p.joint_positions.get(i), p.joint_velocities.get(i)) else {
+                continue;
+            };
+            let over = (lo - q).max(q - hi).max(0.0);
+            let gripper = (lo, hi) == (0.0, 1.0);
+            let slack = if gripper {
+                report.max_gripper_excess = report.max_gripper_excess.max(over);
+                GRIPPER_SLACK
+            } else {
+                report.max_position_excess = report.max_position_excess.max(over);
+                POSITION_SLACK
+            };
+            if over > slack || !q.is_finite() {
+                report.violations += 1;
+                if report.violation_examples.len() < 5 {
+                    report
+                        .violation_examples
+                        .push(format!("axis {i} at {q:.4} outside [{lo}, {hi}]"));
+                }
+            }
+            let ratio = v.abs() / vmax;
+            report.max_speed_ratio = report.max_speed_ratio.max(ratio);
+            if v.abs() > vmax * (1.0 + SPEED_SLACK_FRACTION) + SPEED_SLACK_ABS || !v.is_finite() {
+                report.violations += 1;
+                if report.violation_examples.len() < 5 {
+                    report
+                        .violation_examples
+                        .push(format!("axis {i} at {v:.3} rad/s, limit {vmax}"));
+                }
+            }
+        }
+    }
+}
+
+/// Everything a soak saw.
+#[derive(Debug)]
+pub struct Report {
+    /// The limits checked.
+    pub limits: Limits,
+    /// Allowed RSS growth: MiB, and fraction of the first sample.
+    pub rss_growth: (f64, f64),
+    /// Start-up time (hubs, drives, rt-core, the scene), s.
+    pub startup_s: f64,
+    /// Length of the session, s.
+    pub duration_s: f64,
+    /// rt-core was enabled at least once.
+    pub enabled: bool,
+    /// Proprio messages checked against the limits.
+    pub proprio_checked: u64,
+    /// Measured positions or speeds outside the limits.
+    pub violations: u64,
+    /// The first few violations.
+    pub violation_examples: Vec<String>,
+    /// Largest distance outside a position range, rad.
+    pub max_position_excess: f64,
+    /// Largest distance outside a gripper's range, stroke fraction.
+    pub max_gripper_excess: f64,
+    /// Largest measured speed over its limit (1.0: at the limit).
+    pub max_speed_ratio: f64,
+    /// RtStatus samples per state.
+    pub state_samples: BTreeMap<String, u64>,
+    /// State changes seen.
+    pub transitions: u64,
+    /// Fault or e-stop episodes (none is injected: each is unexplained).
+    pub unexplained: Vec<String>,
+    /// Prompts sent.
+    pub prompts: u64,
+    /// Resets sent.
+    pub resets: u64,
+    /// Worker restarts done.
+    pub restarts: u64,
+    /// Seconds from each kill to rt-core following with the worker alive again.
+    pub recoveries_s: Vec<f64>,
+    /// Restarts after which rt-core did not return to a commanded state within 40 s.
+    pub not_recovered: u64,
+    /// Processes that died unexpectedly (with their log).
+    pub died: Vec<String>,
+    /// Operator commands that could not be published.
+    pub bus_errors: u64,
+    /// Scene events: prompts taken, grasps, objects placed at their goal.
+    pub scene_prompts: u64,
+    /// See [`Report::scene_prompts`].
+    pub grasps: u64,
+    /// See [`Report::scene_prompts`].
+    pub placed: u64,
+    /// Resident memory per process role, KiB (vca-sim-scene: its last instance).
+    pub rss: BTreeMap<String, RssTrack>,
+    /// RSS of each killed vca-sim-scene instance just before the kill, KiB.
+    pub scene_rss_before_kill: Vec<u64>,
+    /// The first RtStatus after the warm-up, and the last.
+    pub first_status: Option<RtStatus>,
+    /// See [`Report::first_status`].
+    pub last_status: Option<RtStatus>,
+    /// The two CAN hubs' counters (noise included).
+    pub hubs: Vec<HubStats>,
+}
+
+impl Report {
+    /// An empty report for `opts`.
+    pub fn new(opts: &Options, limits: Limits) -> Self {
+        Self {
+            limits,
+            rss_growth: (opts.rss_growth_mib, opts.rss_growth_fraction),
+            startup_s: 0.0,
+            duration_s: 0.0,
+            enabled: false,
+            proprio_checked: 0,
+            violations: 0,
+            violation_examples: Vec::new(),
+            max_position_excess: 0.0,
+            max_gripper_excess: 0.0,
+            max_speed_ratio: 0.0,
+            state_samples: BTreeMap::new(),
+            transitions: 0,
+            unexplained: Vec::new(),
+            prompts: 0,
+            resets: 0,
+            restarts: 0,
+            recoveries_s: Vec::new(),
+            not_recovered: 0,
+            died: Vec::new(),
+            bus_errors: 0,
+            scene_prompts: 0,
+            grasps: 0,
+            placed: 0,
+            rss: BTreeMap::new(),
+            scene_rss_before_kill: Vec::new(),
+            first_status: None,
+            last_status: None,
+            hubs: Vec::new(),
+        }
+    }
+
+    /// Counts one stdout line of vca-sim-scene.
+    pub fn scene_line(&mut self, line: &str) {
+        if line.contains("event prompt") {
+            self.scene_prompts += 1;
+        }
+        if line.contains("event grasped") {
+            self.grasps += 1;
+        }
+        if line.contains("at_goal=true") {
+            self.placed += 1;
+        }
+    }
+
+    /// Allowed growth of a process whose first sample was `start_kib`, KiB.
+    pub fn rss_bound_kib(&self, start_kib: u64) -> i64 {
+        (self.rss_growth.0 * 1024.0 + self.rss_growth.1 * start_kib as f64) as i64
+    }
+
+    /// Why the soak failed (empty: it passed).
+    pub fn failures(&self) -> Vec<String> {
+        let mut f = Vec::new();
+        f.extend(self.died.iter().map(|d| format!("died: {d}")));
+        if !self.enabled {
+            f.push("rt-core was never enabled".into());
+        }
+        if self.violations > 0 {
+            f.push(format!(
+                "{} limit violations: {}",
+                self.violations,
+                self.violation_examples.join("; ")
+            ));
+        }
+        f.extend(
+            self.unexplained
+                .iter()
+                .map(|u| format!("unexplained state: {u}")),
+        );
+        if self.not_recovered > 0 {
+            f.push(format!(
+                "{} worker restarts without rt-core back in a commanded state",
+                self.not_recovered
+            ));
+        }
+        for (name, t) in &self.rss {
+            if let Some(start) = t.start
+                && t.growth() > self.rss_bound_kib(start)
+            {
+                f.push(format!(
+                    "{name}: RSS grew {} KiB (from {start} KiB), bound {} KiB",
+                    t.growth(),
+                    self.rss_bound_kib(start)
+                ));
+            }
+        }
+        if let Some(s) = &self.last_status {
+            let r = &s.rejected;
+            let bad = r.malformed + r.non_finite + r.wrong_dimension + r.unknown_version;
+            if bad > 0 {
+                f.push(format!(
+                    "rt-core rejected {bad} malformed, non-finite or wrong-dimension chunks from the scripted expert"
+                ));
+            }
+        } else {
+            f.push("no RtStatus received".into());
+        }
+        f
+    }
+
+    /// The summary: `name value unit` lines, then the per-process memory table and the state
+    /// table.
+    pub fn summary(&self) -> String {
+        let mut o = String::new();
+        let mut line = |name: &str, value: String, unit: &str| {
+            let _ = writeln!(o, "soak_{name} {value} {unit}");
+        };
+        line("duration", format!("{:.1}", self.duration_s), "s");
+        line("startup", format!("{:.1}", self.startup_s), "s");
+        line("prompts", self.prompts.to_string(), "count");
+        line("resets", self.resets.to_string(), "count");
+        line("worker_restarts", self.restarts.to_string(), "count");
+        line(
+            "worker_recovered",
+            self.recoveries_s.len().to_string(),
+            "count",
+        );
+        let (mean, max) = if self.recoveries_s.is_empty() {
+            (0.0, 0.0)
+        } else {
+            (
+                self.recoveries_s.iter().sum::<f64>() / self.recoveries_s.len() as f64,
+                self.recoveries_s.iter().copied().fold(0.0, f64::max),
+            )
+        };
+        line("worker_recovery_mean", format!("{mean:.2}"), "s");
+        line("worker_recovery_max", format!("{max:.2}"), "s");
+        line(
+            "worker_not_recovered",
+            self.not_recovered.to_string(),
+            "count",
+        );
+        line(
+            "scene_prompts_taken",
+            self.scene_prompts.to_string(),
+            "count",
+        );
+        line("scene_grasps", self.grasps.to_string(), "count");
+        line("scene_objects_placed", self.placed.to_string(), "count");
+        line("proprio_checked", self.proprio_checked.to_string(), "count");
+        line("limit_violations", self.violations.to_string(), "count");
+        line(
+            "max_position_excess",
+            format!("{:.4}", self.max_position_excess),
+            "rad",
+        );
+        line(
+            "max_gripper_excess",
+            format!("{:.4}", self.max_gripper_excess),
+            "stroke",
+        );
+        line(
+            "max_speed_ratio",
+            format!("{:.3}", self.max_speed_ratio),
+            "ratio",
+        );
+        line(
+            "unexplained_states",
+            self.unexplained.len().to_string(),
+            "count",
+        );
+        line("state_transitions", self.transitions.to_string(), "count");
+        line("processes_died", self.died.len().to_string(), "count");
+        if let Some(s) = &self.last_status {
+            let first = self.first_status.as_ref();
+            let since = |f: fn(&RtStatus) -> u64| f(s).saturating_sub(first.map_or(0, f));
+            line("rt_state_end", format!("{:?}", s.state), "state");
+            line("rt_chunks_accepted", s.chunks_accepted.to_string(), "count");
+            line(
+                "rt_chunks_rejected",
+                s.rejected.total().to_string(),
+                "count",
+            );
+            let r = &s.rejected;
+            line(
+                "rt_rejected_by_reason",
+                format!(
+                    "malformed={},non_finite={},wrong_dimension={},stale={},out_of_order={},duplicate={},out_of_range={}",
+                    r.malformed,
+                    r.non_finite,
+                    r.wrong_dimension,
+                    r.stale,
+                    r.out_of_order,
+                    r.duplicate,
+                    r.out_of_range
+                ),
+                "counts",
+            );
+            line(
+                "rt_starvation_events",
+                s.starvation_events.to_string(),
+                "count",
+            );
+            line(
+                "rt_limit_interventions",
+                s.limit_interventions.to_string(),
+                "count",
+            );
+            line("rt_workspace_holds", s.workspace_holds.to_string(), "count");
+            line(
+                "rt_arm_distance_holds",
+                s.arm_distance_holds.to_string(),
+                "count",
+            );
+            line(
+                "rt_deadline_misses",
+                s.loop_stats.overruns.to_string(),
+                "count",
+            );
+            line(
+                "rt_deadline_misses_after_warmup",
+                since(|s| s.loop_stats.overruns).to_string(),
+                "count",
+            );
+            line("rt_servo_ticks", s.servo_tick.to_string(), "ticks");
+            line(
+                "rt_period_p99",
+                format!("{:.0}", s.loop_stats.period_p99_us),
+                "us",
+            );
+            line(
+                "rt_period_max",
+                format!("{:.0}", s.loop_stats.period_max_us),
+                "us",
+            );
+            let errors: u64 = s.buses.iter().map(|b| b.error_frames).sum();
+            line("rt_can_error_frames", errors.to_string(), "count");
+        }
+        let sum = |f: fn(&HubStats) -> u64| self.hubs.iter().map(f).sum::<u64>();
+        line(
+            "can_packets_relayed",
+            sum(|h| h.packets_out).to_string(),
+            "count",
+        );
+        line(
+            "can_frames_dropped",
+            sum(|h| h.noise_dropped).to_string(),
+            "count",
+        );
+        line(
+            "can_frames_duplicated",
+            sum(|h| h.noise_duplicated).to_string(),
+            "count",
+        );
+        line(
+            "can_packets_delayed",
+            sum(|h| h.noise_delayed).to_string(),
+            "count",
+        );
+        for (name, t) in &self.rss {
+            let n = name.replace('-', "_");
+            line(
+                &format!("rss_start_{n}"),
+                format!("{:.1}", t.start.unwrap_or(0) as f64 / 1024.0),
+                "MiB",
+            );
+            line(
+                &format!("rss_end_{n}"),
+                format!("{:.1}", t.end.unwrap_or(0) as f64 / 1024.0),
+                "MiB",
+            );
+        }
+        let _ = writeln!(
+            o,
+            "\n{:<16} {:>11} {:>11} {:>11} {:>11} {:>11}",
+            "process", "rss start", "rss end", "rss max", "growth", "bound"
+        );
+        for (name, t) in &self.rss {
+            let start = t.start.unwrap_or(0);
+            let _ = writeln!(
+                o,
+                "{:<16} {:>7.1} MiB {:>7.1} MiB {:>7.1} MiB {:>7.1} MiB {:>7.1} MiB",
+                name,
+                start as f64 / 1024.0,
+                t.end.unwrap_or(0) as f64 / 1024.0,
+                t.max as f64 / 1024.0,
+                t.growth() as f64 / 1024.0,
+                self.rss_bound_kib(start) as f64 / 1024.0
+            );
+        }
+        if !self.scene_rss_before_kill.is_empty() {
+            let mib: Vec<String> = self
+                .scene_rss_before_kill
+                .iter()
+                .map(|k| format!("{:.1}", *k as f64 / 1024.0))
+                .collect();
+            let _ = writeln!(o, "vca-sim-scene RSS at each kill: {} MiB", mib.join(", "));
+        }
+        let total: u64 = self.state_samples.values().sum();
+        let _ = writeln!(o, "\n{:<12} {:>8} {:>7}", "rt state", "samples", "share");
+        for (state, n) in &self.state_samples {
+            let _ = writeln!(
+                o,
+                "{:<12} {:>8} {:>6.1}%",
+                state,
+                n,
+                100.0 * *n as f64 / total.max(1) as f64
+            );
+        }
+        for u in &self.unexplained {
+            let _ = writeln!(o, "unexplained: {u}");
+        }
+        o
+    }
+}
