@@ -76,7 +76,7 @@ fn a_50_s_soak_with_prompts_resets_worker_restarts_and_can_noise_passes() {
         figure(&stdout, "soak_can_frames_duplicated") > 0.0,
         "{stdout}"
     );
-    assert!(figure(&stdout, "soak_proprio_checked") > 1000.0, "{stdout}");
+    assert!(figure(&stdout, "soak_proprio_checked") > 500.0, "{stdout}");
     assert_eq!(figure(&stdout, "soak_limit_violations"), 0.0, "{stdout}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -726,6 +726,20 @@ impl SdoClient {
     }
 
     /// Fails the transfer with a protocol error and returns the abort frame for the server.
+    /// Whether `resp` is an initiate response for another object or of the other kind while
+    /// this transfer waits for its initiate response: the answer to an earlier transfer.
+    fn answers_an_earlier_request(&self, resp: &Response) -> bool {
+        match (self.phase, resp) {
+            (Phase::Initiate, Response::InitiateDownload { addr }) => {
+                *addr != self.addr || self.kind != Kind::Download
+            }
+            (Phase::Initiate, Response::InitiateUpload { addr, .. }) => {
+                *addr != self.addr || self.kind != Kind::Upload
+            }
+            _ => false,
+        }
+    }
+
     fn protocol_error(&mut self, what: &'static str, code: AbortCode) -> Option<CanFrame> {
         self.finish(Err(SdoError::Protocol {
             node: self.node,
@@ -763,6 +777,12 @@ impl SdoClient {
         let Some(resp) = Response::decode(data) else {
             return self.protocol_error("malformed response", AbortCode::BAD_COMMAND);
         };
+        if self.answers_an_earlier_request(&resp) {
+            // A duplicated or late frame (CAN repeats a frame after an error in its last bits;
+            // a retry's answer can follow the original's): ignored, the awaited answer may
+            // still come, and the timeout retries otherwise.
+            return None;
+        }
         self.deadline_ns = now_ns.saturating_add(self.timeout_ns);
         let node = self.node;
         let addr = self.addr;

@@ -501,6 +501,33 @@ pub async fn run(opts: &Options) -> Result<Report> {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     report.duration_s = t0.elapsed().as_secs_f64();
+    // A restart under way when the session ended is finished and waited for like the others.
+    let worker = match worker {
+        Worker::Down { since, .. } if report.died.is_empty() => {
+            let (cmd, dir) = (scene_command(opts, &config), opts.work_dir.clone());
+            let job = tokio::task::spawn_blocking(move || {
+                Proc::start("vca-sim-scene", cmd, &dir, Some("ready"), up)
+            });
+            Worker::Starting { since, job }
+        }
+        w => w,
+    };
+    let _worker = match worker {
+        Worker::Starting { since, job } => match job.await.context("joining the worker start")? {
+            Ok(p) => {
+                recovering = Some(since);
+                Some(p)
+            }
+            Err(e) => {
+                report
+                    .died
+                    .push(format!("vca-sim-scene did not restart: {e:#}"));
+                None
+            }
+        },
+        Worker::Up(p) => Some(p),
+        Worker::Down { .. } => None,
+    };
     if recovering.is_some() {
         // The session ended during a recovery: give it its remaining time.
         let deadline = Instant::now() + Duration::from_secs(30);
@@ -519,12 +546,6 @@ pub async fn run(opts: &Options) -> Result<Report> {
         }
         if recovering.is_some() {
             report.not_recovered += 1;
-        }
-    }
-    if let Worker::Starting { job, .. } = worker {
-        report.not_recovered += 1;
-        if let Ok(Ok(p)) = job.await {
-            drop(p);
         }
     }
     report.last_status = last;
