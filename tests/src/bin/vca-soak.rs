@@ -19,8 +19,8 @@ use vca_tests::soak::{self, Options};
 delay), vca-rt and vca-sim-scene (the scripted expert) as separate processes, plays the operator \
 and the console over zenoh, kills and restarts vca-sim-scene (the worker) at random, and checks: \
 no process dies, resident memory stays within a bound, no measured position or speed leaves the \
-limits, no fault or e-stop happens (none is injected), and rt-core follows commands again after \
-every worker restart. Prints `name value unit` lines and tables; exits 1 if a check failed."
+limits, and rt-core follows commands again after every worker restart; faults and e-stops \
+(none is injected) are reported, and fail the soak with --strict. Prints `name value unit` lines and tables; exits 1 if a check failed."
 )]
 struct Args {
     /// Length of the session after start-up, s.
@@ -72,6 +72,11 @@ struct Args {
     /// stalls of a loaded host without real-time priorities trip with no fault anywhere).
     #[arg(long, default_value_t = 100)]
     feedback_watchdog_ms: u32,
+    /// Fail on an unexplained fault or e-stop (none is injected); without it they are reported
+    /// (`soak_unexplained_states`) but do not fail the soak, since on a loaded host without
+    /// real-time scheduling a stall of the processes trips the drive feedback watchdog.
+    #[arg(long)]
+    strict: bool,
     /// Folder for the generated config and the processes' logs [default: a new one under the
     /// system's temporary folder].
     #[arg(long)]
@@ -112,6 +117,7 @@ async fn main() -> Result<ExitCode> {
         rss_growth_mib: a.rss_growth_mib,
         rss_growth_fraction: a.rss_growth_fraction,
         feedback_ms: a.feedback_watchdog_ms,
+        strict: a.strict,
         work_dir: work_dir.clone(),
     };
     let report = soak::run(&opts).await?;

@@ -72,6 +72,8 @@ pub struct Options {
     /// with no fault anywhere: the soak uses 100 ms by default, so that what it reports as
     /// unexplained comes from the software, not from the host's scheduler.
     pub feedback_ms: u32,
+    /// Fail on an unexplained fault or e-stop (else it is reported only).
+    pub strict: bool,
     /// Folder for the config and the processes' logs (kept).
     pub work_dir: PathBuf,
 }
@@ -552,7 +554,10 @@ pub async fn run(opts: &Options) -> Result<Report> {
     report.rss = rss;
     report.hubs = hubs.iter().map(UdpHub::stats).collect();
     report.enabled = enabled_once;
-    bus.close().await?;
+    // The report does not depend on a clean close (zenoh's can time out on a loaded host).
+    if let Err(e) = bus.close().await {
+        tracing::warn!(%e, "closing the zenoh session");
+    }
     drop(fixed);
     Ok(report)
 }

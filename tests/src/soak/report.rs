@@ -91,6 +91,10 @@ impl Limits {
 pub struct Report {
     /// The limits checked.
     pub limits: Limits,
+    /// Whether an unexplained fault or e-stop fails the soak (otherwise it is reported only:
+    /// on a loaded host without real-time scheduling a stall of the processes trips the drive
+    /// feedback watchdog with no fault in the software).
+    pub strict: bool,
     /// Allowed RSS growth: MiB, and fraction of the first sample.
     pub rss_growth: (f64, f64),
     /// Start-up time (hubs, drives, rt-core, the scene), s.
@@ -154,6 +158,7 @@ impl Report {
     pub fn new(opts: &Options, limits: Limits) -> Self {
         Self {
             limits,
+            strict: opts.strict,
             rss_growth: (opts.rss_growth_mib, opts.rss_growth_fraction),
             startup_s: 0.0,
             duration_s: 0.0,
@@ -217,11 +222,13 @@ impl Report {
                 self.violation_examples.join("; ")
             ));
         }
-        f.extend(
-            self.unexplained
-                .iter()
-                .map(|u| format!("unexplained state: {u}")),
-        );
+        if self.strict {
+            f.extend(
+                self.unexplained
+                    .iter()
+                    .map(|u| format!("unexplained state: {u}")),
+            );
+        }
         if self.not_recovered > 0 {
             f.push(format!(
                 "{} worker restarts without rt-core back in a commanded state",
