@@ -15,10 +15,13 @@
 //! - [`expert`]: the scripted expert (mask in, ActionChunks out).
 //! - [`lockstep`]: scene + expert + rt-core's chunk executor on simulated time, for tests,
 //!   benchmarks and evaluation.
+//! - [`eval`]: the experiment harness (trials, the paper's tables, JSON/CSV), the
+//!   [`eval::ChunkSource`] trait for learned policies, and recorded expert episodes.
 //! - [`service`]: what the `vca-sim-scene` process does per message; `src/bin/vca-sim-scene.rs`
 //!   puts it on zenoh.
 
 pub mod arm;
+pub mod eval;
 pub mod expert;
 pub mod lockstep;
 pub mod render;

@@ -4,19 +4,28 @@
 //! Per servo tick (the config's servo rate): rt-core's [`Executor`] (temporal ensembling,
 //! interpolation to the servo rate, blend-in) gives the target; sim-mock's [`JointSim`] moves
 //! each joint and gripper towards it under the config's velocity and acceleration limits; the
-//! scene takes the measured positions (grasp rules). Per policy tick: the expert updates; every
-//! [`LockstepSim::chunk_every`] policy ticks it publishes a chunk for the current tick, which the
-//! executor takes at once (zero latency). What this leaves out: the CAN protocol, rt-core's
-//! lifecycle, limiter and watchdogs, and zenoh (the cross-process test covers them).
+//! scene takes the measured positions (grasp rules). Per policy tick: the chunk source updates;
+//! every [`LockstepSim::chunk_every`] policy ticks it gives a chunk for the current tick (after
+//! the views it asks for are rendered), which the executor takes at once (zero latency).
+//!
+//! The chunk source is a [`ChunkSource`]: the scripted expert ([`LockstepSim::expert`]) unless
+//! [`LockstepSim::set_source`] put a learned policy in its place. Prompts take the operator's
+//! path: a [`Prompt`] with a clicked head-camera pixel, resolved through the ground-truth id
+//! buffer of the head camera to the instance under it ([`LockstepSim::prompt`]).
+//!
+//! What this leaves out: the CAN protocol, rt-core's lifecycle, limiter and watchdogs, and
+//! zenoh (the cross-process test covers them).
 
-use vca_protocol::msg::{ActionChunk, ActionSpace, Header, Time};
+use vca_protocol::msg::{ActionChunk, ActionSpace, Header, Prompt, PromptKind, Time};
 use vca_rt_core::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
 use vca_rt_core::config::RobotConfig;
 use vca_rt_core::controller::Executor;
+use vca_rt_core::kinematics::{ArmKinematics, arm_features, relative_features};
 use vca_sim_mock::dynamics::{JointLimits, JointSim};
 
-use crate::expert::{Expert, ExpertConfig, ExpertError, MODEL_ID};
-use crate::render::Frame;
+use crate::eval::source::{ChunkSource, Observation, SourceError, View};
+use crate::expert::{Expert, ExpertConfig, ExpertError};
+use crate::render::{Frame, PinholeCamera};
 use crate::scene::{Scene, SceneError, SceneEvent};
 use crate::task::{self, TaskSpec};
 
@@ -28,10 +37,18 @@ const GRIPPER_ACCELERATION: f64 = 20.0;
 pub struct LockstepSim {
     /// The scene.
     pub scene: Scene,
-    /// The expert.
+    /// The scripted expert (the chunk source unless [`LockstepSim::set_source`] replaced it).
     pub expert: Expert,
     /// Policy ticks between chunks (>= 1).
     pub chunk_every: u64,
+    source: Option<Box<dyn ChunkSource>>,
+    /// The source's views: scene camera index, the camera at the view's resolution, its frame.
+    views: Vec<(usize, PinholeCamera)>,
+    frames: Vec<Frame>,
+    target: Option<u16>,
+    kinematics: Vec<ArmKinematics>,
+    policy_hz: f64,
+    rejected: u64,
     executor: Box<Executor>,
     joints: Vec<JointSim>,
     substeps: u32,
@@ -89,7 +106,20 @@ impl LockstepSim {
         }
         let head = scene.camera_index("head").unwrap_or(0);
         let cam = scene.world_camera(head);
+        // The scene was built from the same config, so its arms' kinematics exist.
+        let kinematics = config
+            .arms
+            .iter()
+            .filter_map(|a| ArmKinematics::from_config(config, a).ok())
+            .collect();
         Ok(LockstepSim {
+            source: None,
+            views: Vec::new(),
+            frames: Vec::new(),
+            target: None,
+            kinematics,
+            policy_hz: f64::from(config.rates.policy_hz),
+            rejected: 0,
             last_command: scene.positions().to_vec(),
             prompt_command: scene.positions().to_vec(),
             scene,
@@ -137,32 +167,165 @@ impl LockstepSim {
         &self.head
     }
 
+    /// Puts `source` in the expert's place: chunks, prompts and resets go to it from now on.
+    /// Errors when it asks for a camera the scene does not have.
+    pub fn set_source(&mut self, source: Box<dyn ChunkSource>) -> Result<(), SourceError> {
+        let mut views = Vec::new();
+        for View {
+            camera,
+            width,
+            height,
+        } in source.views()
+        {
+            let c = self.scene.camera_index(&camera).ok_or_else(|| {
+                SourceError::Policy(format!(
+                    "the policy wants camera {camera:?}, the scene has {:?}",
+                    self.scene
+                        .cameras
+                        .iter()
+                        .map(|c| c.name.as_str())
+                        .collect::<Vec<_>>()
+                ))
+            })?;
+            views.push((c, self.scene.cameras[c].camera.resized(width, height)));
+        }
+        self.frames = views
+            .iter()
+            .map(|(_, cam)| Frame::new(cam.width, cam.height))
+            .collect();
+        self.views = views;
+        self.source = Some(source);
+        Ok(())
+    }
+
+    /// Takes the learned policy of [`LockstepSim::set_source`] out (the expert is the source
+    /// again).
+    pub fn take_source(&mut self) -> Option<Box<dyn ChunkSource>> {
+        self.views.clear();
+        self.frames.clear();
+        self.source.take()
+    }
+
+    /// The position command of the last servo tick (scene layout), what vca-rt publishes as
+    /// the commanded Action.
+    pub fn commanded(&self) -> &[f64] {
+        &self.last_command
+    }
+
+    /// Runs servo ticks up to the start of the next policy tick.
+    pub fn policy_step(&mut self) {
+        let next = self.policy_tick() + 1;
+        while self.policy_tick() < next {
+            self.servo_tick();
+        }
+    }
+
+    /// The chunk source in use: the learned policy of [`LockstepSim::set_source`], else the
+    /// expert.
+    pub fn source(&self) -> &dyn ChunkSource {
+        match &self.source {
+            Some(s) => s.as_ref(),
+            None => &self.expert,
+        }
+    }
+
+    /// The instance the last prompt selected (`None` before one and after a reset).
+    pub fn target(&self) -> Option<u16> {
+        self.target
+    }
+
+    /// Chunks the executor refused (wrong size, NaN, ...), since the start.
+    pub fn rejected_chunks(&self) -> u64 {
+        self.rejected
+    }
+
+    /// rt-core's proprio features of the measured positions (what vca-rt publishes as
+    /// `Proprio.state`: per arm tool position m, 6-D rotation and gripper 0..1, then for two
+    /// arms the relative pose; 29 values).
+    pub fn proprio(&self) -> Vec<f32> {
+        let m = self.measured();
+        let mut state = Vec::with_capacity(29);
+        let mut tools = Vec::new();
+        let mut first = 0;
+        for kin in &self.kinematics {
+            let n = kin.joints();
+            let tool = kin.forward(&m[first..first + n]);
+            let gripper = m[first + n].clamp(0.0, 1.0);
+            state.extend(arm_features(&tool, gripper).iter().map(|&v| v as f32));
+            tools.push(tool);
+            first += n + 1;
+        }
+        if let [t0, t1] = tools[..] {
+            state.extend(relative_features(&t0, &t1).iter().map(|&v| v as f32));
+        }
+        state
+    }
+
     /// The operator's click at head-camera pixel `(x, y)`: the instance under it in the
-    /// ground-truth id buffer becomes the expert's target. Returns the instance id.
+    /// ground-truth id buffer becomes the target. Returns the instance id.
     pub fn click(&mut self, x: f32, y: f32) -> Result<u16, ExpertError> {
         let id = self.render_head().id_at(x, y).unwrap_or(0);
         self.prompt_instance(id)?;
         Ok(id)
     }
 
+    /// A Prompt as the console sends it: a reset, or a click (the first positive point, else
+    /// a box's centre) in head-camera pixels, resolved to the instance under it in the head
+    /// camera's ground-truth id buffer. Returns the selected instance (None for a reset).
+    pub fn prompt(&mut self, p: &Prompt) -> Result<Option<u16>, SourceError> {
+        match p.kind {
+            PromptKind::Reset => {
+                self.reset();
+                Ok(None)
+            }
+            PromptKind::Points | PromptKind::Box => {
+                let point = p
+                    .points
+                    .iter()
+                    .find(|pt| pt.positive)
+                    .map(|pt| (pt.x, pt.y))
+                    .or_else(|| {
+                        let [x0, y0, x1, y1] = p.box_xyxy;
+                        (p.kind == PromptKind::Box).then_some(((x0 + x1) / 2.0, (y0 + y1) / 2.0))
+                    })
+                    .ok_or_else(|| {
+                        SourceError::Policy("the prompt has no positive point".into())
+                    })?;
+                let id = self.render_head().id_at(point.0, point.1).unwrap_or(0);
+                self.prompt_target(id)?;
+                Ok(Some(id))
+            }
+        }
+    }
+
     /// A prompt for instance `id` (as if clicked).
     pub fn prompt_instance(&mut self, id: u16) -> Result<(), ExpertError> {
-        let t = self.policy_tick();
-        let m = self.measured();
+        match self.prompt_target(id) {
+            Ok(()) => Ok(()),
+            Err(SourceError::Expert(e)) => Err(e),
+            // Only a learned source fails otherwise; it keeps its previous target.
+            Err(SourceError::Policy(m)) => {
+                tracing::warn!(%m, "lockstep: prompt refused by the policy");
+                Ok(())
+            }
+        }
+    }
+
+    fn prompt_target(&mut self, id: u16) -> Result<(), SourceError> {
         self.moved = false;
         self.prompt_command.clone_from(&self.last_command);
-        self.expert.on_prompt(&self.scene, id, t, &m)?;
+        self.with_observation(false, |source, obs| source.on_prompt(obs, id))?;
+        self.target = Some(id);
         self.send_chunk();
         Ok(())
     }
 
     /// A reset prompt.
     pub fn reset(&mut self) {
-        let t = self.policy_tick();
-        let m = self.measured();
         self.moved = false;
         self.prompt_command.clone_from(&self.last_command);
-        self.expert.on_reset(&self.scene, t, &m);
+        self.target = None;
+        self.with_observation(false, |source, obs| source.on_reset(obs));
         self.send_chunk();
     }
 
@@ -173,24 +336,66 @@ impl LockstepSim {
         self.moved
     }
 
+    /// Calls `f` with the chunk source and the current observation (the source's views
+    /// rendered first when `render`).
+    fn with_observation<R>(
+        &mut self,
+        render: bool,
+        f: impl FnOnce(&mut dyn ChunkSource, &Observation<'_>) -> R,
+    ) -> R {
+        let rendered = render && !self.views.is_empty();
+        if rendered {
+            for ((c, cam), frame) in self.views.iter().zip(&mut self.frames) {
+                let mut cam = *cam;
+                cam.pose = self.scene.world_camera(*c).pose;
+                self.scene.render_with(&cam, frame);
+            }
+        }
+        let measured = self.measured();
+        let proprio = self.proprio();
+        let obs = Observation {
+            tick: self.policy_tick(),
+            scene: &self.scene,
+            measured: &measured,
+            proprio: &proprio,
+            frames: if rendered { &self.frames } else { &[] },
+            target: self.target,
+        };
+        let source: &mut dyn ChunkSource = match &mut self.source {
+            Some(s) => s.as_mut(),
+            None => &mut self.expert,
+        };
+        f(source, &obs)
+    }
+
     fn send_chunk(&mut self) {
         let t = self.policy_tick();
-        let actions = self.expert.chunk(t);
+        let (len, actions) =
+            self.with_observation(true, |source, obs| (source.chunk_len(), source.chunk(obs)));
+        let actions = match actions {
+            Ok(a) => a,
+            Err(e) => {
+                tracing::warn!(%e, "lockstep: no chunk");
+                self.rejected += 1;
+                return;
+            }
+        };
         self.seq += 1;
         let chunk = ActionChunk {
             header: Header::new(Time::default(), "robot"),
             seq: self.seq,
             t_obs: t,
-            policy_rate_hz: self.expert.config().policy_hz as f32,
-            length: self.expert.config().chunk_len as u32,
+            policy_rate_hz: self.policy_hz as f32,
+            length: len as u32,
             dim: self.scene.dim() as u32,
             action_space: ActionSpace::JointPositions,
             actions,
-            model_id: MODEL_ID.into(),
+            model_id: self.source().model_id(),
             inference_time_us: 0,
         };
         if let Err(e) = self.executor.on_chunk(&chunk, t) {
             tracing::warn!(?e, "lockstep: chunk rejected");
+            self.rejected += 1;
         }
     }
 
@@ -199,9 +404,8 @@ impl LockstepSim {
         let n = u64::from(self.substeps);
         if self.servo_tick % n == 0 {
             let t = self.policy_tick();
-            let m = self.measured();
-            self.expert.update(&self.scene, t, &m);
-            if t % self.chunk_every == 0 {
+            self.with_observation(false, |source, obs| source.update(obs));
+            if t % self.chunk_every.max(1) == 0 {
                 self.send_chunk();
             }
         }
@@ -237,14 +441,15 @@ impl LockstepSim {
         }
     }
 
-    /// Runs until the expert is idle again (after a prompt or reset) or `max_s` simulated
-    /// seconds pass; returns whether it became idle.
+    /// Runs until the chunk source is idle again (after a prompt or reset) or `max_s`
+    /// simulated seconds pass; returns whether it became idle (never for a source that cannot
+    /// tell, a learned policy).
     pub fn run_until_idle(&mut self, max_s: f64) -> bool {
         let end = self.time_s() + max_s;
         // At least one policy tick so a fresh plan is seen.
         self.run_for(0.02);
         while self.time_s() < end {
-            if self.expert.is_idle() {
+            if self.source().is_idle().unwrap_or(false) {
                 // Let the last motion settle.
                 self.run_for(0.3);
                 return true;

@@ -304,3 +304,83 @@ pub fn judge(kind: TaskKind, scene: &Scene, target: u16, events: &[SceneEvent]) 
         }
     }
 }
+
+/// Judges a trial of a policy that takes no target (vanilla ACT), as the paper does for its
+/// baseline: success when any object is at its goal (a block in the bin of its colour, a ring
+/// on the rod); otherwise the categories of [`judge`] for the first object grasped (so never
+/// [`Outcome::WrongTarget`]: that category does not apply, the paper's '-').
+pub fn judge_untargeted(kind: TaskKind, scene: &Scene, events: &[SceneEvent]) -> Outcome {
+    if scene.objects.iter().any(|o| at_goal(kind, scene, o.id)) {
+        return Outcome::Success;
+    }
+    let first = events.iter().find_map(|e| match e {
+        SceneEvent::Grasped { object, .. } => Some(*object),
+        _ => None,
+    });
+    match first {
+        None => Outcome::BadGrasp,
+        Some(o) => judge(kind, scene, o, events),
+    }
+}
+
+impl TaskKind {
+    /// Every task.
+    pub const ALL: [TaskKind; 2] = [TaskKind::BlockSorting, TaskKind::RingPlacement];
+
+    /// The command-line spelling: `block-sorting`, `ring-placement`.
+    pub fn name(self) -> &'static str {
+        match self {
+            TaskKind::BlockSorting => "block-sorting",
+            TaskKind::RingPlacement => "ring-placement",
+        }
+    }
+
+    /// The task spelled `s` (see [`TaskKind::name`]).
+    pub fn parse(s: &str) -> Option<TaskKind> {
+        TaskKind::ALL.into_iter().find(|k| k.name() == s)
+    }
+}
+
+impl Variant {
+    /// Every variant.
+    pub const ALL: [Variant; 6] = [
+        Variant::Basic,
+        Variant::BlackBlock,
+        Variant::SquareRings,
+        Variant::OrangeRings,
+        Variant::LightChecker,
+        Variant::DarkPlaid,
+    ];
+
+    /// The command-line spelling: `basic`, `black-block`, `square-rings`, `orange-rings`,
+    /// `light-checker`, `dark-plaid`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Variant::Basic => "basic",
+            Variant::BlackBlock => "black-block",
+            Variant::SquareRings => "square-rings",
+            Variant::OrangeRings => "orange-rings",
+            Variant::LightChecker => "light-checker",
+            Variant::DarkPlaid => "dark-plaid",
+        }
+    }
+
+    /// The variant spelled `s` (see [`Variant::name`]).
+    pub fn parse(s: &str) -> Option<Variant> {
+        Variant::ALL.into_iter().find(|v| v.name() == s)
+    }
+}
+
+impl Outcome {
+    /// The category's name in the paper's tables (`success`, `bad grasp`, `handover failure`,
+    /// `wrong target`, `misplacement`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Outcome::Success => "success",
+            Outcome::BadGrasp => "bad grasp",
+            Outcome::HandoverFailure => "handover failure",
+            Outcome::WrongTarget => "wrong target",
+            Outcome::Misplacement => "misplacement",
+        }
+    }
+}

@@ -1,0 +1,301 @@
+//! Expert demonstrations in the lock-step simulation, recorded as MCAP episodes through the
+//! real recorder ([`vca_recorder::Recorder`], fed the same envelope-tagged CDR samples it gets
+//! from zenoh in `vca-record`), so `vca-train --episodes DIR` reads them as it reads a
+//! teleoperated session.
+//!
+//! Per episode: a random scene (seed), a StartEpisode command, an idle segment (the arms wait
+//! at home; 0.5..2 s from the seed), a click on a random object through the operator's Prompt,
+//! the scripted expert's pick and place until it is idle again, then StopEpisode with the
+//! judged outcome. Per policy tick: `Proprio` (rt-core's 29 features, `t_obs` = the tick),
+//! `Action` (the commanded position of that tick, source `scripted`); every
+//! [`CollectConfig::frame_every`] ticks each camera's rgb8 `Image` and the head camera's
+//! ground-truth `Masks` (class 0 = the clicked instance, absent before the click). Stamps are
+//! simulated time from a fixed epoch, episodes 1000 s apart, so file names sort in episode
+//! order.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use vca_protocol::msg::{
+    Action, ActionSource, CommandKind, EpisodeOutcome, FailureCategory, Header, OperatorCommand,
+    Proprio, Time,
+};
+use vca_protocol::{AnyMessage, DecodeLimits, version};
+use vca_recorder::{Event, RecordError, Recorder, RecorderConfig, WriterOptions};
+use vca_rt_core::config::RobotConfig;
+
+use crate::eval::harness::{Condition, click_prompt};
+use crate::lockstep::LockstepSim;
+use crate::scene::SceneError;
+use crate::service::Renderer;
+use crate::task::{self, Outcome, TaskSpec};
+
+/// The stamp of episode 0's start: 2026-01-01T00:00:00Z, ns since the epoch.
+pub const EPOCH_NS: u64 = 1_767_225_600_000_000_000;
+/// Spacing of the episodes' start stamps, ns.
+pub const EPISODE_SPACING_NS: u64 = 1_000_000_000_000;
+
+/// What to record.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CollectConfig {
+    /// The task and variant of every episode.
+    pub condition: Condition,
+    /// Episodes.
+    pub episodes: usize,
+    /// Seed of episode 0 (episode `i` has `seed + i`).
+    pub seed: u64,
+    /// Camera resolution (width, height), pixels: the training config's cameras must match.
+    pub resolution: (u32, u32),
+    /// Policy ticks between camera frames (1: every tick).
+    pub frame_every: u64,
+    /// Simulated seconds after which an unfinished episode is stopped, s.
+    pub time_limit_s: f64,
+    /// Where the `*.mcap` episodes go (created if missing).
+    pub dir: PathBuf,
+}
+
+/// One recorded episode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recorded {
+    /// The finished `.mcap` file.
+    pub file: PathBuf,
+    /// The scene's seed.
+    pub seed: u64,
+    /// The clicked object.
+    pub target: u16,
+    /// How the expert did.
+    pub outcome: Outcome,
+    /// Policy ticks (timesteps) recorded.
+    pub ticks: u64,
+    /// Policy ticks before the click.
+    pub idle_ticks: u64,
+}
+
+/// Why recording failed.
+#[derive(Debug, thiserror::Error)]
+pub enum CollectError {
+    /// The scene could not be built.
+    #[error(transparent)]
+    Scene(#[from] SceneError),
+    /// The recorder failed (I/O).
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    /// The episode folder could not be created.
+    #[error("{0}: {1}")]
+    Io(PathBuf, std::io::Error),
+    /// A message failed to encode.
+    #[error("encoding a {0}: {1}")]
+    Encode(&'static str, String),
+    /// The chosen object is not visible in the head camera.
+    #[error("seed {0}: the target is not visible in the head camera")]
+    NotVisible(u64),
+    /// The recorder did not do what an episode needs (start, stop).
+    #[error("recorder: {0}")]
+    Recorder(String),
+}
+
+/// The recorder and its clock.
+struct Feed<'a> {
+    rec: Recorder,
+    keys: &'a vca_protocol::Keys,
+}
+
+impl Feed<'_> {
+    fn send(&mut self, msg: AnyMessage, recv_ns: u64) -> Result<Event, CollectError> {
+        let key = match &msg {
+            AnyMessage::Image(m) => self
+                .keys
+                .camera(&m.header.frame_id)
+                .map_err(|e| CollectError::Encode("camera key", e.to_string()))?,
+            AnyMessage::Proprio(_) => self.keys.proprio(),
+            AnyMessage::Action(_) => self.keys.action(),
+            AnyMessage::Prompt(_) => self.keys.prompt(),
+            AnyMessage::Masks(_) => self.keys.masks(),
+            AnyMessage::OperatorCommand(_) => self.keys.command(),
+            other => self.keys.everything().replace("**", other.type_name()),
+        };
+        let payload = msg
+            .encode()
+            .map_err(|e| CollectError::Encode(msg.type_name(), e.to_string()))?;
+        let tag = version::tag(msg.type_name());
+        Ok(self.rec.handle(&key, Some(&tag), &payload, recv_ns)?)
+    }
+}
+
+fn command(kind: CommandKind, task: &str, outcome: Outcome, stamp: Time) -> OperatorCommand {
+    let stop = kind == CommandKind::StopEpisode;
+    OperatorCommand {
+        header: Header::new(stamp, "sim-collect"),
+        seq: 0,
+        operator_id: "scripted-expert".into(),
+        command: kind,
+        class_id: 0,
+        task_name: task.into(),
+        outcome: match (stop, outcome) {
+            (false, _) => EpisodeOutcome::None,
+            (true, Outcome::Success) => EpisodeOutcome::Success,
+            (true, _) => EpisodeOutcome::Failure,
+        },
+        failure_category: match (stop, outcome) {
+            (false, _) | (true, Outcome::Success) => FailureCategory::None,
+            (true, Outcome::BadGrasp) => FailureCategory::PoorGrasp,
+            (true, Outcome::HandoverFailure) => FailureCategory::Handover,
+            (true, Outcome::WrongTarget) => FailureCategory::WrongTarget,
+            (true, Outcome::Misplacement) => FailureCategory::Placement,
+        },
+        note: if stop {
+            String::new()
+        } else {
+            "simulation; scripted expert; masks: simulator ground truth".into()
+        },
+    }
+}
+
+/// Records episode `index` (seed `cfg.seed + index`).
+pub fn record_episode(
+    config: &RobotConfig,
+    cfg: &CollectConfig,
+    index: usize,
+) -> Result<Recorded, CollectError> {
+    let seed = cfg.seed.wrapping_add(index as u64);
+    let spec = TaskSpec {
+        kind: cfg.condition.kind,
+        variant: cfg.condition.variant,
+        seed,
+    };
+    let mut sim = LockstepSim::new(config, &spec)?;
+    let mut renderer = Renderer::new(&sim.scene, Some(cfg.resolution));
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1d1e_5e9e_47a1_0c3b);
+    let idle_ticks: u64 = rng.random_range(25..100);
+    let keys = &config.keys;
+    let mut feed = Feed {
+        rec: Recorder::new(RecorderConfig {
+            dir: cfg.dir.clone(),
+            robot: keys.robot().to_owned(),
+            config_sha256: String::new(),
+            writer: WriterOptions::default(),
+            limits: DecodeLimits::DEFAULT,
+        }),
+        keys,
+    };
+    let t0 = EPOCH_NS + index as u64 * EPISODE_SPACING_NS;
+    let stamp_of = |sim: &LockstepSim| t0 + 1_000_000 + (sim.time_s() * 1e9).round() as u64;
+    let task_name = cfg.condition.name();
+    let start = command(
+        CommandKind::StartEpisode,
+        &task_name,
+        Outcome::Success,
+        Time::from_nanos(t0 as i64),
+    );
+    if !matches!(feed.send(start.into(), t0)?, Event::Started(_)) {
+        return Err(CollectError::Recorder("the episode did not start".into()));
+    }
+    let mut classes: BTreeMap<u8, u16> = BTreeMap::new();
+    let mut target = 0;
+    let max_ticks = idle_ticks + (cfg.time_limit_s * 50.0) as u64;
+    let mut tick = 0;
+    let mut prompted = false;
+    loop {
+        let now = stamp_of(&sim);
+        let stamp = Time::from_nanos(now as i64);
+        if tick % cfg.frame_every.max(1) == 0 {
+            for c in 0..sim.scene.cameras.len() {
+                let img = renderer.image(&mut sim.scene, c, stamp);
+                feed.send(img.into(), now)?;
+            }
+            let masks = renderer.masks(&sim.scene, &classes, stamp);
+            feed.send(masks.into(), now)?;
+        }
+        if tick == idle_ticks {
+            target = task::choose_target(&sim.scene, seed);
+            // The click is on the operator's full-size head image.
+            let (x, y) = sim
+                .render_head()
+                .click_point(target)
+                .ok_or(CollectError::NotVisible(seed))?;
+            let prompt = click_prompt(x, y, stamp, 1);
+            feed.send(prompt.clone().into(), now)?;
+            let selected = sim
+                .prompt(&prompt)
+                .map_err(|e| CollectError::Recorder(e.to_string()))?;
+            classes.insert(0, selected.unwrap_or(target));
+            prompted = true;
+        }
+        let measured = sim.measured();
+        let proprio = Proprio {
+            header: Header::new(stamp, "robot"),
+            t_obs: sim.policy_tick(),
+            num_arms: sim.scene.arms.len() as u8,
+            state: sim.proprio(),
+            joint_positions: measured,
+            joint_velocities: vec![],
+        };
+        feed.send(proprio.into(), now)?;
+        let action = Action {
+            header: Header::new(Time::from_nanos(now as i64 + 1000), "robot"),
+            t_obs: sim.policy_tick(),
+            action_space: vca_protocol::msg::ActionSpace::JointPositions,
+            source: ActionSource::Scripted,
+            values: sim.commanded().iter().map(|&v| v as f32).collect(),
+        };
+        feed.send(action.into(), now + 1000)?;
+        tick += 1;
+        // Record a short settled tail after the expert finishes.
+        let done = prompted && sim.expert.is_idle();
+        if tick >= max_ticks || (done && tick >= idle_ticks + 25) {
+            if done {
+                for _ in 0..15 {
+                    sim.policy_step();
+                }
+            }
+            break;
+        }
+        sim.policy_step();
+    }
+    let events = sim.take_events();
+    let outcome = task::judge(cfg.condition.kind, &sim.scene, target, &events);
+    let end = stamp_of(&sim) + 20_000_000;
+    let stop = command(
+        CommandKind::StopEpisode,
+        &task_name,
+        outcome,
+        Time::from_nanos(end as i64),
+    );
+    let Event::Stopped(file) = feed.send(stop.into(), end)? else {
+        return Err(CollectError::Recorder("the episode did not stop".into()));
+    };
+    Ok(Recorded {
+        file,
+        seed,
+        target,
+        outcome,
+        ticks: tick,
+        idle_ticks,
+    })
+}
+
+/// Records `cfg.episodes` episodes into `cfg.dir`; `progress` is called after each.
+pub fn collect(
+    config: &RobotConfig,
+    cfg: &CollectConfig,
+    progress: &mut dyn FnMut(&Recorded),
+) -> Result<Vec<Recorded>, CollectError> {
+    std::fs::create_dir_all(&cfg.dir).map_err(|e| CollectError::Io(cfg.dir.clone(), e))?;
+    let mut out = Vec::with_capacity(cfg.episodes);
+    for i in 0..cfg.episodes {
+        let r = record_episode(config, cfg, i)?;
+        progress(&r);
+        out.push(r);
+    }
+    Ok(out)
+}
+
+/// Whether `dir` already holds `*.mcap` files (the pipeline refuses to mix runs).
+pub fn has_episodes(dir: &Path) -> bool {
+    std::fs::read_dir(dir).is_ok_and(|d| {
+        d.filter_map(Result::ok)
+            .any(|e| e.path().extension().is_some_and(|x| x == "mcap"))
+    })
+}

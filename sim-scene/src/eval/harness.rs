@@ -1,0 +1,318 @@
+//! Trials on the lock-step simulation: a random scene from the trial's seed, a target chosen
+//! from it, clicked through a [`Prompt`] at a head-camera pixel on it (the operator's path:
+//! the click is resolved through the head camera's ground-truth id buffer), the chunk source
+//! run until it is idle (the expert) or the time limit (a learned policy, which cannot say it
+//! is done), and the scene judged into the paper's categories.
+
+use std::time::Instant;
+
+use serde::Serialize;
+use vca_protocol::msg::{Header, Prompt, PromptKind, PromptPoint, Time};
+use vca_rt_core::config::RobotConfig;
+
+use crate::eval::report::ConditionReport;
+use crate::eval::source::{ChunkSource, SourceError};
+use crate::lockstep::LockstepSim;
+use crate::scene::{SceneError, SceneEvent};
+use crate::task::{self, Outcome, TaskKind, TaskSpec, Variant};
+
+/// One evaluation condition: a task in one of its variants.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+pub struct Condition {
+    /// The task.
+    #[serde(serialize_with = "ser_task")]
+    pub kind: TaskKind,
+    /// The visual-shift variant (basic: the training condition).
+    #[serde(serialize_with = "ser_variant")]
+    pub variant: Variant,
+}
+
+fn ser_task<S: serde::Serializer>(k: &TaskKind, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(k.name())
+}
+
+fn ser_variant<S: serde::Serializer>(v: &Variant, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(v.name())
+}
+
+impl Condition {
+    /// `task/variant`, e.g. `block-sorting/black-block`.
+    pub fn name(&self) -> String {
+        format!("{}/{}", self.kind.name(), self.variant.name())
+    }
+
+    /// The conditions of `kind` listed in `list`: comma-separated variant names, or `all`
+    /// (every variant of the task, basic first).
+    pub fn parse_list(kind: TaskKind, list: &str) -> Result<Vec<Condition>, EvalError> {
+        let variants: Vec<Variant> = if list.trim() == "all" {
+            Variant::for_task(kind).to_vec()
+        } else {
+            list.split(',')
+                .map(|s| {
+                    let s = s.trim();
+                    Variant::parse(s)
+                        .filter(|v| Variant::for_task(kind).contains(v))
+                        .ok_or_else(|| EvalError::UnknownCondition {
+                            name: s.to_owned(),
+                            task: kind.name(),
+                            known: Variant::for_task(kind)
+                                .iter()
+                                .map(|v| v.name())
+                                .collect::<Vec<_>>()
+                                .join(", "),
+                        })
+                })
+                .collect::<Result<_, _>>()?
+        };
+        Ok(variants
+            .into_iter()
+            .map(|variant| Condition { kind, variant })
+            .collect())
+    }
+}
+
+/// How each trial runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrialConfig {
+    /// Simulated seconds of waiting before the click (the idle segment), s.
+    pub idle_s: f64,
+    /// Simulated seconds from the click after which the trial is judged as it stands, s.
+    pub time_limit_s: f64,
+    /// Policy ticks between chunks of a learned policy (the expert keeps its own cadence of 5).
+    pub query_every: u64,
+}
+
+impl Default for TrialConfig {
+    /// 0.5 s idle, 60 s limit (the expert's longest sort with a handover takes about 20 s),
+    /// a learned policy queried every 2 policy ticks.
+    fn default() -> Self {
+        TrialConfig {
+            idle_s: 0.5,
+            time_limit_s: 60.0,
+            query_every: 2,
+        }
+    }
+}
+
+/// One trial's record.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrialResult {
+    /// The trial's seed (scene placement and target choice).
+    pub seed: u64,
+    /// The intended object's instance id.
+    pub target: u16,
+    /// The clicked head-camera pixel (x, y).
+    pub click: (f32, f32),
+    /// The category (see [`crate::task::judge`]).
+    #[serde(serialize_with = "ser_outcome")]
+    pub outcome: Outcome,
+    /// The first object grasped, if any.
+    pub first_grasped: Option<u16>,
+    /// Handovers that happened.
+    pub handovers: usize,
+    /// Simulated seconds from the click to the judging, s.
+    pub sim_s: f64,
+    /// Whether the trial ran to its time limit (a learned policy always does; the expert when
+    /// it did not finish).
+    pub ran_to_limit: bool,
+    /// Chunks the executor refused or the source failed to give.
+    pub rejected_chunks: u64,
+}
+
+fn ser_outcome<S: serde::Serializer>(o: &Outcome, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(o.name())
+}
+
+/// Why an evaluation could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// The scene could not be built from the robot config.
+    #[error(transparent)]
+    Scene(#[from] SceneError),
+    /// The chunk source refused the prompt or its views.
+    #[error("seed {seed}: {source}")]
+    Source {
+        /// The trial's seed.
+        seed: u64,
+        /// What went wrong.
+        source: SourceError,
+    },
+    /// The target is not visible in the head camera, so it cannot be clicked.
+    #[error("seed {seed}: object {target} is not visible in the head camera")]
+    NotVisible {
+        /// The trial's seed.
+        seed: u64,
+        /// The object.
+        target: u16,
+    },
+    /// A condition name that is not a variant of the task.
+    #[error("unknown condition {name:?} for {task} (known: {known}, or all)")]
+    UnknownCondition {
+        /// What was given.
+        name: String,
+        /// The task.
+        task: &'static str,
+        /// The task's variants.
+        known: String,
+    },
+}
+
+/// The click an operator makes on object `target` at head-camera pixel `(x, y)`, as the
+/// console sends it (class 0, one positive point, the frame's stamp).
+pub fn click_prompt(x: f32, y: f32, stamp: Time, seq: u64) -> Prompt {
+    Prompt {
+        header: Header::new(stamp, "head"),
+        seq,
+        class_id: 0,
+        kind: PromptKind::Points,
+        points: vec![PromptPoint {
+            x,
+            y,
+            positive: true,
+        }],
+        box_xyxy: [0.0; 4],
+    }
+}
+
+/// Runs one trial of `condition` with `seed`. `source`: a learned policy (None: the scripted
+/// expert); it is handed back with the result so it can serve the next trial.
+pub fn run_trial(
+    config: &RobotConfig,
+    condition: Condition,
+    seed: u64,
+    source: Option<Box<dyn ChunkSource>>,
+    trial: &TrialConfig,
+) -> (Result<TrialResult, EvalError>, Option<Box<dyn ChunkSource>>) {
+    let spec = TaskSpec {
+        kind: condition.kind,
+        variant: condition.variant,
+        seed,
+    };
+    let mut sim = match LockstepSim::new(config, &spec) {
+        Ok(s) => s,
+        Err(e) => return (Err(e.into()), source),
+    };
+    let learned = source.is_some();
+    if let Some(s) = source {
+        sim.chunk_every = trial.query_every.max(1);
+        if let Err(e) = sim.set_source(s) {
+            return (
+                Err(EvalError::Source { seed, source: e }),
+                sim.take_source(),
+            );
+        }
+    }
+    let result = trial_on(&mut sim, condition, seed, trial, learned);
+    (result, sim.take_source())
+}
+
+fn trial_on(
+    sim: &mut LockstepSim,
+    condition: Condition,
+    seed: u64,
+    trial: &TrialConfig,
+    learned: bool,
+) -> Result<TrialResult, EvalError> {
+    sim.run_for(trial.idle_s);
+    let target = task::choose_target(&sim.scene, seed);
+    let (x, y) = sim
+        .render_head()
+        .click_point(target)
+        .ok_or(EvalError::NotVisible { seed, target })?;
+    let stamp = Time::from_nanos((sim.time_s() * 1e9) as i64);
+    let t0 = sim.time_s();
+    sim.prompt(&click_prompt(x, y, stamp, 1))
+        .map_err(|source| EvalError::Source { seed, source })?;
+    let finished = if learned {
+        sim.run_for(trial.time_limit_s);
+        false
+    } else {
+        sim.run_until_idle(trial.time_limit_s)
+    };
+    let sim_s = sim.time_s() - t0;
+    let events = sim.take_events();
+    let outcome = if sim.source().takes_target() {
+        task::judge(condition.kind, &sim.scene, target, &events)
+    } else {
+        task::judge_untargeted(condition.kind, &sim.scene, &events)
+    };
+    Ok(TrialResult {
+        seed,
+        target,
+        click: (x, y),
+        outcome,
+        first_grasped: events.iter().find_map(|e| match e {
+            SceneEvent::Grasped { object, .. } => Some(*object),
+            _ => None,
+        }),
+        handovers: events
+            .iter()
+            .filter(|e| matches!(e, SceneEvent::HandedOver { .. }))
+            .count(),
+        sim_s,
+        ran_to_limit: !finished,
+        rejected_chunks: sim.rejected_chunks(),
+    })
+}
+
+/// An evaluation: trials per condition, the seeds of trial `i` being `seed + i` in every
+/// condition (the same scenes for every policy and condition).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalPlan {
+    /// The conditions, in report order.
+    pub conditions: Vec<Condition>,
+    /// Trials per condition.
+    pub trials: usize,
+    /// Seed of trial 0.
+    pub seed: u64,
+    /// How each trial runs.
+    pub trial: TrialConfig,
+}
+
+/// What the table and the files call the policy, and how its masks came about.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PolicyLabel {
+    /// Short name for the table: `expert`, `VCA`, `ACT`.
+    pub name: String,
+    /// Where the masks came from (`simulator ground truth of the clicked instance`).
+    pub masks: String,
+}
+
+/// Runs `plan` for one policy (`source`: a learned policy; None: the scripted expert).
+/// `progress` is called after every trial with its condition and result. A trial that cannot
+/// run (the target not visible, the source's error) ends the evaluation with the error.
+pub fn evaluate(
+    config: &RobotConfig,
+    plan: &EvalPlan,
+    label: &PolicyLabel,
+    mut source: Option<Box<dyn ChunkSource>>,
+    progress: &mut dyn FnMut(&Condition, &TrialResult),
+) -> Result<Vec<ConditionReport>, EvalError> {
+    let model_id = match &source {
+        Some(s) => s.model_id(),
+        None => crate::expert::MODEL_ID.to_owned(),
+    };
+    let targeted = source.as_ref().is_none_or(|s| s.takes_target());
+    let mut out = Vec::with_capacity(plan.conditions.len());
+    for &condition in &plan.conditions {
+        let started = Instant::now();
+        let mut results = Vec::with_capacity(plan.trials);
+        for i in 0..plan.trials {
+            let seed = plan.seed.wrapping_add(i as u64);
+            let (r, back) = run_trial(config, condition, seed, source.take(), &plan.trial);
+            source = back;
+            let r = r?;
+            progress(&condition, &r);
+            results.push(r);
+        }
+        out.push(ConditionReport::new(
+            label,
+            &model_id,
+            targeted,
+            condition,
+            results,
+            started.elapsed().as_secs_f64(),
+        ));
+    }
+    Ok(out)
+}

@@ -1,0 +1,298 @@
+//! The experiment harness: the scripted expert on basic block sorting at 100%, the JSON and
+//! CSV reports parse and their categories add up, a policy that cannot say it is done runs
+//! every trial to its time limit and is judged as the paper's baseline ('-' wrong target),
+//! and expert episodes recorded through the recorder read back as a training dataset.
+
+use std::path::Path;
+
+use vca_recorder::dataset::{Dataset, DatasetOptions};
+use vca_rt_core::config::RobotConfig;
+use vca_sim_scene::eval::cli::EvalArgs;
+use vca_sim_scene::eval::collect::{self, CollectConfig};
+use vca_sim_scene::eval::report::CSV_HEADER;
+use vca_sim_scene::eval::{
+    ChunkSource, Condition, EvalPlan, Observation, PolicyLabel, Report, SourceError, TrialConfig,
+    View, harness,
+};
+use vca_sim_scene::task::{Outcome, TaskKind, Variant};
+
+fn config() -> RobotConfig {
+    RobotConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/sim.toml")).unwrap()
+}
+
+/// Trials: `VCA_SIM_TRIALS` (the slow tier sets 20), else 5 (the debug build is slow).
+fn trials() -> usize {
+    std::env::var("VCA_SIM_TRIALS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(5)
+}
+
+fn label(name: &str) -> PolicyLabel {
+    PolicyLabel {
+        name: name.into(),
+        masks: vca_sim_scene::eval::GROUND_TRUTH_MASKS.into(),
+    }
+}
+
+fn basic() -> Condition {
+    Condition {
+        kind: TaskKind::BlockSorting,
+        variant: Variant::Basic,
+    }
+}
+
+/// Checks the JSON and CSV forms against the rows: they parse, and per row the categories add
+/// up to the trials.
+fn check_files(report: &Report) {
+    let json: serde_json::Value = serde_json::from_str(&report.to_json()).unwrap();
+    let rows = json["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), report.rows.len());
+    for (j, r) in rows.iter().zip(&report.rows) {
+        let n = |k: &str| j[k].as_u64().unwrap_or(0);
+        assert_eq!(n("trials") as usize, r.trials);
+        assert_eq!(
+            n("success")
+                + n("bad_grasp")
+                + n("handover_failure")
+                + n("wrong_target")
+                + n("misplacement"),
+            n("trials")
+        );
+        assert_eq!(j["trial_results"].as_array().unwrap().len(), r.trials);
+        assert_eq!(j["wrong_target"].is_null(), !r.targeted);
+        assert_eq!(j["condition"]["kind"], r.condition.kind.name());
+    }
+    let csv = report.to_csv();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header, CSV_HEADER.split(',').collect::<Vec<_>>());
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let mut count = 0;
+    for (line, r) in lines.zip(&report.rows) {
+        let cells: Vec<&str> = line.split(',').collect();
+        assert_eq!(cells.len(), header.len(), "{line}");
+        let n = |name: &str| -> usize {
+            match cells[col(name)] {
+                "-" => 0,
+                v => v.parse().unwrap(),
+            }
+        };
+        assert_eq!(
+            n("success")
+                + n("bad_grasp")
+                + n("handover_failure")
+                + n("wrong_target")
+                + n("misplacement"),
+            n("trials")
+        );
+        assert_eq!(n("trials"), r.trials);
+        assert_eq!(cells[col("wrong_target")] == "-", !r.targeted);
+        let pct: f64 = cells[col("success_pct")].parse().unwrap();
+        assert!((pct - r.success_pct).abs() < 0.01);
+        count += 1;
+    }
+    assert_eq!(count, report.rows.len());
+}
+
+/// The cells of the table's row `label`, trimmed.
+fn cells(table: &str, label: &str) -> Vec<String> {
+    let line = table
+        .lines()
+        .find(|l| l.starts_with(label))
+        .unwrap_or_else(|| panic!("no row {label} in\n{table}"));
+    line.split('|')
+        .skip(1)
+        .map(|c| c.trim().to_owned())
+        .collect()
+}
+
+#[test]
+fn the_expert_sorts_every_block_of_the_basic_condition() {
+    let cfg = config();
+    let n = trials();
+    let plan = EvalPlan {
+        conditions: vec![basic()],
+        trials: n,
+        seed: 0,
+        trial: TrialConfig::default(),
+    };
+    let mut seen = 0;
+    let rows = harness::evaluate(&cfg, &plan, &label("expert"), None, &mut |c, r| {
+        assert_eq!(*c, basic());
+        assert!(
+            !r.ran_to_limit,
+            "seed {}: the expert did not finish",
+            r.seed
+        );
+        seen += 1;
+    })
+    .unwrap();
+    assert_eq!(seen, n);
+    let report = Report { rows };
+    let row = &report.rows[0];
+    assert_eq!(row.trials, n);
+    assert_eq!(row.success, n, "{}", report.table());
+    assert_eq!(row.success_pct, 100.0);
+    assert_eq!(row.wrong_target, Some(0));
+    assert_eq!(row.model_id, "scripted-expert");
+    // The seeds are the plan's, in order, and each click hit its target.
+    for (i, t) in row.trial_results.iter().enumerate() {
+        assert_eq!(t.seed, i as u64);
+        assert_eq!(t.first_grasped, Some(t.target));
+    }
+    let table = report.table();
+    assert_eq!(cells(&table, "Success rate (%)"), ["100"], "{table}");
+    assert_eq!(cells(&table, "Wrong target"), ["0"], "{table}");
+    check_files(&report);
+}
+
+/// A policy that takes no target and cannot say it is done: it holds the arms where they are
+/// and renders the head camera at 32x24 (to exercise the views path).
+#[derive(Debug, Default)]
+struct Holder {
+    chunks: usize,
+    frames_seen: usize,
+}
+
+impl ChunkSource for Holder {
+    fn model_id(&self) -> String {
+        "holder".into()
+    }
+    fn takes_target(&self) -> bool {
+        false
+    }
+    fn views(&self) -> Vec<View> {
+        vec![View {
+            camera: "head".into(),
+            width: 32,
+            height: 24,
+        }]
+    }
+    fn chunk_len(&self) -> usize {
+        10
+    }
+    fn on_prompt(&mut self, _: &Observation<'_>, _: u16) -> Result<(), SourceError> {
+        Ok(())
+    }
+    fn on_reset(&mut self, _: &Observation<'_>) {}
+    fn update(&mut self, obs: &Observation<'_>) {
+        assert!(obs.frames.is_empty());
+        assert_eq!(obs.proprio.len(), 29);
+    }
+    fn chunk(&mut self, obs: &Observation<'_>) -> Result<Vec<f32>, SourceError> {
+        self.chunks += 1;
+        if let [f] = obs.frames {
+            assert_eq!((f.width, f.height), (32, 24));
+            self.frames_seen += 1;
+        }
+        let row: Vec<f32> = obs.measured.iter().map(|&v| v as f32).collect();
+        Ok(row.repeat(10))
+    }
+    fn is_idle(&self) -> Option<bool> {
+        None
+    }
+}
+
+#[test]
+fn a_policy_without_target_runs_to_the_time_limit_and_is_judged_as_the_baseline() {
+    let cfg = config();
+    let args = EvalArgs {
+        config: "config/sim.toml".into(),
+        task: "block-sorting".into(),
+        condition: "basic,dark-plaid".into(),
+        trials: 2,
+        seed: 40,
+        time_limit_s: 1.0,
+        idle_s: 0.2,
+        query_every: 5,
+        json: None,
+        csv: None,
+        quiet: true,
+    };
+    let plan = args.plan().unwrap();
+    assert_eq!(plan.conditions.len(), 2);
+    let source: Box<dyn ChunkSource> = Box::<Holder>::default();
+    let rows = harness::evaluate(&cfg, &plan, &label("ACT"), Some(source), &mut |_, r| {
+        assert!(r.ran_to_limit);
+        assert!((r.sim_s - 1.0).abs() < 0.05, "{}", r.sim_s);
+    })
+    .unwrap();
+    let report = Report { rows };
+    for r in &report.rows {
+        assert_eq!(r.trials, 2);
+        assert!(!r.targeted);
+        assert_eq!(r.wrong_target, None);
+        // Holding still grasps nothing.
+        assert_eq!(r.bad_grasp, 2);
+        assert_eq!(r.model_id, "holder");
+    }
+    assert_eq!(report.rows[1].condition.variant, Variant::DarkPlaid);
+    let table = report.table();
+    assert_eq!(cells(&table, "Wrong target"), ["-", "-"], "{table}");
+    assert_eq!(cells(&table, "Bad grasp"), ["2", "2"], "{table}");
+    check_files(&report);
+    assert!(Condition::parse_list(TaskKind::BlockSorting, "square-rings").is_err());
+    assert_eq!(
+        Condition::parse_list(TaskKind::RingPlacement, "all")
+            .unwrap()
+            .len(),
+        5
+    );
+}
+
+#[test]
+fn expert_episodes_read_back_as_a_training_dataset() {
+    let cfg = config();
+    let dir = tempfile::tempdir().unwrap();
+    let cc = CollectConfig {
+        condition: basic(),
+        episodes: 1,
+        seed: 5,
+        resolution: (32, 24),
+        frame_every: 2,
+        time_limit_s: 40.0,
+        dir: dir.path().join("episodes"),
+    };
+    let recorded = collect::collect(&cfg, &cc, &mut |_| {}).unwrap();
+    assert_eq!(recorded.len(), 1);
+    let r = &recorded[0];
+    assert_eq!(r.outcome, Outcome::Success);
+    assert!(r.file.extension().is_some_and(|x| x == "mcap"));
+    assert!(collect::has_episodes(&cc.dir));
+    let data = Dataset::open(
+        &cc.dir,
+        DatasetOptions {
+            cameras: vec!["head".into(), "wrist_left".into(), "wrist_right".into()],
+            masked_views: vec!["head".into()],
+            mask_class: 0,
+            chunk_len: 10,
+            keep_idle: true,
+            ..DatasetOptions::default()
+        },
+    )
+    .unwrap();
+    assert!(data.skipped().is_empty());
+    assert_eq!(data.dims(), (29, 14));
+    let idle = (0..data.len())
+        .filter(|&i| data.is_idle(i) == Some(true))
+        .count();
+    // The idle segment: the ticks before the click (give or take the first frame's wait).
+    assert!(
+        idle as u64 + 2 >= r.idle_ticks && idle as u64 <= r.idle_ticks,
+        "{idle} idle samples, {} idle ticks",
+        r.idle_ticks
+    );
+    let first = data.get(0).unwrap();
+    assert_eq!(first.images.len(), 3);
+    assert_eq!((first.images[0].width, first.images[0].height), (32, 24));
+    assert!(
+        first.masks[0].data.iter().all(|&v| v == 0),
+        "no mask before the click"
+    );
+    let last = data.get(data.len() - 1).unwrap();
+    assert!(!last.idle);
+    // After the click the head mask marks the target (unless it is in the bin out of view).
+    let mid = data.get(r.idle_ticks as usize + 5).unwrap();
+    assert!(mid.masks[0].data.contains(&1));
+}
