@@ -10,7 +10,10 @@
 //! present operator (Enable, heartbeats every 200 ms) unless `--operator-from-console` leaves that
 //! to an open console page, prints what runs, rt-core's state once a second and `name value unit`
 //! figures at the end; a child that exits is reported and ends the demo. `vca prompt` and
-//! `vca reset` publish a Prompt as the console would.
+//! `vca reset` publish a Prompt as the console would. `vca eval` runs the experiment harness
+//! on the lock-step simulation and `vca pipeline` the learning pipeline ([`eval`]).
+
+mod eval;
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -85,6 +88,21 @@ enum Cmd {
         /// Ask for SCHED_FIFO and mlockall for the servo thread (needs the permissions).
         #[arg(long)]
         realtime: bool,
+    },
+    /// The experiment harness: N trials per condition on the lock-step simulated clock, a
+    /// random scene per trial, a target clicked through the operator's Prompt path, judged
+    /// into the paper's categories (success, bad grasp, handover failure, wrong target,
+    /// misplacement); a paper-style table, --json and --csv. The scripted expert runs here;
+    /// `--policy vca|act --checkpoint DIR` runs the sibling vca-ml-eval (libtorch) with the
+    /// same arguments. Masks: the simulator's ground truth of the clicked instance.
+    Eval(vca_sim_scene::eval::cli::EvalCommand),
+    /// The learning pipeline in simulation (collect expert episodes as MCAP, train VCA and
+    /// vanilla ACT, evaluate both): runs `vca-ml-eval pipeline` with these arguments (see
+    /// `vca-ml-eval pipeline --help`).
+    Pipeline {
+        /// Arguments of `vca-ml-eval pipeline`.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
     },
     /// Publish a click for a class, as the console does: the object under head-camera pixel
     /// X,Y becomes the class's target.
@@ -676,6 +694,13 @@ async fn send_prompt(config: &Path, prompt: Prompt) -> Result<()> {
 async fn main() -> Result<()> {
     vca_bus::logging::init();
     match Cli::parse().command {
+        Cmd::Eval(cmd) => {
+            let raw: Vec<String> = std::env::args().skip(2).collect();
+            tokio::task::block_in_place(|| eval::run(&cmd, &raw))
+        }
+        Cmd::Pipeline { args } => {
+            tokio::task::block_in_place(|| eval::sibling_ml_eval("pipeline", &args))
+        }
         Cmd::Demo {
             config,
             duration_s,

@@ -1,0 +1,14 @@
+//! The learned policies in the simulated experiment harness: [`source::PolicySource`] puts a
+//! VCA or vanilla ACT checkpoint behind vca-sim-scene's [`ChunkSource`] (the frames the
+//! lock-step simulation renders at the model's resolution, the ground-truth mask of the
+//! clicked instance, rt-core's proprio features), [`configs`] the small CPU configurations
+//! for simulated episodes, and [`pipeline`] the whole learning pipeline (expert episodes as
+//! MCAP, training of both policies, evaluation, the paper's tables). `vca-ml-eval` drives it.
+//!
+//! [`ChunkSource`]: vca_sim_scene::eval::ChunkSource
+
+pub mod configs;
+pub mod pipeline;
+pub mod source;
+
+pub use source::PolicySource;

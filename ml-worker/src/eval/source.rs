@@ -1,0 +1,157 @@
+//! A VCA checkpoint (with or without a mask encoder) as a [`ChunkSource`] of the lock-step
+//! simulation.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use tch::Device;
+use vca_sim_scene::eval::{ChunkSource, Observation, SourceError, View};
+
+use crate::policy::vca::VcaPolicy;
+use crate::policy::vca::observation::{Image, Mask, Observation as PolicyObservation};
+use crate::policy::vca::policy::VcaCheckpointError;
+
+/// A trained policy in the loop. Its cameras must be scene camera names (`head`,
+/// `wrist_left`, `wrist_right` in config/sim.toml); the masked views get the ground-truth mask
+/// of the clicked instance in that view (empty before a click); actions are the scene's joint
+/// positions (grippers clamped to 0..1).
+#[derive(Debug)]
+pub struct PolicySource {
+    policy: VcaPolicy,
+    model_id: String,
+}
+
+impl PolicySource {
+    /// `policy`, called `model_id` in the chunks and reports.
+    pub fn new(policy: VcaPolicy, model_id: impl Into<String>) -> Self {
+        PolicySource {
+            policy,
+            model_id: model_id.into(),
+        }
+    }
+
+    /// Loads the checkpoint directory `dir` (on `device`, else the config's device); the model
+    /// id is `<config name>:<directory name>`.
+    pub fn load(dir: &Path, device: Option<Device>) -> Result<Self, VcaCheckpointError> {
+        let policy = VcaPolicy::load(dir, device)?;
+        let id = format!(
+            "{}:{}",
+            policy.config().name,
+            dir.file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        );
+        Ok(PolicySource::new(policy, id))
+    }
+
+    /// The policy.
+    pub fn policy(&self) -> &VcaPolicy {
+        &self.policy
+    }
+}
+
+impl ChunkSource for PolicySource {
+    fn model_id(&self) -> String {
+        self.model_id.clone()
+    }
+
+    fn takes_target(&self) -> bool {
+        self.policy.config().has_masks()
+    }
+
+    fn views(&self) -> Vec<View> {
+        self.policy
+            .config()
+            .cameras
+            .iter()
+            .map(|c| View {
+                camera: c.name.clone(),
+                width: c.width as u32,
+                height: c.height as u32,
+            })
+            .collect()
+    }
+
+    fn chunk_len(&self) -> usize {
+        self.policy.config().chunk_size as usize
+    }
+
+    fn on_prompt(&mut self, _obs: &Observation<'_>, _target: u16) -> Result<(), SourceError> {
+        // The target reaches the network through the mask of every later observation.
+        Ok(())
+    }
+
+    fn on_reset(&mut self, _obs: &Observation<'_>) {}
+
+    fn update(&mut self, _obs: &Observation<'_>) {}
+
+    fn chunk(&mut self, obs: &Observation<'_>) -> Result<Vec<f32>, SourceError> {
+        let config = self.policy.config();
+        if obs.frames.len() != config.cameras.len() {
+            return Err(SourceError::Policy(format!(
+                "{} frames rendered, the model has {} cameras",
+                obs.frames.len(),
+                config.cameras.len()
+            )));
+        }
+        let dim = obs.measured.len();
+        if config.action_dim as usize != dim {
+            return Err(SourceError::Policy(format!(
+                "the model's actions have {} values, the robot has {dim} axes",
+                config.action_dim
+            )));
+        }
+        let mut images = BTreeMap::new();
+        let mut masks = BTreeMap::new();
+        for (cam, frame) in config.cameras.iter().zip(obs.frames) {
+            let (h, w) = (frame.height as usize, frame.width as usize);
+            images.insert(
+                cam.name.clone(),
+                Image {
+                    height: h,
+                    width: w,
+                    data: frame.rgb.clone(),
+                },
+            );
+            if cam.masked {
+                let mask = match obs.target {
+                    Some(id) => Mask {
+                        height: h,
+                        width: w,
+                        data: frame.mask_of(id),
+                    },
+                    None => Mask::empty(h, w),
+                };
+                masks.insert(cam.name.clone(), mask);
+            }
+        }
+        let input = PolicyObservation {
+            images,
+            masks,
+            proprio: obs.proprio.to_vec(),
+        };
+        let chunk = self
+            .policy
+            .predict_chunk(&input)
+            .map_err(|e| SourceError::Policy(e.to_string()))?;
+        let mut actions = chunk.actions;
+        // Gripper openings (the last axis of each arm) stay in their range.
+        let mut first = 0;
+        let mut grippers = Vec::new();
+        for arm in &obs.scene.arms {
+            first += arm.joints();
+            grippers.push(first);
+            first += 1;
+        }
+        for row in actions.chunks_exact_mut(dim) {
+            for &g in &grippers {
+                row[g] = row[g].clamp(0.0, 1.0);
+            }
+        }
+        Ok(actions)
+    }
+
+    fn is_idle(&self) -> Option<bool> {
+        None
+    }
+}

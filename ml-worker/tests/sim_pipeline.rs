@@ -1,0 +1,174 @@
+//! The learning pipeline in simulation at toy scale, end to end through `vca-ml-eval`: expert
+//! episodes recorded as MCAP, VCA and vanilla ACT trained on them, both evaluated on the
+//! lock-step simulation; then `vca-ml-eval eval` on the VCA checkpoint with --json/--csv. The
+//! toy policies' success rate may be anything (it is usually 0): the test checks the report's
+//! structure, that every learned-policy trial ran to its time limit, and that the categories
+//! add up.
+
+use std::path::Path;
+use std::process::Command;
+
+fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_vca-ml-eval")
+}
+
+fn sim_config() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../config/sim.toml")
+        .display()
+        .to_string()
+}
+
+fn run(args: &[&str]) -> String {
+    let out = Command::new(bin()).args(args).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "vca-ml-eval {args:?} failed: {stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+/// Checks one report row (JSON) of a learned policy.
+fn check_learned_row(row: &serde_json::Value, policy: &str, time_limit_s: f64) {
+    assert_eq!(row["policy"], policy);
+    let n = |k: &str| row[k].as_u64().unwrap_or(0);
+    assert_eq!(
+        n("success")
+            + n("bad_grasp")
+            + n("handover_failure")
+            + n("wrong_target")
+            + n("misplacement"),
+        n("trials")
+    );
+    assert_eq!(row["wrong_target"].is_null(), policy == "ACT");
+    let trials = row["trial_results"].as_array().unwrap();
+    assert_eq!(trials.len() as u64, n("trials"));
+    for t in trials {
+        assert_eq!(t["ran_to_limit"], true);
+        let s = t["sim_s"].as_f64().unwrap();
+        assert!((s - time_limit_s).abs() < 0.05, "{s}");
+        // Every chunk came from the network and was accepted.
+        assert_eq!(t["rejected_chunks"], 0);
+    }
+}
+
+#[test]
+fn the_toy_pipeline_records_trains_and_evaluates_both_policies() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let config = sim_config();
+    let stdout = run(&[
+        "pipeline",
+        "--config",
+        &config,
+        "--out",
+        out.to_str().unwrap(),
+        "--episodes",
+        "2",
+        "--frame-every",
+        "10",
+        "--resolution",
+        "32x24",
+        "--chunk-size",
+        "10",
+        "--steps",
+        "20",
+        "--batch-size",
+        "4",
+        "--val-fraction",
+        "0",
+        "--trials",
+        "1",
+        "--time-limit-s",
+        "2",
+        "--query-every",
+        "5",
+        "--threads",
+        "1",
+        "--no-expert",
+        "--quiet",
+    ]);
+    assert!(stdout.contains("Success rate (%)"), "{stdout}");
+    assert!(stdout.contains("collected 2 episodes"), "{stdout}");
+    assert!(stdout.contains("train_step_vca"), "{stdout}");
+    let episodes: Vec<_> = std::fs::read_dir(out.join("episodes"))
+        .unwrap()
+        .filter_map(Result::ok)
+        .filter(|e| e.path().extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    assert_eq!(episodes.len(), 2);
+    for ckpt in ["vca", "act"] {
+        assert!(out.join(ckpt).join("model.safetensors").is_file(), "{ckpt}");
+    }
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let rows = report["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    check_learned_row(&rows[0], "VCA", 2.0);
+    check_learned_row(&rows[1], "ACT", 2.0);
+    assert!(
+        std::fs::read_to_string(out.join("table.txt"))
+            .unwrap()
+            .contains("Wrong target")
+    );
+    // A second pipeline into the same folder refuses to mix the episodes.
+    let again = Command::new(bin())
+        .args([
+            "pipeline",
+            "--config",
+            &config,
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .args(["--episodes", "1", "--quiet"])
+        .output()
+        .unwrap();
+    assert!(!again.status.success());
+
+    // The eval subcommand on the VCA checkpoint, two conditions, with both files.
+    let json = dir.path().join("eval.json");
+    let csv = dir.path().join("eval.csv");
+    let stdout = run(&[
+        "eval",
+        "--policy",
+        "vca",
+        "--checkpoint",
+        out.join("vca").to_str().unwrap(),
+        "--config",
+        &config,
+        "--condition",
+        "basic,black-block",
+        "--trials",
+        "1",
+        "--time-limit-s",
+        "1",
+        "--query-every",
+        "5",
+        "--json",
+        json.to_str().unwrap(),
+        "--csv",
+        csv.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(stdout.contains("masks: simulator ground truth"), "{stdout}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = report["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for r in rows {
+        check_learned_row(r, "VCA", 1.0);
+    }
+    assert_eq!(rows[1]["condition"]["variant"], "black-block");
+    let csv = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(csv.lines().count(), 3, "{csv}");
+    // The ACT checkpoint is refused as --policy vca.
+    let wrong = Command::new(bin())
+        .args(["eval", "--policy", "vca", "--checkpoint"])
+        .arg(out.join("act"))
+        .args(["--config", &config, "--trials", "1", "--quiet"])
+        .output()
+        .unwrap();
+    assert!(!wrong.status.success());
+}
