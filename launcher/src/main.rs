@@ -24,6 +24,10 @@ use clap::{Parser, Subcommand};
 use vca_bus::{Bus, BusConfig, topics};
 use vca_protocol::msg::*;
 
+mod collect;
+mod episode;
+mod sim_masters;
+
 #[derive(Debug, Parser)]
 #[command(version, about = "Bring VCA-rs up on one machine")]
 struct Cli {
@@ -108,6 +112,11 @@ enum Cmd {
         #[arg(long, default_value_t = 0)]
         class: u8,
     },
+    /// Record demonstrations by teleoperation: drives, rt-core following the master arms,
+    /// cameras, the tracker as mask server and the recorder (docs/data.md).
+    Collect(collect::CollectArgs),
+    /// Start, stop or discard the recorder's episode (as the console's buttons do).
+    Episode(episode::EpisodeArgs),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -719,6 +728,8 @@ async fn main() -> Result<()> {
             })
             .await
         }
+        Cmd::Collect(args) => collect::run(args).await,
+        Cmd::Episode(args) => episode::run(args).await,
         Cmd::Prompt { config, class, xy } => send_prompt(&config, click(class, xy.0, xy.1)).await,
         Cmd::Reset { config, class } => {
             send_prompt(
