@@ -298,6 +298,16 @@ pub(crate) fn fit_lag(actions: &[(u64, Vec<f32>)], homes: &[Vec<f64>]) -> Option
     best
 }
 
+/// An error naming the first child process that has exited.
+fn exited(processes: &mut [Process]) -> Result<()> {
+    for p in processes.iter_mut() {
+        if let Ok(Some(st)) = p.child.try_wait() {
+            bail!("{} exited ({st}); stopping the session", p.name);
+        }
+    }
+    Ok(())
+}
+
 /// `vca collect` (see the module documentation).
 pub(crate) async fn run(a: CollectArgs) -> Result<()> {
     let config = a.config.as_path();
@@ -306,7 +316,8 @@ pub(crate) async fn run(a: CollectArgs) -> Result<()> {
     let table: Table =
         toml::from_str(&text).with_context(|| format!("parsing {}", config.display()))?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let session = a.out.join(".session");
+    let out = std::path::absolute(&a.out)?;
+    let session = out.join(".session");
     std::fs::create_dir_all(&session)
         .with_context(|| format!("creating {}", session.display()))?;
 
@@ -350,7 +361,7 @@ pub(crate) async fn run(a: CollectArgs) -> Result<()> {
     }
     processes.push(spawn("vca-rt", rt, None, Duration::ZERO)?);
     let mut rec = Command::new(sibling("vca-record")?);
-    rec.arg("--config").arg(&cfgs.peer).arg("--out").arg(&a.out);
+    rec.arg("--config").arg(&cfgs.peer).arg("--out").arg(&out);
     processes.push(spawn(
         "vca-record",
         rec,
@@ -383,11 +394,20 @@ pub(crate) async fn run(a: CollectArgs) -> Result<()> {
     let k = bus.keys().clone();
     let proprio = bus.subscriber(topics::proprio(&k))?;
     let status = bus.subscriber(topics::status(&k))?;
-    let actions = bus.subscriber(topics::action(&k))?;
     let commands = bus.publisher(topics::command(&k))?;
-    tokio::time::timeout(Duration::from_secs(60), proprio.recv())
-        .await
-        .context("rt-core did not come up within 60 s")??;
+    let up = Instant::now();
+    loop {
+        exited(&mut processes)?;
+        if tokio::time::timeout(Duration::from_secs(1), proprio.recv())
+            .await
+            .is_ok_and(|r| r.is_ok())
+        {
+            break;
+        }
+        if up.elapsed() > Duration::from_secs(60) {
+            bail!("rt-core did not come up within 60 s");
+        }
+    }
 
     // The present operator: Enable with every heartbeat until rt-core is enabled.
     let enabled = Arc::new(AtomicBool::new(false));
@@ -411,18 +431,27 @@ pub(crate) async fn run(a: CollectArgs) -> Result<()> {
             tokio::time::sleep(Duration::from_millis(200)).await;
         }
     });
-    let following = tokio::time::timeout(Duration::from_secs(60), async {
-        loop {
-            let s = status.recv().await?.msg;
+    let mut last_state = None;
+    let following = loop {
+        exited(&mut processes)?;
+        if let Ok(s) = tokio::time::timeout(Duration::from_secs(1), status.recv()).await {
+            let s = s?.msg;
+            if last_state != Some((s.state, s.teleop)) {
+                tracing::info!(state = ?s.state, teleop = s.teleop, "rt-core");
+                last_state = Some((s.state, s.teleop));
+            }
             if s.teleop && matches!(s.state, RtState::Idle | RtState::Executing) {
-                return Ok::<_, vca_bus::BusError>(s);
+                break s;
             }
         }
-    })
-    .await
-    .context("rt-core did not follow the master arms within 60 s of Enable")??;
+        if up.elapsed() > Duration::from_secs(120) {
+            bail!("rt-core did not follow the master arms within 120 s of its start");
+        }
+    };
     enabled.store(true, Ordering::Relaxed);
     tracing::info!(state = ?following.state, "rt-core follows the master arms");
+    // Subscribed only now and drained every 5 ms: a full FIFO would hold zenoh's receive task.
+    let actions = bus.subscriber(topics::action(&k))?;
     println!(
         "masters: {}",
         if sim {
@@ -460,11 +489,7 @@ pub(crate) async fn run(a: CollectArgs) -> Result<()> {
         if duration.is_some_and(|d| start.elapsed() >= d) {
             break;
         }
-        for p in processes.iter_mut() {
-            if let Ok(Some(st)) = p.child.try_wait() {
-                bail!("{} exited ({st}); stopping the session", p.name);
-            }
-        }
+        exited(&mut processes)?;
         while let Ok(Some(s)) = status.try_recv() {
             last_status = Some(s.msg);
         }
@@ -538,7 +563,9 @@ pub(crate) async fn run(a: CollectArgs) -> Result<()> {
         );
     }
     beats.abort();
-    bus.close().await?;
+    if let Err(e) = bus.close().await {
+        tracing::warn!(%e, "closing the zenoh session");
+    }
     // In reverse start order: the tracker, the cameras, the recorder (SIGTERM finishes an
     // open episode as aborted), rt-core, the drives.
     while let Some(p) = processes.pop() {
