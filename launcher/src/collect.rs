@@ -80,7 +80,10 @@ fn arm_homes(table: &Table, config: &Path) -> Result<Vec<Vec<f64>>> {
     arms.iter()
         .enumerate()
         .map(|(i, arm)| {
-            let joints = arm.get("joint").and_then(Value::as_array).map_or(0, Vec::len);
+            let joints = arm
+                .get("joint")
+                .and_then(Value::as_array)
+                .map_or(0, Vec::len);
             let home: Vec<f64> = arm
                 .get("home")
                 .and_then(Value::as_array)
@@ -122,9 +125,7 @@ fn resolve(config: &Path, path: &str) -> PathBuf {
 }
 
 fn table_mut<'a>(t: &'a mut Table, key: &str) -> &'a mut Table {
-    let v = t
-        .entry(key)
-        .or_insert_with(|| Value::Table(Table::new()));
+    let v = t.entry(key).or_insert_with(|| Value::Table(Table::new()));
     if !v.is_table() {
         *v = Value::Table(Table::new());
     }
@@ -318,8 +319,7 @@ pub(crate) async fn run(a: CollectArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let out = std::path::absolute(&a.out)?;
     let session = out.join(".session");
-    std::fs::create_dir_all(&session)
-        .with_context(|| format!("creating {}", session.display()))?;
+    std::fs::create_dir_all(&session).with_context(|| format!("creating {}", session.display()))?;
 
     let configured: Vec<PathBuf> = table
         .get("teleop")
@@ -536,12 +536,14 @@ pub(crate) async fn run(a: CollectArgs) -> Result<()> {
             }
         }
     }
-    println!(
-        "collect_duration {:.1} s",
-        start.elapsed().as_secs_f64()
-    );
+    println!("collect_duration {:.1} s", start.elapsed().as_secs_f64());
     if let Some(m) = &masters {
-        for (arm, (rate, n)) in m.sync_read_rates_hz().iter().zip(m.sync_reads()).enumerate() {
+        for (arm, (rate, n)) in m
+            .sync_read_rates_hz()
+            .iter()
+            .zip(m.sync_reads())
+            .enumerate()
+        {
             println!(
                 "collect_master_loop_rate_arm{arm} {rate:.1} Hz ({n} sync reads at {} baud)",
                 a.master_baud
@@ -613,7 +615,10 @@ mod tests {
             rt["robot"]["urdf"].as_str().unwrap(),
             dir.path().join("x.urdf").display().to_string()
         );
-        assert_eq!(rt["zenoh"]["listen"][0].as_str(), Some("tcp/127.0.0.1:7000"));
+        assert_eq!(
+            rt["zenoh"]["listen"][0].as_str(),
+            Some("tcp/127.0.0.1:7000")
+        );
         let peer: Table = toml::from_str(&std::fs::read_to_string(&c.peer).unwrap()).unwrap();
         assert_eq!(
             peer["zenoh"]["connect"][0].as_str(),

@@ -141,7 +141,10 @@ pub(crate) async fn run(args: EpisodeArgs) -> Result<()> {
     let cmd = command(&args)?;
     let bus = join(&args.config).await?;
     let commands = bus.publisher(topics::command(bus.keys()))?;
-    if !commands.wait_for_subscribers(Duration::from_secs(5)).await? {
+    if !commands
+        .wait_for_subscribers(Duration::from_secs(5))
+        .await?
+    {
         bail!(
             "nobody subscribes to {} (is `vca collect` or vca-record running with this config?)",
             topics::command(bus.keys()).key

@@ -88,6 +88,8 @@ struct TimedChain {
     path: PathBuf,
     stop: Arc<AtomicBool>,
     sync_reads: Arc<AtomicU64>,
+    /// Wall-clock ns of the first sync read (0: none yet).
+    first_read_ns: Arc<AtomicU64>,
     thread: Option<JoinHandle<()>>,
     _slave: OwnedFd,
 }
@@ -101,6 +103,7 @@ struct Serve {
     baud: u32,
     stop: Arc<AtomicBool>,
     sync_reads: Arc<AtomicU64>,
+    first_read_ns: Arc<AtomicU64>,
 }
 
 impl TimedChain {
@@ -117,7 +120,9 @@ impl TimedChain {
         let path = nix::unistd::ttyname(pty.slave.as_fd()).context("naming the pty")?;
         let stop = Arc::new(AtomicBool::new(false));
         let sync_reads = Arc::new(AtomicU64::new(0));
+        let first_read_ns = Arc::new(AtomicU64::new(0));
         let serve = Serve {
+            first_read_ns: first_read_ns.clone(),
             master: std::fs::File::from(pty.master),
             chain,
             home,
@@ -134,6 +139,7 @@ impl TimedChain {
             path,
             stop,
             sync_reads,
+            first_read_ns,
             thread: Some(thread),
             _slave: pty.slave,
         })
@@ -197,7 +203,9 @@ impl Serve {
                     Decoded::Packet(p) => {
                         if Instruction::from_code(p.instruction) == Some(Instruction::SyncRead) {
                             self.pose_now(&mut pose);
-                            self.sync_reads.fetch_add(1, Ordering::Relaxed);
+                            if self.sync_reads.fetch_add(1, Ordering::Relaxed) == 0 {
+                                self.first_read_ns.store(now_ns(), Ordering::Relaxed);
+                            }
                         }
                         p.encode().map_or(n, |b| b.len())
                     }
@@ -224,13 +232,17 @@ impl Serve {
 pub(crate) struct SimMasters {
     chains: Vec<TimedChain>,
     calibrations: Vec<PathBuf>,
-    started: Instant,
 }
 
 impl SimMasters {
     /// Starts one master arm per entry of `homes` (each arm's home: joints in rad, then the
     /// gripper opening) at `baud`, and writes their calibration files into `dir`.
-    pub(crate) fn start(dir: &Path, homes: &[Vec<f64>], motion: Motion, baud: u32) -> Result<SimMasters> {
+    pub(crate) fn start(
+        dir: &Path,
+        homes: &[Vec<f64>],
+        motion: Motion,
+        baud: u32,
+    ) -> Result<SimMasters> {
         let mut chains = Vec::new();
         let mut calibrations = Vec::new();
         for (arm, home) in homes.iter().enumerate() {
@@ -259,7 +271,6 @@ impl SimMasters {
         Ok(SimMasters {
             chains,
             calibrations,
-            started: Instant::now(),
         })
     }
 
@@ -268,13 +279,21 @@ impl SimMasters {
         &self.calibrations
     }
 
-    /// Sync reads answered per second by each arm since the start: the master arm driver's
-    /// achieved loop rate (it runs one sync read per cycle).
+    /// Sync reads answered per second by each arm since its first one: the master arm
+    /// driver's achieved loop rate (it runs one sync read per cycle).
     pub(crate) fn sync_read_rates_hz(&self) -> Vec<f64> {
-        let s = self.started.elapsed().as_secs_f64().max(1e-9);
+        let now = now_ns();
         self.chains
             .iter()
-            .map(|c| c.sync_reads.load(Ordering::Relaxed) as f64 / s)
+            .map(|c| {
+                let first = c.first_read_ns.load(Ordering::Relaxed);
+                let s = now.saturating_sub(first) as f64 / 1e9;
+                if first == 0 || s <= 0.0 {
+                    0.0
+                } else {
+                    c.sync_reads.load(Ordering::Relaxed) as f64 / s
+                }
+            })
             .collect()
     }
 
@@ -337,7 +356,10 @@ mod tests {
         scripted_pose(&home, s.stamp_ns, &mut want);
         for j in 0..6 {
             // One tick is 1.5 mrad; 50 ms of motion at most 0.012 rad.
-            assert!((s.joints[j] - want[j]).abs() < 0.015, "joint {j}: {s:?} vs {want:?}");
+            assert!(
+                (s.joints[j] - want[j]).abs() < 0.015,
+                "joint {j}: {s:?} vs {want:?}"
+            );
         }
         assert!((s.gripper - want[6]).abs() < 0.02, "{s:?} vs {want:?}");
         assert!(masters.sync_reads()[0] >= 1);
