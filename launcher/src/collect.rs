@@ -443,6 +443,14 @@ pub(crate) async fn run(a: CollectArgs) -> Result<()> {
             if s.teleop && matches!(s.state, RtState::Idle | RtState::Executing) {
                 break s;
             }
+            if s.state == RtState::EStop {
+                bail!(
+                    "rt-core latched EStop while starting ({:?}: {}); a loaded machine can miss \
+                     the drive feedback deadline: try again, or with --realtime",
+                    s.estop_source,
+                    s.estop_reason
+                );
+            }
         }
         if up.elapsed() > Duration::from_secs(120) {
             bail!("rt-core did not follow the master arms within 120 s of its start");
@@ -450,6 +458,23 @@ pub(crate) async fn run(a: CollectArgs) -> Result<()> {
     };
     enabled.store(true, Ordering::Relaxed);
     tracing::info!(state = ?following.state, "rt-core follows the master arms");
+    if !a.no_tracker {
+        // The tracker loads its model before it subscribes: ready only once it reports.
+        let health = bus.subscriber(topics::worker_health(&k))?;
+        loop {
+            exited(&mut processes)?;
+            if tokio::time::timeout(Duration::from_secs(1), health.recv())
+                .await
+                .is_ok_and(|r| r.is_ok())
+            {
+                break;
+            }
+            if up.elapsed() > Duration::from_secs(240) {
+                bail!("vca-ml sent no WorkerHealth within 240 s of the start");
+            }
+        }
+        tracing::info!("the tracker is up");
+    }
     // Subscribed only now and drained every 5 ms: a full FIFO would hold zenoh's receive task.
     let actions = bus.subscriber(topics::action(&k))?;
     println!(

@@ -150,8 +150,9 @@ pub(crate) async fn run(args: EpisodeArgs) -> Result<()> {
             topics::command(bus.keys()).key
         );
     }
-    // Subscribers of other processes are matched one by one: give the recorder's a moment.
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    // Subscribers of other processes are matched one by one (rt-core's first, the recorder's
+    // once zenoh's gossip linked it to this process): give the recorder's a moment.
+    tokio::time::sleep(Duration::from_millis(1500)).await;
     commands.put(&cmd).await?;
     // Let zenoh deliver before the session closes.
     tokio::time::sleep(Duration::from_millis(300)).await;

@@ -76,11 +76,25 @@ fn target_dir() -> PathBuf {
 /// The session's binaries of other packages, built first when one is missing (a package's
 /// tests only get their own package's binaries; the workspace's test run builds them all).
 fn build_binaries() {
-    let names = ["vca", "vca-rt", "vca-sim-drives", "vca-camera", "vca-record"];
+    let names = [
+        "vca",
+        "vca-rt",
+        "vca-sim-drives",
+        "vca-camera",
+        "vca-record",
+    ];
     if names.iter().any(|n| !target_dir().join(n).exists()) {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let status = Command::new(cargo)
-            .args(["build", "-p", "vca-launcher", "-p", "vca-rt-core", "-p", "vca-sim-mock"])
+            .args([
+                "build",
+                "-p",
+                "vca-launcher",
+                "-p",
+                "vca-rt-core",
+                "-p",
+                "vca-sim-mock",
+            ])
             .args(["-p", "vca-hw-drivers", "-p", "vca-recorder"])
             .args(["--bin", "vca", "--bin", "vca-rt", "--bin", "vca-sim-drives"])
             .args(["--bin", "vca-camera", "--bin", "vca-record"])
