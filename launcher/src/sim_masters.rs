@@ -5,7 +5,7 @@
 //! The chains are `vca_hw_drivers::dynamixel::SimChain`s; what this module adds is the wire
 //! time (a pty has none): every answer is written `(request bytes + answer bytes) x 10 bits /
 //! baud` after its request arrived, so a sync read of 7 servos takes 1.3 ms at 1 Mbaud and
-//! 23 ms at 57600 baud, as on the wire (zero Return Delay Time, as GELLO sets it). Before each
+//! 22 ms at 57600 baud, as on the wire (zero Return Delay Time, as GELLO sets it). Before each
 //! sync read the servos are put at the scripted pose of that instant ([`scripted_pose`]), so
 //! what the master arm driver reads is the script sampled exactly at its read time.
 //!
