@@ -489,7 +489,13 @@ fn a_teleoperated_episode_is_recorded_with_masks_after_the_prompt_and_a_discarde
         .iter()
         .filter(|m| m.topic.ends_with("/masks/class_0"))
         .count();
-    assert_eq!(mono8, class0.len(), "mono8 mask images for Foxglove");
+    // The recorder writes a mono8 image per class marked present (the random tracker's
+    // object score decides).
+    let present = masks
+        .iter()
+        .filter(|m| m.classes.iter().any(|c| c.class_id == 0 && c.present))
+        .count();
+    assert_eq!(mono8, present, "mono8 mask images for Foxglove");
 
     // The Python `mcap` package reads every message and the same policy ticks.
     let Some(python) = vca_test_support::oracle_python("the mcap teleop-session cross-check")
