@@ -333,8 +333,13 @@ mod tests {
     fn the_gello_driver_reads_the_script_through_the_timed_chain() {
         let dir = tempfile::tempdir().unwrap();
         let home = vec![0.1, -1.5, 1.5, -1.0, -1.5, 0.5, 1.0];
-        let masters = SimMasters::start(dir.path(), &[home.clone()], Motion::Sine, 1_000_000)
-            .expect("starting the simulated master");
+        let masters = SimMasters::start(
+            dir.path(),
+            std::slice::from_ref(&home),
+            Motion::Sine,
+            1_000_000,
+        )
+        .expect("starting the simulated master");
         let cal = GelloCalibration::load(&masters.calibrations()[0]).unwrap();
         let port = SerialPort::open(&cal.port, cal.baud).unwrap();
         let arm = GelloArm::start(
