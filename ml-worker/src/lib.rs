@@ -11,6 +11,7 @@
 pub mod device;
 pub mod policy;
 pub mod service;
+pub mod state_dict;
 pub mod tracker;
 pub mod train;
 

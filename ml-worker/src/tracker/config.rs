@@ -1,5 +1,6 @@
-//! Hyperparameters of an EfficientTAM model, as the official hydra configs
-//! (`configs/efficienttam/*.yaml` of efficient-track-anything 1.0) set them.
+//! Hyperparameters of a SAM2-family model, as the official hydra configs set them:
+//! EfficientTAM (`configs/efficienttam/*.yaml` of efficient-track-anything 1.0) and SAM 2.1
+//! (`configs/sam2.1/sam2.1_hiera_*.yaml` of sam2 1.1.0).
 
 use serde::{Deserialize, Serialize};
 
@@ -16,10 +17,49 @@ pub enum CrossAttention {
     Efficient2,
 }
 
-/// Everything that shapes an EfficientTAM network and its tracking loop.
+/// The Hiera trunk of a SAM 2.1 image encoder (`image_encoder.trunk`, `sam2.modeling.backbones
+/// .hieradet.Hiera`) with its FPN neck (`FpnNeck`: 1x1 lateral convolutions to `hidden_dim`,
+/// nearest-neighbour top-down fusion into levels 2 and 3, `scalp` 1: the stride-32 level is
+/// dropped from the outputs).
+///
+/// Stage `i` (0..4) works at stride `4 * 2^i` with width `embed_dim * 2^i` and
+/// `num_heads * 2^i` heads; the first block of stages 1..3 pools its queries 2x2 (max pool).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HieraConfig {
+    /// Width of stage 0 (96 for T and S, 112 for B+, 144 for L).
+    pub embed_dim: i64,
+    /// Heads of stage 0 (1 for T and S, 2 for B+ and L).
+    pub num_heads: i64,
+    /// Blocks per stage (4 stages).
+    pub stages: Vec<i64>,
+    /// Blocks (global index) with global attention; the others attend within windows.
+    pub global_att_blocks: Vec<i64>,
+    /// Window side per stage, tokens (`window_spec`); a stage's first block uses the previous
+    /// stage's window, as the official code builds it.
+    pub window_spec: Vec<i64>,
+    /// Side of the background position embedding, tokens (`window_pos_embed_bkg_spatial_size`),
+    /// bicubically interpolated to the stride-4 grid.
+    pub pos_embed_bkg: [i64; 2],
+}
+
+impl HieraConfig {
+    /// Total number of blocks.
+    pub fn depth(&self) -> i64 {
+        self.stages.iter().sum()
+    }
+
+    /// Channels of the four stage outputs, stride 4 first.
+    pub fn channels(&self) -> [i64; 4] {
+        [0, 1, 2, 3].map(|i| self.embed_dim << i)
+    }
+}
+
+/// Everything that shapes a SAM2-family network (EfficientTAM or SAM 2.1) and its tracking
+/// loop.
 ///
 /// Invariants (checked by [`TrackerConfig::validate`]): `image_size` is a multiple of
-/// `patch_size` (16: the mask decoder upsamples x4 and the memory encoder downsamples x16);
+/// `patch_size` (16: the mask decoder upsamples x4 and the memory encoder downsamples x16;
+/// a multiple of 32 with a Hiera trunk, whose top-down fusion doubles the stride-32 level);
 /// `hidden_dim` is divisible by 8 (decoder heads) and by `mem_dim`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrackerConfig {
@@ -58,6 +98,14 @@ pub struct TrackerConfig {
     pub num_maskmem: i64,
     /// Object pointers attended: the prompt frame's plus `max_obj_ptrs - 1` recent ones (16).
     pub max_obj_ptrs: i64,
+    /// `Some`: a SAM 2.1 model, whose image encoder is this Hiera trunk with an FPN neck (the
+    /// ViT fields above, `embed_dim` to `pretrain_img_size`, are then unused) and which
+    /// uses the SAM 2.1 options: high-resolution features in the mask decoder
+    /// (`use_high_res_features_in_sam`), `no_obj_embed_spatial`, and temporal encodings of
+    /// the object pointers (`add_tpos_enc_to_obj_ptrs`, `proj_tpos_enc_in_obj_ptrs`,
+    /// `use_signed_tpos_enc_to_obj_ptrs`). `None`: EfficientTAM (ViT trunk, none of those).
+    #[serde(default)]
+    pub hiera: Option<HieraConfig>,
 }
 
 impl TrackerConfig {
@@ -81,6 +129,7 @@ impl TrackerConfig {
             fuser_layers: 2,
             num_maskmem: 7,
             max_obj_ptrs: 16,
+            hiera: None,
         }
     }
 
@@ -111,8 +160,16 @@ impl TrackerConfig {
 
     /// A configuration by its official name (`efficienttam_ti_512x512`, `efficienttam_s_512x512`,
     /// `efficienttam_ti`, `efficienttam_s`, each optionally with the `_1`/`_2` suffix of the
-    /// efficient cross-attention variants), or `tiny` (tests and benchmarks only).
+    /// efficient cross-attention variants; `sam2.1_hiera_t`, `sam2.1_hiera_s`,
+    /// `sam2.1_hiera_b+`, `sam2.1_hiera_l`), or `tiny` (tests and benchmarks only).
     pub fn by_name(name: &str) -> Option<Self> {
+        match name {
+            "sam2.1_hiera_t" => return Some(Self::sam21_hiera_t()),
+            "sam2.1_hiera_s" => return Some(Self::sam21_hiera_s()),
+            "sam2.1_hiera_b+" => return Some(Self::sam21_hiera_b_plus()),
+            "sam2.1_hiera_l" => return Some(Self::sam21_hiera_l()),
+            _ => {}
+        }
         let (base, cross) = match name.strip_suffix("_1") {
             Some(b) => (b, CrossAttention::Efficient1),
             None => match name.strip_suffix("_2") {
@@ -156,7 +213,74 @@ impl TrackerConfig {
             fuser_layers: 2,
             num_maskmem: 7,
             max_obj_ptrs: 16,
+            hiera: None,
         }
+    }
+
+    /// `sam2.1_hiera_t.yaml`: SAM 2.1 Hiera-T at 1024x1024.
+    pub fn sam21_hiera_t() -> Self {
+        Self::sam21(HieraConfig {
+            embed_dim: 96,
+            num_heads: 1,
+            stages: vec![1, 2, 7, 2],
+            global_att_blocks: vec![5, 7, 9],
+            window_spec: vec![8, 4, 14, 7],
+            pos_embed_bkg: [7, 7],
+        })
+    }
+
+    /// `sam2.1_hiera_s.yaml`: SAM 2.1 Hiera-S at 1024x1024.
+    pub fn sam21_hiera_s() -> Self {
+        Self::sam21(HieraConfig {
+            stages: vec![1, 2, 11, 2],
+            global_att_blocks: vec![7, 10, 13],
+            ..Self::sam21_hiera_t().hiera.expect("hiera")
+        })
+    }
+
+    /// `sam2.1_hiera_b+.yaml`: SAM 2.1 Hiera-B+ at 1024x1024 (the Hiera defaults).
+    pub fn sam21_hiera_b_plus() -> Self {
+        Self::sam21(HieraConfig {
+            embed_dim: 112,
+            num_heads: 2,
+            stages: vec![2, 3, 16, 3],
+            global_att_blocks: vec![12, 16, 20],
+            window_spec: vec![8, 4, 14, 7],
+            pos_embed_bkg: [14, 14],
+        })
+    }
+
+    /// `sam2.1_hiera_l.yaml`: SAM 2.1 Hiera-L at 1024x1024.
+    pub fn sam21_hiera_l() -> Self {
+        Self::sam21(HieraConfig {
+            embed_dim: 144,
+            num_heads: 2,
+            stages: vec![2, 6, 36, 4],
+            global_att_blocks: vec![23, 33, 43],
+            window_spec: vec![8, 4, 16, 8],
+            pos_embed_bkg: [7, 7],
+        })
+    }
+
+    /// The parts every SAM 2.1 config shares (1024x1024, width 256, memory width 64, 4
+    /// memory-attention layers with plain RoPE cross-attention, 7 memories, 16 pointers).
+    fn sam21(hiera: HieraConfig) -> Self {
+        Self {
+            image_size: 1024,
+            hiera: Some(hiera),
+            ..Self::efficienttam_ti_512()
+        }
+    }
+
+    /// The same network at another input side `image_size` (pixels); the official models
+    /// accept it through `++model.image_size` (the parity tests run Hiera-T at 256).
+    pub fn with_image_size(self, image_size: i64) -> Self {
+        Self { image_size, ..self }
+    }
+
+    /// Whether this is a SAM 2.1 (Hiera) model.
+    pub fn is_sam21(&self) -> bool {
+        self.hiera.is_some()
     }
 
     /// Side of the backbone feature map, tokens (`image_size / patch_size`).
@@ -178,7 +302,51 @@ impl TrackerConfig {
                 self.hidden_dim, self.mem_dim
             ));
         }
-        if self.embed_dim % self.num_heads != 0 {
+        if let Some(h) = &self.hiera {
+            if self.image_size % 32 != 0 {
+                return Err(format!(
+                    "a Hiera trunk needs image_size a multiple of 32 (got {})",
+                    self.image_size
+                ));
+            }
+            if h.stages.len() != 4 || h.window_spec.len() != 4 || h.stages.iter().any(|&n| n < 1) {
+                return Err(
+                    "a Hiera trunk has 4 stages of at least one block each, with 4 window sizes"
+                        .into(),
+                );
+            }
+            if (self.image_size / 4) % h.window_spec[0] != 0 {
+                return Err(format!(
+                    "the window position embedding tiles the stride-4 grid: image_size / 4 = {} must be a multiple of window_spec[0] = {}",
+                    self.image_size / 4,
+                    h.window_spec[0]
+                ));
+            }
+            let ends: Vec<i64> = h
+                .stages
+                .iter()
+                .scan(0, |a, &n| {
+                    *a += n;
+                    Some(*a)
+                })
+                .collect();
+            for &b in &ends[..3] {
+                // The first block of stages 1..3 pools queries inside its windows.
+                let stage = ends
+                    .iter()
+                    .position(|&e| e > b - 1)
+                    .expect("block in a stage");
+                if !h.global_att_blocks.contains(&b) && h.window_spec[stage] % 2 != 0 {
+                    return Err(format!(
+                        "block {b} pools its queries 2x2 inside windows of side {}: the side must be even",
+                        h.window_spec[stage]
+                    ));
+                }
+            }
+            if self.hidden_dim % 8 != 0 {
+                return Err("hidden_dim must be divisible by 8".into());
+            }
+        } else if self.embed_dim % self.num_heads != 0 {
             return Err(format!(
                 "embed_dim {} not divisible by num_heads {}",
                 self.embed_dim, self.num_heads

@@ -1,12 +1,14 @@
-//! EfficientTAM's image encoder (`image_encoder`): the plain ViT trunk of ViTDet (`trunk`:
+//! The image encoder (`image_encoder`): EfficientTAM's plain ViT trunk of ViTDet (`trunk`:
 //! patch embedding, absolute position embedding interpolated from the pretraining grid,
-//! windowed and global attention blocks) and the ViTDet neck (`neck`: 1x1 and 3x3 convolutions
-//! with LayerNorm2d, and the sine position encoding of its output).
+//! windowed and global attention blocks) and ViTDet neck (`neck`: 1x1 and 3x3 convolutions
+//! with LayerNorm2d, and the sine position encoding of its output), or SAM 2.1's Hiera trunk
+//! with its FPN neck ([`super::hiera`]).
 
 use tch::Tensor;
 use tch::nn::{self, Module};
 
 use super::config::TrackerConfig;
+use super::hiera::HieraEncoder;
 use super::layers::{Activation, LayerNorm2d, Mlp, layer_norm, sdpa};
 use super::position::sine_2d;
 
@@ -17,6 +19,12 @@ pub struct ImageFeatures {
     pub features: Tensor,
     /// `B x hidden_dim x h x w` sine position encoding (`vision_pos_enc`).
     pub pos: Tensor,
+    /// SAM 2.1 only (empty for EfficientTAM): the stride-4 and stride-8 FPN levels
+    /// (`backbone_fpn[0..2]`), `B x hidden_dim x 4h x 4w` and `B x hidden_dim x 2h x 2w` as
+    /// [`ImageEncoder::forward`] returns them; [`super::EfficientTam::encode_image`] projects
+    /// them with the mask decoder's `conv_s0` / `conv_s1` (to `hidden_dim / 8` and
+    /// `hidden_dim / 4` channels) as the official `forward_image` does.
+    pub high_res: Vec<Tensor>,
 }
 
 #[derive(Debug)]
@@ -52,8 +60,9 @@ struct Block {
     window_size: i64,
 }
 
-/// `B x H x W x C` to windows `B*nW x ws x ws x C`, zero-padding H and W up to multiples of `ws`.
-fn window_partition(x: &Tensor, ws: i64) -> (Tensor, (i64, i64)) {
+/// `B x H x W x C` to windows `B*nW x ws x ws x C`, zero-padding H and W up to multiples of
+/// `ws`; also returns the padded size.
+pub(crate) fn window_partition(x: &Tensor, ws: i64) -> (Tensor, (i64, i64)) {
     let (b, h, w, c) = x.size4().expect("B x H x W x C");
     let pad_h = (ws - h % ws) % ws;
     let pad_w = (ws - w % ws) % ws;
@@ -71,7 +80,8 @@ fn window_partition(x: &Tensor, ws: i64) -> (Tensor, (i64, i64)) {
     (windows, (hp, wp))
 }
 
-fn window_unpartition(
+/// Windows `B*nW x ws x ws x C` of a padded `hp x wp` map back to `B x h x w x C`.
+pub(crate) fn window_unpartition(
     windows: &Tensor,
     ws: i64,
     (hp, wp): (i64, i64),
@@ -257,30 +267,58 @@ impl VitDetNeck {
         let x = self.norm_1.forward(&self.conv_3x3.forward(&x));
         let (b, _, h, w) = x.size4().expect("B x C x H x W");
         let pos = sine_2d(self.d_model, h, w, x.device()).expand([b, -1, -1, -1], false);
-        ImageFeatures { features: x, pos }
+        ImageFeatures {
+            features: x,
+            pos,
+            high_res: Vec::new(),
+        }
     }
 }
 
-/// `image_encoder`: trunk then neck.
+/// EfficientTAM's `image_encoder`: ViT trunk then ViTDet neck.
 #[derive(Debug)]
-pub struct ImageEncoder {
+pub struct VitEncoder {
     /// The ViT.
     pub trunk: Vit,
     /// The neck.
     pub neck: VitDetNeck,
 }
 
+/// `image_encoder`: the trunk and neck of either family.
+#[derive(Debug)]
+pub enum ImageEncoder {
+    /// EfficientTAM.
+    Vit(VitEncoder),
+    /// SAM 2.1.
+    Hiera(HieraEncoder),
+}
+
 impl ImageEncoder {
     /// The encoder of config `c` under `p` (`image_encoder`).
     pub fn new(p: &nn::Path<'_>, c: &TrackerConfig) -> Self {
-        Self {
-            trunk: Vit::new(&(p / "trunk"), c),
-            neck: VitDetNeck::new(&(p / "neck"), c.embed_dim, c.hidden_dim),
+        match &c.hiera {
+            Some(h) => Self::Hiera(HieraEncoder::new(p, h, c.hidden_dim)),
+            None => Self::Vit(VitEncoder {
+                trunk: Vit::new(&(p / "trunk"), c),
+                neck: VitDetNeck::new(&(p / "neck"), c.embed_dim, c.hidden_dim),
+            }),
         }
     }
 
-    /// `B x 3 x S x S` normalised images to features.
+    /// `B x 3 x S x S` normalised images to features (the high-resolution levels raw, see
+    /// [`ImageFeatures::high_res`]).
     pub fn forward(&self, x: &Tensor) -> ImageFeatures {
-        self.neck.forward(&self.trunk.forward(x))
+        match self {
+            Self::Vit(e) => e.neck.forward(&e.trunk.forward(x)),
+            Self::Hiera(e) => {
+                let mut levels = e.forward(x);
+                let (features, pos) = levels.pop().expect("three levels");
+                ImageFeatures {
+                    features,
+                    pos,
+                    high_res: levels.into_iter().map(|(f, _)| f).collect(),
+                }
+            }
+        }
     }
 }

@@ -1,7 +1,8 @@
 //! SAM's mask decoder (`sam_mask_decoder`): the two-way transformer between prompt tokens and
 //! image features, the upscaling path, the hypernetwork MLPs of the mask tokens, and the IoU
-//! and object-score heads (EfficientTAM: object-score token with an MLP head, IoU through a
-//! sigmoid, no high-resolution features).
+//! and object-score heads (object-score token with an MLP head, IoU through a sigmoid), and
+//! for SAM 2.1 the high-resolution features added in the upscaling path (`conv_s0`,
+//! `conv_s1`).
 
 use tch::nn::{self, Module};
 use tch::{Kind, Tensor};
@@ -161,6 +162,9 @@ pub struct MaskDecoder {
     hyper_mlps: Vec<Mlp>,
     iou_head: Mlp,
     obj_score_head: Mlp,
+    /// `conv_s0` (stride 4, to `dim / 8`) and `conv_s1` (stride 8, to `dim / 4`): the 1x1
+    /// projections of the high-resolution FPN levels (`use_high_res_features`).
+    high_res_convs: Option<(nn::Conv2D, nn::Conv2D)>,
     /// Dynamic fallback to the best multimask output when the single mask is unstable (the
     /// video predictor's post-processing): `(delta, threshold)`.
     pub dynamic_multimask: Option<(f64, f64)>,
@@ -169,9 +173,15 @@ pub struct MaskDecoder {
 const NUM_MASK_TOKENS: i64 = 4;
 
 impl MaskDecoder {
-    /// Width `dim` (EfficientTAM: `pred_obj_scores`, `pred_obj_scores_mlp`,
-    /// `iou_prediction_use_sigmoid`, `use_multimask_token_for_obj_ptr` all on).
+    /// Width `dim` (`pred_obj_scores`, `pred_obj_scores_mlp`, `iou_prediction_use_sigmoid`,
+    /// `use_multimask_token_for_obj_ptr` all on, as in EfficientTAM and SAM 2.1), without
+    /// high-resolution features (EfficientTAM).
     pub fn new(p: &nn::Path<'_>, dim: i64) -> Self {
+        Self::with_high_res(p, dim, false)
+    }
+
+    /// As [`MaskDecoder::new`], with `conv_s0` / `conv_s1` when `use_high_res` (SAM 2.1).
+    pub fn with_high_res(p: &nn::Path<'_>, dim: i64, use_high_res: bool) -> Self {
         let init = nn::Init::Randn {
             mean: 0.0,
             stdev: 1.0,
@@ -213,8 +223,26 @@ impl MaskDecoder {
                 Activation::Relu,
                 false,
             ),
+            high_res_convs: use_high_res.then(|| {
+                (
+                    nn::conv2d(p / "conv_s0", dim, dim / 8, 1, Default::default()),
+                    nn::conv2d(p / "conv_s1", dim, dim / 4, 1, Default::default()),
+                )
+            }),
             dynamic_multimask: None,
         }
+    }
+
+    /// Whether the decoder takes high-resolution features.
+    pub fn uses_high_res(&self) -> bool {
+        self.high_res_convs.is_some()
+    }
+
+    /// `conv_s0` / `conv_s1` applied to the raw stride-4 and stride-8 FPN levels (the official
+    /// `forward_image`); `None` without high-resolution features.
+    pub fn project_high_res(&self, levels: &[Tensor]) -> Option<Vec<Tensor>> {
+        let (s0, s1) = self.high_res_convs.as_ref()?;
+        Some(vec![s0.forward(&levels[0]), s1.forward(&levels[1])])
     }
 
     /// `predict_masks`: image features `B x C x h x w` (already batched per prompt), the dense
@@ -225,6 +253,20 @@ impl MaskDecoder {
         image_pe: &Tensor,
         sparse: &Tensor,
         dense: &Tensor,
+    ) -> DecoderOutput {
+        self.predict_hr(image, image_pe, sparse, dense, None)
+    }
+
+    /// As [`MaskDecoder::predict`] with the projected high-resolution features
+    /// (`[feat_s0, feat_s1]`, `B x C/8 x 4h x 4w` and `B x C/4 x 2h x 2w`), required when the
+    /// decoder [uses them](MaskDecoder::uses_high_res).
+    pub fn predict_hr(
+        &self,
+        image: &Tensor,
+        image_pe: &Tensor,
+        sparse: &Tensor,
+        dense: &Tensor,
+        high_res: Option<&[Tensor]>,
     ) -> DecoderOutput {
         let b = sparse.size()[0];
         let out_tokens = Tensor::cat(
@@ -242,8 +284,17 @@ impl MaskDecoder {
         let mask_tokens = hs.narrow(1, 2, NUM_MASK_TOKENS);
         let src = src.transpose(1, 2).reshape([b, c, h, w]);
         let (d1, ln, d2) = &self.upscaling;
-        let up = ln.forward(&d1.forward(&src)).gelu("none");
-        let up = d2.forward(&up).gelu("none");
+        let up = match (&self.high_res_convs, high_res) {
+            (Some(_), Some(hr)) => {
+                let up = ln.forward(&(d1.forward(&src) + &hr[1])).gelu("none");
+                (d2.forward(&up) + &hr[0]).gelu("none")
+            }
+            (Some(_), None) => panic!("this mask decoder needs the high-resolution features"),
+            (None, _) => {
+                let up = ln.forward(&d1.forward(&src)).gelu("none");
+                d2.forward(&up).gelu("none")
+            }
+        };
         let hyper: Vec<Tensor> = self
             .hyper_mlps
             .iter()
@@ -272,7 +323,21 @@ impl MaskDecoder {
         dense: &Tensor,
         multimask: bool,
     ) -> SelectedMasks {
-        let out = self.predict(image, image_pe, sparse, dense);
+        self.forward_hr(image, image_pe, sparse, dense, multimask, None)
+    }
+
+    /// As [`MaskDecoder::forward`] with projected high-resolution features (see
+    /// [`MaskDecoder::predict_hr`]).
+    pub fn forward_hr(
+        &self,
+        image: &Tensor,
+        image_pe: &Tensor,
+        sparse: &Tensor,
+        dense: &Tensor,
+        multimask: bool,
+        high_res: Option<&[Tensor]>,
+    ) -> SelectedMasks {
+        let out = self.predict_hr(image, image_pe, sparse, dense, high_res);
         let (masks, iou) = if multimask {
             (out.masks.narrow(1, 1, 3), out.iou.narrow(1, 1, 3))
         } else if let Some((delta, thresh)) = self.dynamic_multimask {

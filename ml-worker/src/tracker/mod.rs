@@ -1,7 +1,7 @@
-//! # The streaming SAM2-family tracker (EfficientTAM on tch)
+//! # The streaming SAM2-family tracker (EfficientTAM and SAM 2.1 on tch)
 //!
-//! The modules of EfficientTAM (efficient-track-anything 1.0) reimplemented on tch with the
-//! official state-dict names, so that an official checkpoint converted by
+//! The modules of EfficientTAM (efficient-track-anything 1.0) and SAM 2.1 (sam2 1.1.0: the
+//! Hiera image encoder, [`hiera`]) reimplemented on tch with the official state-dict names, so that an official checkpoint converted by
 //! `python/tools/convert-tracker-checkpoint` loads key for key, and the paper's streaming
 //! tracker on top ([`stream::Tracker`]).
 //!
@@ -12,6 +12,7 @@
 
 pub mod checkpoint;
 pub mod config;
+pub mod hiera;
 pub mod image_encoder;
 pub mod layers;
 pub mod mask_decoder;
@@ -22,6 +23,6 @@ pub mod position;
 pub mod prompt_encoder;
 pub mod stream;
 
-pub use config::{CrossAttention, TrackerConfig};
-pub use model::EfficientTam;
+pub use config::{CrossAttention, HieraConfig, TrackerConfig};
+pub use model::{EfficientTam, Sam2};
 pub use stream::{FrameOutput, Prompt, Tracker, TrackerError};

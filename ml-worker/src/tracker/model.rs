@@ -1,7 +1,8 @@
-//! The EfficientTAM network (`SAM2Base` of efficient-track-anything with the EfficientTAM
-//! configs): its modules under the official state-dict names, and the per-frame steps of the
-//! official tracking loop (`_forward_sam_heads`, `_prepare_memory_conditioned_features`,
-//! `_encode_new_memory`), batched over objects.
+//! The SAM2-family network (`SAM2Base` of efficient-track-anything with the EfficientTAM
+//! configs, or of sam2 1.1.0 with the SAM 2.1 Hiera configs): its modules under the official
+//! state-dict names, and the per-frame steps of the official tracking loop
+//! (`_forward_sam_heads`, `_prepare_memory_conditioned_features`, `_encode_new_memory`),
+//! batched over objects.
 
 use std::path::Path;
 
@@ -15,6 +16,7 @@ use super::layers::{Activation, Mlp};
 use super::mask_decoder::MaskDecoder;
 use super::memory_attention::MemoryAttention;
 use super::memory_encoder::{EncodedMemory, MemoryEncoder};
+use super::position::sine_1d;
 use super::prompt_encoder::PromptEncoder;
 
 /// Mask logit of "no object here" (`NO_OBJ_SCORE`).
@@ -49,7 +51,8 @@ pub struct SamOutput {
 #[error("invalid tracker configuration: {0}")]
 pub struct ConfigError(pub String);
 
-/// The EfficientTAM network.
+/// The SAM2-family network: EfficientTAM or SAM 2.1 (Hiera), as the configuration says
+/// ([`TrackerConfig::hiera`]). The name is historical; [`Sam2`] is the same type.
 #[derive(Debug)]
 pub struct EfficientTam {
     config: TrackerConfig,
@@ -76,8 +79,17 @@ pub struct EfficientTam {
     _no_mem_pos_enc: Tensor,
     /// `no_obj_ptr`: `1 x C`, the pointer of an absent object.
     pub no_obj_ptr: Tensor,
+    /// SAM 2.1: `obj_ptr_tpos_proj`, the projection (`C` to `mem_dim`) of the pointers'
+    /// temporal sine encoding (`proj_tpos_enc_in_obj_ptrs`).
+    obj_ptr_tpos_proj: Option<nn::Linear>,
+    /// SAM 2.1: `no_obj_embed_spatial`, `1 x mem_dim`, added to the memory features of a frame
+    /// where the object is absent.
+    pub no_obj_embed_spatial: Option<Tensor>,
     device: Device,
 }
+
+/// The SAM2-family network under a family-neutral name (EfficientTAM or SAM 2.1).
+pub type Sam2 = EfficientTam;
 
 impl EfficientTam {
     /// Builds the network (random weights) in the root of `vs`.
@@ -86,7 +98,8 @@ impl EfficientTam {
         let p = vs.root();
         let c = &config;
         let d = c.hidden_dim;
-        let mut mask_decoder = MaskDecoder::new(&(&p / "sam_mask_decoder"), d);
+        let sam21 = c.is_sam21();
+        let mut mask_decoder = MaskDecoder::with_high_res(&(&p / "sam_mask_decoder"), d, sam21);
         // build_efficienttam_video_predictor's post-processing.
         mask_decoder.dynamic_multimask = Some((0.05, 0.98));
         let init = nn::Init::Randn {
@@ -124,6 +137,10 @@ impl EfficientTam {
             no_mem_embed: p.var("no_mem_embed", &[1, 1, d], init),
             _no_mem_pos_enc: p.var("no_mem_pos_enc", &[1, 1, d], init),
             no_obj_ptr: p.var("no_obj_ptr", &[1, d], init),
+            obj_ptr_tpos_proj: sam21
+                .then(|| nn::linear(&p / "obj_ptr_tpos_proj", d, c.mem_dim, Default::default())),
+            no_obj_embed_spatial: sam21
+                .then(|| p.var("no_obj_embed_spatial", &[1, c.mem_dim], init)),
             device: vs.device(),
             config,
         })
@@ -165,9 +182,14 @@ impl EfficientTam {
         (rgb01 - mean) / std
     }
 
-    /// Image features of normalised frames `B x 3 x S x S`.
+    /// Image features of normalised frames `B x 3 x S x S` (`forward_image`: for SAM 2.1 the
+    /// high-resolution levels projected by the mask decoder's `conv_s0` / `conv_s1`).
     pub fn encode_image(&self, images: &Tensor) -> ImageFeatures {
-        self.image_encoder.forward(images)
+        let mut f = self.image_encoder.forward(images);
+        if let Some(hr) = self.mask_decoder.project_high_res(&f.high_res) {
+            f.high_res = hr;
+        }
+        f
     }
 
     /// `_forward_sam_heads`: features `B x C x h x w` (memory-conditioned), optional points
@@ -176,6 +198,20 @@ impl EfficientTam {
     pub fn forward_sam_heads(
         &self,
         features: &Tensor,
+        points: Option<(&Tensor, &Tensor)>,
+        mask_inputs: Option<&Tensor>,
+        multimask: bool,
+    ) -> SamOutput {
+        self.forward_sam_heads_hr(features, &[], points, mask_inputs, multimask)
+    }
+
+    /// As [`EfficientTam::forward_sam_heads`] with the projected high-resolution features of
+    /// the frame ([`ImageFeatures::high_res`] from [`EfficientTam::encode_image`], batch `B`
+    /// or 1, expanded); SAM 2.1 needs them, EfficientTAM ignores them (pass `&[]`).
+    pub fn forward_sam_heads_hr(
+        &self,
+        features: &Tensor,
+        high_res: &[Tensor],
         points: Option<(&Tensor, &Tensor)>,
         mask_inputs: Option<&Tensor>,
         multimask: bool,
@@ -192,12 +228,19 @@ impl EfficientTam {
         let (sparse, dense) =
             self.prompt_encoder
                 .forward(Some((&coords, &labels)), None, mask_inputs);
-        let out = self.mask_decoder.forward(
+        let hr: Option<Vec<Tensor>> = self.mask_decoder.uses_high_res().then(|| {
+            high_res
+                .iter()
+                .map(|t| t.expand([b, -1, -1, -1], false))
+                .collect()
+        });
+        let out = self.mask_decoder.forward_hr(
             features,
             &self.prompt_encoder.dense_pe(),
             &sparse,
             &dense,
             multimask,
+            hr.as_deref(),
         );
         let is_obj = out.object_score.gt(0.0);
         let masks = out
@@ -292,6 +335,49 @@ impl EfficientTam {
             high_res_masks.sigmoid()
         };
         self.memory_encoder.forward(features, &(m * 20.0 - 10.0))
+    }
+
+    /// [`EfficientTam::encode_memory`] then, for SAM 2.1, `no_obj_embed_spatial` added to the
+    /// memory features of the objects whose score logit (`B x 1`) is not positive.
+    pub fn encode_memory_scored(
+        &self,
+        features: &Tensor,
+        high_res_masks: &Tensor,
+        from_points: bool,
+        object_score: &Tensor,
+    ) -> EncodedMemory {
+        let mut mem = self.encode_memory(features, high_res_masks, from_points);
+        if let Some(e) = &self.no_obj_embed_spatial {
+            let present = object_score.gt(0.0).to_kind(Kind::Float);
+            let absent: Tensor = 1.0 - &present;
+            let (b, m) = (absent.size()[0], e.size()[1]);
+            mem.features = &mem.features + absent.view([b, 1, 1, 1]) * e.view([1, m, 1, 1]);
+        }
+        mem
+    }
+
+    /// Encodings of the pointer tokens of [`EfficientTam::pointer_tokens`], `B x
+    /// P*(C/mem_dim) x mem_dim`, for pointers `t_rel` frames before the current one (signed:
+    /// `use_signed_tpos_enc_to_obj_ptrs`): SAM 2.1 projects the 1-D sine encoding of
+    /// `t_rel / (max_obj_ptrs - 1)` (the official `min(num_frames, max_obj_ptrs) - 1` for a
+    /// stream of at least `max_obj_ptrs` frames); EfficientTAM uses zeros.
+    pub fn pointer_pos(&self, t_rel: &[i64], b: i64) -> Tensor {
+        let c = self.config.hidden_dim;
+        let m = self.config.mem_dim;
+        let p = t_rel.len() as i64;
+        let dev = self.device;
+        let pos = match &self.obj_ptr_tpos_proj {
+            Some(proj) => {
+                let t_diff_max = (self.config.max_obj_ptrs - 1).max(1) as f64;
+                let rel: Vec<f32> = t_rel.iter().map(|&t| t as f32).collect();
+                let rel = Tensor::from_slice(&rel).to_device(dev) / t_diff_max;
+                proj.forward(&sine_1d(&rel, c))
+            }
+            None => Tensor::zeros([p, m], (Kind::Float, dev)),
+        };
+        pos.repeat_interleave_self_int(c / m, Some(0), None)
+            .unsqueeze(0)
+            .expand([b, -1, -1], false)
     }
 
     /// Object pointers `P x B x C` as memory tokens `B x P*(C/mem_dim) x mem_dim` (each pointer

@@ -215,8 +215,19 @@ impl Tracker {
         let labels = Tensor::from_slice(&labels).view([1, n]).to_device(dev);
         let cur = self.current.as_ref().expect("checked above");
         let feats = model.condition_on_memory(&cur.image, None);
-        let out = model.forward_sam_heads(&feats, Some((&coords, &labels)), None, n == 1);
-        let mem = model.encode_memory(&cur.image.features, &out.high_res_masks, true);
+        let out = model.forward_sam_heads_hr(
+            &feats,
+            &cur.image.high_res,
+            Some((&coords, &labels)),
+            None,
+            n == 1,
+        );
+        let mem = model.encode_memory_scored(
+            &cur.image.features,
+            &out.high_res_masks,
+            true,
+            &out.object_score,
+        );
         self.mem_pos
             .get_or_insert_with(|| mem.pos.flatten(2, -1).permute([0, 2, 1]));
         let index = cur.index;
@@ -341,6 +352,8 @@ impl Tracker {
                 pos.push(mem_pos + tpos(t_rel - 1));
             }
             // Object pointers: the first-attended frame's, then the most recent first.
+            let first_frame = banks[0].first.as_ref().expect("tracked").frame;
+            let mut ptr_rel = vec![(index - first_frame) as i64];
             let mut ptrs: Vec<Tensor> = vec![Tensor::stack(
                 &banks
                     .iter()
@@ -350,6 +363,7 @@ impl Tracker {
             )];
             let n_ptrs = banks[0].ptrs.len();
             for j in (0..n_ptrs).rev() {
+                ptr_rel.push((index - banks[0].ptrs[j].0) as i64);
                 ptrs.push(Tensor::stack(
                     &banks
                         .iter()
@@ -363,15 +377,26 @@ impl Tracker {
             let spatial = Tensor::cat(&mem, 1).to_kind(Kind::Float);
             let spatial_pos = Tensor::cat(&pos, 1).expand([g, -1, -1], false);
             let memory = Tensor::cat(&[spatial, ptr_tokens.shallow_clone()], 1);
-            let memory_pos = Tensor::cat(&[spatial_pos, ptr_tokens.zeros_like()], 1);
+            let memory_pos = Tensor::cat(&[spatial_pos, model.pointer_pos(&ptr_rel, g)], 1);
             let image = ImageFeatures {
                 features: cur.image.features.expand([g, -1, -1, -1], false),
                 pos: cur.image.pos.expand([g, -1, -1, -1], false),
+                high_res: cur
+                    .image
+                    .high_res
+                    .iter()
+                    .map(|t| t.shallow_clone())
+                    .collect(),
             };
             let feats =
                 model.condition_on_memory(&image, Some((&memory, &memory_pos, n_ptr_tokens)));
-            let out = model.forward_sam_heads(&feats, None, None, true);
-            let enc = model.encode_memory(&image.features, &out.high_res_masks, false);
+            let out = model.forward_sam_heads_hr(&feats, &image.high_res, None, None, true);
+            let enc = model.encode_memory_scored(
+                &image.features,
+                &out.high_res_masks,
+                false,
+                &out.object_score,
+            );
             let feats_bf16 = enc.features.to_kind(Kind::BFloat16);
             for (i, &c) in classes.iter().enumerate() {
                 let i = i as i64;

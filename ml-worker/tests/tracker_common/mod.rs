@@ -42,16 +42,28 @@ pub(crate) fn tracker_python() -> Option<PathBuf> {
 /// Runs `tracker_efficienttam.py <args...> DIR` once (keyed by the script's content and the
 /// arguments; `flock` lets one test process make it while the others wait); returns DIR.
 pub(crate) fn oracle(args: &[&str]) -> Option<PathBuf> {
+    oracle_script("tracker_efficienttam.py", args)
+}
+
+/// As [`oracle`] for another oracle script of python/crosscheck (the SAM 2.1 one,
+/// `tracker_sam21.py`); the key also covers the shared `tracker_util.py`.
+pub(crate) fn oracle_script(script: &str, args: &[&str]) -> Option<PathBuf> {
     let python = tracker_python()?;
-    let script = workspace_root().join("python/crosscheck/tracker_efficienttam.py");
+    let script_name = script;
+    let script = workspace_root().join("python/crosscheck").join(script_name);
     let convert = workspace_root().join("python/tools/convert-tracker-checkpoint");
+    let util = workspace_root().join("python/crosscheck/tracker_util.py");
     let mut hasher = DefaultHasher::new();
     std::fs::read(&script).unwrap().hash(&mut hasher);
     std::fs::read(&convert).unwrap().hash(&mut hasher);
+    if script_name != "tracker_efficienttam.py" {
+        std::fs::read(&util).unwrap().hash(&mut hasher);
+    }
     python.hash(&mut hasher);
     args.hash(&mut hasher);
+    let stem = script_name.trim_end_matches(".py");
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!(
-        "tracker-{}-{:016x}",
+        "{stem}-{}-{:016x}",
         args[0],
         hasher.finish()
     ));
@@ -69,7 +81,7 @@ pub(crate) fn oracle(args: &[&str]) -> Option<PathBuf> {
         .expect("run flock (util-linux)");
     assert!(
         out.status.success(),
-        "tracker_efficienttam.py {args:?} failed:\n{}",
+        "{script_name} {args:?} failed:\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
     Some(dir)

@@ -13,10 +13,8 @@
 //! `model.encoder_1d_feature_pos_embed.weight`, `model.decoder_pos_embed.weight`,
 //! `model.action_head.*`, `model.vae_encoder*` (with `use_vae`). [`load_state_dict`] is strict.
 
-use std::collections::{BTreeSet, HashMap};
-
 use tch::nn::{self, Module};
-use tch::{Device, Kind, TchError, Tensor};
+use tch::{Device, Kind, Tensor};
 
 use super::backbone::{InferenceOptions, ResNet};
 use super::config::ActConfig;
@@ -249,77 +247,16 @@ fn randn() -> nn::Init {
     }
 }
 
-/// A state dict that does not fit the network.
-#[derive(Debug, thiserror::Error)]
-pub enum StateDictError {
-    /// Keys the network has and the file lacks, or the file has and the network lacks.
-    #[error(
-        "state dict does not match the ACT network: missing keys {missing:?}, unexpected keys {unexpected:?}"
-    )]
-    Keys {
-        /// In the network, not in the file (sorted).
-        missing: Vec<String>,
-        /// In the file, not in the network (sorted).
-        unexpected: Vec<String>,
-    },
-    /// A key whose tensor has another shape.
-    #[error("{key}: the checkpoint has shape {found:?}, the network expects {expected:?}")]
-    Shape {
-        /// The key.
-        key: String,
-        /// The network's shape.
-        expected: Vec<i64>,
-        /// The file's shape.
-        found: Vec<i64>,
-    },
-    /// libtorch failed.
-    #[error("libtorch: {0}")]
-    Torch(#[from] TchError),
-}
+pub use crate::state_dict::StateDictError;
 
 /// Copies `tensors` into the variables of `vs`, strictly as PyTorch's
 /// `load_state_dict(strict=True)`: every variable must be present with its shape and no other
-/// key may be; nothing is copied unless all match.
+/// key may be; nothing is copied unless all match ([`crate::state_dict::load_strict`]).
 pub fn load_state_dict(
     vs: &nn::VarStore,
     tensors: Vec<(String, Tensor)>,
 ) -> Result<(), StateDictError> {
-    let vars = vs.variables();
-    let file: HashMap<String, Tensor> = tensors.into_iter().collect();
-    let var_keys: BTreeSet<&String> = vars.keys().collect();
-    let file_keys: BTreeSet<&String> = file.keys().collect();
-    let missing: Vec<String> = var_keys
-        .difference(&file_keys)
-        .map(|k| k.to_string())
-        .collect();
-    let unexpected: Vec<String> = file_keys
-        .difference(&var_keys)
-        .map(|k| k.to_string())
-        .collect();
-    if !missing.is_empty() || !unexpected.is_empty() {
-        return Err(StateDictError::Keys {
-            missing,
-            unexpected,
-        });
-    }
-    for (key, var) in &vars {
-        let src = &file[key];
-        if src.size() != var.size() {
-            return Err(StateDictError::Shape {
-                key: key.clone(),
-                expected: var.size(),
-                found: src.size(),
-            });
-        }
-    }
-    tch::no_grad(|| {
-        for (key, var) in &vars {
-            let mut var = var.shallow_clone();
-            var.f_copy_(&file[key].to_device(var.device()))?;
-        }
-        Ok::<_, TchError>(())
-    })?;
-    Ok(())
+    crate::state_dict::load_strict(vs, tensors)
 }
 
 /// A new var store on `device` holding an ACT network with LeRobot's key names (under `model`).
