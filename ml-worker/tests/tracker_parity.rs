@@ -228,6 +228,7 @@ fn memory_attention(name: &str) {
     let image = ImageFeatures {
         features: to_image(&io["ma.curr"]),
         pos: to_image(&io["ma.curr_pos"]),
+        high_res: Vec::new(),
     };
     let y = m.condition_on_memory(
         &image,
