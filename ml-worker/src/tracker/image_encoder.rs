@@ -288,20 +288,20 @@ pub struct VitEncoder {
 #[derive(Debug)]
 pub enum ImageEncoder {
     /// EfficientTAM.
-    Vit(VitEncoder),
+    Vit(Box<VitEncoder>),
     /// SAM 2.1.
-    Hiera(HieraEncoder),
+    Hiera(Box<HieraEncoder>),
 }
 
 impl ImageEncoder {
     /// The encoder of config `c` under `p` (`image_encoder`).
     pub fn new(p: &nn::Path<'_>, c: &TrackerConfig) -> Self {
         match &c.hiera {
-            Some(h) => Self::Hiera(HieraEncoder::new(p, h, c.hidden_dim)),
-            None => Self::Vit(VitEncoder {
+            Some(h) => Self::Hiera(Box::new(HieraEncoder::new(p, h, c.hidden_dim))),
+            None => Self::Vit(Box::new(VitEncoder {
                 trunk: Vit::new(&(p / "trunk"), c),
                 neck: VitDetNeck::new(&(p / "neck"), c.embed_dim, c.hidden_dim),
-            }),
+            })),
         }
     }
 
