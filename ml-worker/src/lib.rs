@@ -12,6 +12,7 @@ pub mod device;
 pub mod eval;
 pub mod policy;
 pub mod service;
+pub mod state_dict;
 pub mod tracker;
 pub mod train;
 
