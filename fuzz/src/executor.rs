@@ -38,7 +38,7 @@ pub enum Op {
 pub struct ChunkSpec {
     /// Added to the source's previous `seq` (wrapping): 0 repeats it, negative goes back.
     pub seq_step: i8,
-    /// Source: `model_id` is `worker-{source % 6}`.
+    /// Source: `model_id` is `worker-{source % 6}`; bit 7 sets the chunk's handover flag.
     pub source: u8,
     /// Ticks between `t_obs` and now (`t_obs = now - age`, saturating).
     pub age: u8,
@@ -290,6 +290,7 @@ fn build(
         actions,
         model_id: format!("worker-{}", spec.source % 6),
         inference_time_us: 0,
+        handover: spec.source & 0x80 != 0,
     }
 }
 
