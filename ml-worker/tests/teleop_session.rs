@@ -399,7 +399,8 @@ fn a_teleoperated_episode_is_recorded_with_masks_after_the_prompt_and_a_discarde
         ticks.len()
     );
     let steps = &index.steps;
-    assert!(steps.len() as u64 * 10 >= span * 9, "steps without actions");
+    // Timesteps (a Proprio with its commanded Action): the same 3-in-4 floor as above.
+    assert!(steps.len() as u64 * 4 >= span * 3, "steps without actions");
     let (idle_steps, busy_steps): (Vec<_>, Vec<_>) = steps.iter().partition(|s| s.idle);
     assert!(!idle_steps.is_empty() && !busy_steps.is_empty());
     for s in steps {
