@@ -131,7 +131,7 @@ fn a_block_that_needs_a_handover_ends_in_its_bin_through_the_real_processes() {
         .objects
         .iter()
         .map(|o| o.id)
-        .rfind(|&id| needs_handover(&scene, id))
+        .find(|&id| needs_handover(&scene, id))
         .expect("seed 1 has a block that needs a handover");
     let (x, y) = click_point(&mut scene, target);
     let out = Command::new(env!("CARGO_BIN_EXE_vca"))

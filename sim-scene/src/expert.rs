@@ -164,6 +164,14 @@ fn side_on(s: f64) -> UnitQuaternion<f64> {
     )))
 }
 
+/// The largest joint change between two joint vectors, rad.
+fn joint_distance(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
+
 fn tcp_pose(p: Point3<f64>, r: UnitQuaternion<f64>) -> Isometry3<f64> {
     Isometry3::from_parts(Translation3::from(p.coords), r)
 }
@@ -196,12 +204,18 @@ impl Builder<'_> {
         self.scene.arms[a].tcp(&self.joints(a))
     }
 
+    /// Joints of arm `a` for TCP pose `tcp`: the IK from `seed` (continuity), else from the home
+    /// pose panned towards the goal and generic postures. `thorough`: every start is tried and
+    /// the converged solution nearest `seed` is taken (for the goal of a joint move, where the
+    /// IK from the seed alone may land on a far branch); otherwise the first converged one
+    /// (rows of a straight line, each seeded by the previous).
     fn solve(
         &self,
         a: usize,
         tcp: &Isometry3<f64>,
         seed: &[f64],
         what: &'static str,
+        thorough: bool,
     ) -> Result<Vec<f64>, ExpertError> {
         let arm = &self.scene.arms[a];
         let n = arm.joints();
@@ -222,9 +236,26 @@ impl Builder<'_> {
             [0.0, -1.0, 1.5, -0.5, -FRAC_PI_2, 0.0],
             [0.0, -1.5, 1.5, 0.0, FRAC_PI_2, 0.0],
         ];
+        // Thorough only: the seed with a wrist turned a quarter either way (the IK from the
+        // seed alone tends to stay on the seed's wrist branch or jump to a far one).
+        let turned: Vec<Vec<f64>> = if thorough && n >= 5 {
+            [(n - 3, 1.0), (n - 3, -1.0), (n - 2, 1.0), (n - 2, -1.0)]
+                .iter()
+                .map(|&(j, sgn)| {
+                    let mut q = seed.to_vec();
+                    q[j] += sgn * FRAC_PI_2;
+                    q
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
         let starts = [seed.to_vec(), panned, home.to_vec()]
             .into_iter()
+            .chain(turned)
             .chain(generic.iter().map(|g| g[..n.min(6)].to_vec()));
+        // Thorough: every start, and the converged solution nearest the seed.
+        let mut nearest: Option<(f64, Vec<f64>)> = None;
         for start in starts {
             if start.len() != n {
                 continue;
@@ -235,12 +266,22 @@ impl Builder<'_> {
                 q = s.q[..n].to_vec();
                 let err = s.position_error.max(s.rotation_error * 0.1);
                 if s.converged {
-                    return Ok(q);
+                    if !thorough {
+                        return Ok(q);
+                    }
+                    let d = joint_distance(&q, seed);
+                    if nearest.as_ref().is_none_or(|(nd, _)| d < *nd) {
+                        nearest = Some((d, q.clone()));
+                    }
+                    break;
                 }
                 if err < best.0 {
                     best = (err, q.clone());
                 }
             }
+        }
+        if let Some((_, q)) = nearest {
+            return Ok(q);
         }
         if best.0 < 1e-3 {
             return Ok(best.1);
@@ -252,9 +293,12 @@ impl Builder<'_> {
         })
     }
 
-    /// The first of `candidates` (TCP poses, in order of preference) the arm reaches, with its
-    /// joints.
-    fn solve_any(
+    /// Of `candidates` (TCP poses the task accepts equally), the one the arm reaches with the
+    /// smallest joint motion from `seed` (the largest joint change, which sets a joint move's
+    /// duration), with its joints. Taking the first reachable one instead let the IK pick a far
+    /// branch (a wrist turned by more than pi) when a nearer one existed: plans of 50 s
+    /// instead of 25 s, swinging the wrists through the other arm's space.
+    fn solve_nearest(
         &self,
         a: usize,
         candidates: &[Isometry3<f64>],
@@ -262,11 +306,20 @@ impl Builder<'_> {
         what: &'static str,
     ) -> Result<(Isometry3<f64>, Vec<f64>), ExpertError> {
         let mut last = None;
+        let mut best: Option<(f64, Isometry3<f64>, Vec<f64>)> = None;
         for c in candidates {
-            match self.solve(a, c, seed, what) {
-                Ok(q) => return Ok((*c, q)),
+            match self.solve(a, c, seed, what, true) {
+                Ok(q) => {
+                    let d = joint_distance(&q, seed);
+                    if best.as_ref().is_none_or(|(bd, _, _)| d < *bd) {
+                        best = Some((d, *c, q));
+                    }
+                }
                 Err(e) => last = Some(e),
             }
+        }
+        if let Some((_, c, q)) = best {
+            return Ok((c, q));
         }
         Err(last.unwrap_or(ExpertError::Unreachable {
             arm: a,
@@ -359,8 +412,13 @@ impl Builder<'_> {
                     let r = st.rotation.slerp(&g.rotation, s);
                     let o = self.offset(*a);
                     let nj = self.scene.arms[*a].joints();
-                    let q =
-                        self.solve(*a, &tcp_pose(Point3::from(p), r), &prev[o..o + nj], what)?;
+                    let q = self.solve(
+                        *a,
+                        &tcp_pose(Point3::from(p), r),
+                        &prev[o..o + nj],
+                        what,
+                        false,
+                    )?;
                     row[o..o + nj].copy_from_slice(&q);
                 }
                 fastest = prev
@@ -572,7 +630,7 @@ impl Expert {
             })
             .collect();
         let seed = b.joints(picker);
-        let (above, q_above) = b.solve_any(picker, &candidates, &seed, "above the object")?;
+        let (above, q_above) = b.solve_nearest(picker, &candidates, &seed, "above the object")?;
         let grasp = tcp_pose(c, above.rotation);
         b.joint_move(&[(picker, q_above, Some(1.0))]);
         b.line(&[(picker, grasp)], "grasp")?;
@@ -643,7 +701,7 @@ impl Expert {
                 )
             };
             let seed = b.joints(picker);
-            let (give_tcp, q_give) = b.solve_any(
+            let (give_tcp, q_give) = b.solve_nearest(
                 picker,
                 &[
                     give_at(top_down(0.0)),
@@ -663,7 +721,7 @@ impl Expert {
                 tcp_pose(obj_at, rot) * Isometry3::translation(0.0, 0.0, -0.12)
             };
             let seed = b.joints(placer);
-            let (pre, q_pre) = b.solve_any(
+            let (pre, q_pre) = b.solve_nearest(
                 placer,
                 &[pre_at(side_on(s)), pre_at(side_on(s) * flip)],
                 &seed,
@@ -697,8 +755,30 @@ impl Expert {
             p.translation.z += 0.06;
             p
         };
+        // The object may be let go at any yaw (a block in a bin, a ring onto the rod): the
+        // placing pose turned about the vertical through the object's centre, in eighths of a
+        // turn, whichever the arm reaches with the least joint motion (the one the hand-over
+        // left it in needs a wrist turn of up to 5 rad past a joint limit otherwise).
+        let centre = Point3::new(goal_xy[0], goal_xy[1], goal_z);
+        let candidates: Vec<Isometry3<f64>> = (0..8)
+            .map(|k| {
+                let turn = Isometry3::rotation_wrt_point(
+                    UnitQuaternion::from_axis_angle(
+                        &Vector3::z_axis(),
+                        f64::from(k) * std::f64::consts::FRAC_PI_4,
+                    ),
+                    centre,
+                );
+                turn * over
+            })
+            .collect();
         let seed = b.joints(placer);
-        let q_over = b.solve(placer, &over, &seed, "over the goal")?;
+        let (over, q_over) = b.solve_nearest(placer, &candidates, &seed, "over the goal")?;
+        let place_tcp = {
+            let mut p = over;
+            p.translation.z -= 0.06;
+            p
+        };
         b.joint_move(&[(placer, q_over, None)]);
         b.line(&[(placer, place_tcp)], "over the goal")?;
         b.wait(0.2);

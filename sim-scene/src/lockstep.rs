@@ -13,14 +13,24 @@
 //! path: a [`Prompt`] with a clicked head-camera pixel, resolved through the ground-truth id
 //! buffer of the head camera to the instance under it ([`LockstepSim::prompt`]).
 //!
-//! What this leaves out: the CAN protocol, rt-core's lifecycle, limiter and watchdogs, and
-//! zenoh (the cross-process test covers them).
+//! rt-core's checks of the command run on every servo tick as in its servo loop
+//! (`vca_rt_core::controller`): the Cartesian guard (the workspace, and the arms' distance with
+//! the handover minimum while a chunk flagged as a handover is executed), the joint limiter
+//! (position, velocity and acceleration limits of the config), then the guard again. A plan
+//! that the real rt-core would hold (arms too close, a joint past its limit) is held here too,
+//! and counted ([`LockstepSim::safety`]).
+//!
+//! What this leaves out: the CAN protocol, rt-core's lifecycle and watchdogs, and zenoh (the
+//! cross-process tests cover them).
 
 use vca_protocol::msg::{ActionChunk, ActionSpace, Header, Prompt, PromptKind, Time};
+use vca_rt_core::assemble::{self, AssembleError};
+use vca_rt_core::cartesian::{CartesianError, CartesianGuard};
 use vca_rt_core::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
 use vca_rt_core::config::RobotConfig;
-use vca_rt_core::controller::Executor;
+use vca_rt_core::controller::{Executor, MAX_AXES};
 use vca_rt_core::kinematics::{ArmKinematics, arm_features, relative_features};
+use vca_rt_core::safety::limiter::Limiter;
 use vca_sim_mock::dynamics::{JointLimits, JointSim};
 
 use crate::eval::source::{ChunkSource, Observation, SourceError, View};
@@ -31,6 +41,108 @@ use crate::task::{self, TaskSpec};
 
 /// Gripper acceleration in the simulation, strokes/s^2.
 const GRIPPER_ACCELERATION: f64 = 20.0;
+
+/// Why a lock-step simulation could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum LockstepError {
+    /// The scene (arms, cameras) from the config.
+    #[error(transparent)]
+    Scene(#[from] SceneError),
+    /// rt-core's joint limiter from the config.
+    #[error("rt-core's joint limits: {0}")]
+    Limits(#[from] AssembleError),
+    /// rt-core's Cartesian checks (workspace, arm distance) from the config.
+    #[error("rt-core's Cartesian checks: {0}")]
+    Cartesian(#[from] CartesianError),
+    /// More axes than rt-core's servo loop takes.
+    #[error("{0} axes; rt-core takes at most {MAX_AXES}")]
+    Axes(usize),
+}
+
+/// What rt-core's checks did to the commands, counted over servo ticks since the start.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SafetyCounts {
+    /// Ticks the command was held or scaled to keep the workspace.
+    pub workspace_holds: u64,
+    /// Ticks the command was held to keep the arms apart.
+    pub arm_distance_holds: u64,
+    /// Ticks the joint limiter changed the command (position, velocity or acceleration).
+    pub limiter_interventions: u64,
+    /// Ticks the arm-distance check ran with the handover minimum.
+    pub handover_ticks: u64,
+}
+
+/// rt-core's servo-side checks of the command (see the [module docs](self)).
+#[derive(Debug)]
+struct Safety {
+    guard: CartesianGuard,
+    limiter: Limiter<MAX_AXES>,
+    dim: usize,
+    command: [f64; MAX_AXES],
+    velocity: [f64; MAX_AXES],
+    counts: SafetyCounts,
+}
+
+impl Safety {
+    fn new(
+        config: &RobotConfig,
+        kinematics: &[ArmKinematics],
+        start: &[f64],
+    ) -> Result<Self, LockstepError> {
+        if start.len() > MAX_AXES {
+            return Err(LockstepError::Axes(start.len()));
+        }
+        let s = &config.safety;
+        let guard = CartesianGuard::new(
+            &assemble::arm_layout(config, kinematics),
+            Some(s.workspace()),
+            Some(s.arm_distance()),
+        )?;
+        let mut command = [0.0; MAX_AXES];
+        command[..start.len()].copy_from_slice(start);
+        Ok(Safety {
+            guard,
+            limiter: assemble::limiter(config)?,
+            dim: start.len(),
+            command,
+            velocity: [0.0; MAX_AXES],
+            counts: SafetyCounts::default(),
+        })
+    }
+
+    /// The command rt-core sends the drives for `target` (scene layout), `handover`: the
+    /// executing chunk's flag.
+    fn enforce(&mut self, target: &[f64], handover: bool, dt: f64) -> &[f64] {
+        let mut d = self.command;
+        d[..self.dim].copy_from_slice(target);
+        self.guard.set_handover(handover);
+        self.counts.handover_ticks += u64::from(handover);
+        let o = self.guard.enforce(&self.command, &d);
+        let (mut ws, mut dist) = (o.workspace_held, o.distance_held);
+        let before = self.limiter.counters().interventions;
+        let limited = self
+            .limiter
+            .enforce(&self.command, &self.velocity, &o.command, dt);
+        self.counts.limiter_interventions +=
+            u64::from(self.limiter.counters().interventions > before);
+        let o = self.guard.enforce(&self.command, &limited);
+        ws |= o.workspace_held;
+        dist |= o.distance_held;
+        self.counts.workspace_holds += u64::from(ws);
+        self.counts.arm_distance_holds += u64::from(dist);
+        for ((v, l), c) in self
+            .velocity
+            .iter_mut()
+            .zip(&o.command)
+            .zip(&self.command)
+            .take(self.dim)
+        {
+            *v = (l - c) / dt;
+        }
+        self.command = o.command;
+        &self.command[..self.dim]
+    }
+}
 
 /// The in-process simulation (see the [module docs](self)).
 #[derive(Debug)]
@@ -50,6 +162,7 @@ pub struct LockstepSim {
     policy_hz: f64,
     rejected: u64,
     executor: Box<Executor>,
+    safety: Box<Safety>,
     joints: Vec<JointSim>,
     substeps: u32,
     servo_dt: f64,
@@ -65,7 +178,7 @@ pub struct LockstepSim {
 
 impl LockstepSim {
     /// The robot of `config` at its home pose, with `spec`'s scene.
-    pub fn new(config: &RobotConfig, spec: &TaskSpec) -> Result<Self, SceneError> {
+    pub fn new(config: &RobotConfig, spec: &TaskSpec) -> Result<Self, LockstepError> {
         let mut scene = Scene::from_config(config)?;
         task::populate(&mut scene, spec);
         let expert = Expert::new(ExpertConfig::default(), spec.kind, &scene);
@@ -111,7 +224,8 @@ impl LockstepSim {
             .arms
             .iter()
             .filter_map(|a| ArmKinematics::from_config(config, a).ok())
-            .collect();
+            .collect::<Vec<_>>();
+        let safety = Box::new(Safety::new(config, &kinematics, scene.positions())?);
         Ok(LockstepSim {
             source: None,
             views: Vec::new(),
@@ -126,6 +240,7 @@ impl LockstepSim {
             expert,
             chunk_every: 5,
             executor,
+            safety,
             joints,
             substeps: config.substeps(),
             servo_dt: 1.0 / f64::from(config.rates.servo_hz),
@@ -232,6 +347,12 @@ impl LockstepSim {
     /// The instance the last prompt selected (`None` before one and after a reset).
     pub fn target(&self) -> Option<u16> {
         self.target
+    }
+
+    /// What rt-core's checks did to the commands since the start (holds for the workspace and
+    /// the arms' distance, limiter interventions, handover ticks).
+    pub fn safety(&self) -> SafetyCounts {
+        self.safety.counts
     }
 
     /// Chunks the executor refused (wrong size, NaN, ...), since the start.
@@ -410,10 +531,15 @@ impl LockstepSim {
                 self.send_chunk();
             }
         }
-        let target: Vec<f64> = match self.executor.target(self.servo_tick) {
+        let desired: Vec<f64> = match self.executor.target(self.servo_tick) {
             Some(t) => t.to_vec(),
             None => self.executor.held().to_vec(),
         };
+        let handover = self.executor.handover();
+        let target = self
+            .safety
+            .enforce(&desired, handover, self.servo_dt)
+            .to_vec();
         if target
             .iter()
             .zip(&self.prompt_command)

@@ -20,12 +20,14 @@ fn config() -> RobotConfig {
     RobotConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/sim.toml")).unwrap()
 }
 
-/// Trials: `VCA_SIM_TRIALS` (the slow tier sets 20), else 5 (the debug build is slow).
+/// Trials: `VCA_SIM_TRIALS` (the slow tier sets 100), else 20, the CI figure (the
+/// simulation's crates are optimised in debug builds too: the root Cargo.toml's
+/// `[profile.dev.package.*]`).
 fn trials() -> usize {
     std::env::var("VCA_SIM_TRIALS")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(5)
+        .unwrap_or(20)
 }
 
 fn label(name: &str) -> PolicyLabel {

@@ -181,3 +181,79 @@ fn the_expert_waits_before_a_prompt() {
     assert!(!sim.moved_since_prompt());
     assert!(at_home(&sim) < 1e-5, "{}", at_home(&sim));
 }
+
+/// Seed 1's block 1 needs a handover from the right arm to the left one. The expert used to
+/// take the first IK solution it found for the taker and for the placing pose: the left wrist
+/// turned by 4.3 rad to meet the block and 5.1 rad over the bin (past its joint limit the
+/// short way round), a plan of 50.6 s simulated (the same handover the other way takes 24 s),
+/// and across the real processes the pick never finished within the demo's time. Now the
+/// nearest solution of every accepted pose (both finger directions, the placing yaw in eighths
+/// of a turn) is taken: the block is sorted within 40 s, and rt-core's checks never held the
+/// arms.
+#[test]
+fn seed_1_block_1_is_handed_over_without_swinging_a_wrist_round() {
+    let cfg = config();
+    let mut sim = LockstepSim::new(&cfg, &spec(TaskKind::BlockSorting, 1)).unwrap();
+    sim.run_for(0.3);
+    let (x, y) = pixel_of(&mut sim, 1);
+    assert_eq!(sim.click(x, y).unwrap(), 1);
+    let t0 = sim.time_s();
+    assert!(sim.run_until_idle(90.0), "the expert did not finish");
+    let took = sim.time_s() - t0;
+    let events = sim.take_events();
+    assert!(
+        events
+            .iter()
+            .any(|e| matches!(e, vca_sim_scene::SceneEvent::HandedOver { object: 1, .. })),
+        "{events:?}"
+    );
+    let outcome = task::judge(TaskKind::BlockSorting, &sim.scene, 1, &events);
+    assert_eq!(outcome, Outcome::Success, "{events:?}");
+    assert!(took < 40.0, "the pick and place took {took:.1} s simulated");
+    let s = sim.safety();
+    assert_eq!(s.arm_distance_holds, 0, "{s:?}");
+    assert_eq!(s.workspace_holds, 0, "{s:?}");
+    assert!(s.handover_ticks > 0, "the handover minimum applied: {s:?}");
+}
+
+/// A prompt clicked while the arms are homing after a reset mid-reach (the reset's plan still
+/// running, the arms moving) is planned from where the homing plan has the arms, and picks the
+/// block: seeds 0..3, the reset after 1.5 or 2.5 s of reaching, the click 0.3 or 1 s into the
+/// homing.
+#[test]
+fn a_prompt_while_the_arms_are_homing_picks_the_block() {
+    let cfg = config();
+    let mut tried = 0;
+    for seed in 0..3 {
+        for (reach_s, homing_s) in [(1.5, 0.3), (2.5, 1.0)] {
+            let mut sim = LockstepSim::new(&cfg, &spec(TaskKind::BlockSorting, seed)).unwrap();
+            sim.run_for(0.3);
+            let target = task::choose_target(&sim.scene, seed);
+            sim.prompt_instance(target).unwrap();
+            sim.run_for(reach_s);
+            sim.reset();
+            sim.run_for(homing_s);
+            assert!(!sim.expert.is_idle(), "seed {seed}: still homing");
+            let before = sim.take_events();
+            assert!(
+                before.is_empty(),
+                "seed {seed}: mid-reach, not grasped: {before:?}"
+            );
+            let (x, y) = pixel_of(&mut sim, target);
+            assert_eq!(sim.click(x, y), Ok(target), "seed {seed}");
+            assert!(
+                sim.run_until_idle(90.0),
+                "seed {seed}: the expert did not finish"
+            );
+            let events = sim.take_events();
+            let outcome = task::judge(TaskKind::BlockSorting, &sim.scene, target, &events);
+            assert_eq!(
+                outcome,
+                Outcome::Success,
+                "seed {seed}, reset after {reach_s} s, click {homing_s} s into homing: {events:?}"
+            );
+            tried += 1;
+        }
+    }
+    assert_eq!(tried, 6);
+}

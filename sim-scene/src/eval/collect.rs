@@ -27,8 +27,8 @@ use vca_recorder::{Event, RecordError, Recorder, RecorderConfig, WriterOptions};
 use vca_rt_core::config::RobotConfig;
 
 use crate::eval::harness::{Condition, click_prompt};
+use crate::lockstep::LockstepError;
 use crate::lockstep::LockstepSim;
-use crate::scene::SceneError;
 use crate::service::Renderer;
 use crate::task::{self, Outcome, TaskSpec};
 
@@ -78,7 +78,7 @@ pub struct Recorded {
 pub enum CollectError {
     /// The scene could not be built.
     #[error(transparent)]
-    Scene(#[from] SceneError),
+    Scene(#[from] LockstepError),
     /// The recorder failed (I/O).
     #[error(transparent)]
     Record(#[from] RecordError),

@@ -12,8 +12,9 @@ use vca_rt_core::config::RobotConfig;
 
 use crate::eval::report::ConditionReport;
 use crate::eval::source::{ChunkSource, SourceError};
+use crate::lockstep::LockstepError;
 use crate::lockstep::LockstepSim;
-use crate::scene::{SceneError, SceneEvent};
+use crate::scene::SceneEvent;
 use crate::task::{self, Outcome, TaskKind, TaskSpec, Variant};
 
 /// One evaluation condition: a task in one of its variants.
@@ -128,7 +129,7 @@ fn ser_outcome<S: serde::Serializer>(o: &Outcome, s: S) -> Result<S::Ok, S::Erro
 pub enum EvalError {
     /// The scene could not be built from the robot config.
     #[error(transparent)]
-    Scene(#[from] SceneError),
+    Scene(#[from] LockstepError),
     /// The chunk source refused the prompt or its views.
     #[error("seed {seed}: {source}")]
     Source {
