@@ -62,19 +62,32 @@ pub fn figure(out: &str, name: &str) -> f64 {
 }
 
 /// config/sim.toml on free ports (zenoh, both CAN hubs), the URDF by absolute path, written to
-/// `dir`, with the drive watchdogs relaxed tenfold (feedback 200 ms, heartbeat 1 s): the tests
-/// run debug builds of every process on a shared 2-core machine, where a 20 ms feedback gap is
-/// load, not a fault (the watchdogs have their own tests in rt-core). The benchmarks use
-/// [`sim_config_as_shipped`].
+/// `dir`, with the watchdogs relaxed: the drives' tenfold (feedback 200 ms, heartbeat 1 s), the
+/// operator's and the worker's fivefold (5 s, 10 s). The tests run debug builds of every process
+/// on a shared 2-core machine, where a 20 ms feedback gap or a heartbeat thread starved for a
+/// second is load, not a fault; at load 15-35 the shipped values latched FeedbackLost and
+/// OperatorLost e-stops that the tests are not about (the watchdogs have their own tests in
+/// rt-core). The benchmarks use [`sim_config_as_shipped`].
 pub fn sim_config(dir: &Path) -> PathBuf {
     let config = sim_config_as_shipped(dir);
     let text = std::fs::read_to_string(&config).unwrap();
-    assert!(
-        text.contains("drive_feedback_ms = 20\n") && text.contains("drive_heartbeat_ms = 100\n")
-    );
-    let text = text
-        .replace("drive_feedback_ms = 20\n", "drive_feedback_ms = 200\n")
-        .replace("drive_heartbeat_ms = 100\n", "drive_heartbeat_ms = 1000\n");
+    let relaxed = [
+        ("drive_feedback_ms = 20\n", "drive_feedback_ms = 200\n"),
+        ("drive_heartbeat_ms = 100\n", "drive_heartbeat_ms = 1000\n"),
+        (
+            "operator_heartbeat_ms = 1000\n",
+            "operator_heartbeat_ms = 5000\n",
+        ),
+        (
+            "worker_heartbeat_ms = 2000\n",
+            "worker_heartbeat_ms = 10000\n",
+        ),
+    ];
+    let mut text = text;
+    for (shipped, test) in relaxed {
+        assert!(text.contains(shipped), "config/sim.toml has no {shipped:?}");
+        text = text.replace(shipped, test);
+    }
     std::fs::write(&config, text).unwrap();
     config
 }
