@@ -38,6 +38,20 @@ pub enum RecordError {
 }
 
 impl RecordError {
+    /// Whether writing or creating a file failed (disk full, a file-size limit, an I/O error),
+    /// as opposed to a message that cannot be recorded or a misuse.
+    pub fn is_storage(&self) -> bool {
+        matches!(self, RecordError::Io { .. } | RecordError::Mcap { .. })
+    }
+
+    /// The file or folder of a storage error (empty for the others).
+    pub fn path(&self) -> &Path {
+        match self {
+            RecordError::Io { path, .. } | RecordError::Mcap { path, .. } => path,
+            _ => Path::new(""),
+        }
+    }
+
     pub(crate) fn io(path: &Path, source: std::io::Error) -> RecordError {
         RecordError::Io {
             path: path.to_owned(),

@@ -1,7 +1,10 @@
 //! `vca-record --config robot.toml --out DIR`: records every topic of the robot into one MCAP
 //! file per episode (see the `vca_recorder` crate documentation). Ctrl-C or SIGTERM finishes an
-//! open episode as aborted. A write error (disk full, say) ends the recorder with that error;
-//! the open episode then stays a `.mcap.part` file, readable up to its last complete chunk.
+//! open episode as aborted. A write error (disk full, a file-size limit) abandons the open
+//! episode: it is logged at error level, the file stays `.mcap.part`, readable up to its last
+//! complete chunk, samples are dropped until the next StartEpisode, and the recorder keeps
+//! running. SIGXFSZ is ignored, so that a file-size limit (RLIMIT_FSIZE) is a write error
+//! (EFBIG) like a full disk instead of killing the process.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -34,6 +37,11 @@ struct Args {
 async fn main() -> anyhow::Result<()> {
     vca_bus::logging::init();
     let args = Args::parse();
+    // SAFETY: setting a signal's disposition to SIG_IGN installs no handler code; it runs
+    // before any other thread of this process exists.
+    if unsafe { libc::signal(libc::SIGXFSZ, libc::SIG_IGN) } == libc::SIG_ERR {
+        tracing::warn!("could not ignore SIGXFSZ: a file-size limit would end the recorder");
+    }
     let config_bytes = std::fs::read(&args.config)
         .with_context(|| format!("reading {}", args.config.display()))?;
     let bus_config = BusConfig::load(&args.config)?;
@@ -84,17 +92,21 @@ async fn main() -> anyhow::Result<()> {
                     Event::IdleEnded => tracing::info!("first prompt: idle segment ended"),
                     Event::Ignored(kind) => tracing::warn!(?kind, "episode command ignored"),
                     Event::Rejected(reason) => tracing::debug!(%reason, "sample rejected"),
+                    // Logged at error level by the recorder.
+                    Event::Abandoned { .. } => {}
                     Event::Written | Event::Dropped => {}
                 }
             }
             _ = tick.tick() => {
-                recorder.tick()?;
+                // An abandoned episode is logged at error level by the recorder.
+                let _abandoned = recorder.tick()?;
                 if last_report.elapsed() >= Duration::from_secs(10) {
                     last_report = Instant::now();
                     let (written, dropped) = recorder.counts();
                     tracing::info!(
                         written,
                         dropped,
+                        abandoned = recorder.abandoned(),
                         rejected = ?recorder.rejected(),
                         file = ?recorder.current_file(),
                         "progress"

@@ -76,6 +76,18 @@ pub enum Event {
     IdleEnded,
     /// An episode command that does not apply now (start in an episode, stop outside one).
     Ignored(CommandKind),
+    /// Writing the open episode failed (disk full, a file-size limit, an I/O error): the episode
+    /// is closed without its summary, its file stays `.mcap.part`, readable up to its last
+    /// complete chunk ([`crate::recover`]); samples are dropped until the next StartEpisode.
+    Abandoned {
+        /// The episode's `.mcap.part` file (or the folder, if the file could not be created).
+        file: PathBuf,
+        /// Samples of the episode handed to the writer before the failure (mask images not
+        /// counted); those after the last complete chunk are lost.
+        samples: u64,
+        /// The write error.
+        error: String,
+    },
 }
 
 #[derive(Debug)]
@@ -98,6 +110,10 @@ pub struct Recorder {
     rejected: BTreeMap<&'static str, u64>,
     written: u64,
     dropped: u64,
+    /// Samples written into the open episode.
+    episode_written: u64,
+    /// Episodes ended by a write error.
+    abandoned: u64,
 }
 
 impl Recorder {
@@ -109,7 +125,14 @@ impl Recorder {
             rejected: BTreeMap::new(),
             written: 0,
             dropped: 0,
+            episode_written: 0,
+            abandoned: 0,
         }
+    }
+
+    /// Episodes ended by a write error ([`Event::Abandoned`]).
+    pub fn abandoned(&self) -> u64 {
+        self.abandoned
     }
 
     /// Whether an episode is open.
@@ -133,8 +156,49 @@ impl Recorder {
     }
 
     /// Takes one received sample: `tag` is the zenoh attachment (None if it had none),
-    /// `recv_ns` the receive time in ns since the epoch.
+    /// `recv_ns` the receive time in ns since the epoch. A write error of the episode's file
+    /// is not an error here: the episode is abandoned ([`Event::Abandoned`]) and the recorder
+    /// carries on (the next StartEpisode opens a new file); other errors are returned.
     pub fn handle(
+        &mut self,
+        key: &str,
+        tag: Option<&[u8]>,
+        payload: &[u8],
+        recv_ns: u64,
+    ) -> Result<Event, RecordError> {
+        let result = self.handle_inner(key, tag, payload, recv_ns);
+        self.abandon_on_storage_error(result)
+    }
+
+    /// A storage error ([`RecordError::is_storage`]) of `result` abandons the open episode.
+    fn abandon_on_storage_error(
+        &mut self,
+        result: Result<Event, RecordError>,
+    ) -> Result<Event, RecordError> {
+        match result {
+            Err(e) if e.is_storage() => {
+                let file = match self.episode.take() {
+                    // Dropping the writer: the MCAP library's attempt to finish the file
+                    // fails the same way and is ignored; the file keeps its complete chunks.
+                    Some(ep) => ep.part,
+                    None => e.path().to_owned(),
+                };
+                self.abandoned += 1;
+                let samples = std::mem::take(&mut self.episode_written);
+                tracing::error!(file = %file.display(), samples, error = %e,
+                    "episode abandoned: writing failed; the file stays .mcap.part, readable up \
+                     to its last complete chunk");
+                Ok(Event::Abandoned {
+                    file,
+                    samples,
+                    error: e.to_string(),
+                })
+            }
+            other => other,
+        }
+    }
+
+    fn handle_inner(
         &mut self,
         key: &str,
         tag: Option<&[u8]>,
@@ -216,6 +280,7 @@ impl Recorder {
             ep.writer.write_mask_images(key, m, recv_ns)?;
         }
         self.written += 1;
+        self.episode_written += 1;
         Ok(())
     }
 
@@ -243,6 +308,7 @@ impl Recorder {
             n += 1;
         };
         let writer = EpisodeWriter::create(&part, self.config.writer)?;
+        self.episode_written = 0;
         tracing::info!(file = %part.display(), task = %cmd.task_name, "episode started");
         self.episode = Some(Episode {
             writer,
@@ -267,7 +333,9 @@ impl Recorder {
         note: &str,
         end_ns: u64,
     ) -> Result<PathBuf, RecordError> {
-        let Some(mut ep) = self.episode.take() else {
+        // The episode stays open until its file is finished, so that a write error on the way
+        // abandons it ([`Event::Abandoned`]) like one in the middle.
+        let Some(ep) = self.episode.as_mut() else {
             return Err(RecordError::NoEpisode);
         };
         if ep.first_prompt_ns.is_none() {
@@ -307,6 +375,10 @@ impl Recorder {
         .map(|(k, v)| (k.to_owned(), v))
         .collect();
         ep.writer.write_metadata(EPISODE_METADATA, meta)?;
+        let Some(ep) = self.episode.take() else {
+            return Err(RecordError::NoEpisode);
+        };
+        self.episode_written = 0;
         let part = ep.writer.finish()?;
         std::fs::rename(&part, &ep.done).map_err(|e| RecordError::io(&part, e))?;
         tracing::info!(file = %ep.done.display(), outcome = outcome_name(outcome), "episode stopped");
@@ -326,26 +398,36 @@ impl Recorder {
     }
 
     /// Completes the open episode's chunk when its time bound has passed (call it about once a
-    /// second, so that a quiet bus does not keep messages in memory).
-    pub fn tick(&mut self) -> Result<(), RecordError> {
-        match self.episode.as_mut() {
-            Some(ep) => ep.writer.tick(),
-            None => Ok(()),
+    /// second, so that a quiet bus does not keep messages in memory). Returns
+    /// [`Event::Abandoned`] when that write failed, else `None`.
+    pub fn tick(&mut self) -> Result<Option<Event>, RecordError> {
+        let result = match self.episode.as_mut() {
+            Some(ep) => ep.writer.tick().map(|()| Event::Written),
+            None => return Ok(None),
+        };
+        match self.abandon_on_storage_error(result)? {
+            e @ Event::Abandoned { .. } => Ok(Some(e)),
+            _ => Ok(None),
         }
     }
 
-    /// Shutdown: finishes an open episode as aborted; returns its file.
+    /// Shutdown: finishes an open episode as aborted; returns its file (None when none was open,
+    /// or when finishing it failed: then it is abandoned, see [`Event::Abandoned`]).
     pub fn shutdown(&mut self, now_ns: u64) -> Result<Option<PathBuf>, RecordError> {
         if self.episode.is_none() {
             return Ok(None);
         }
-        self.stop(
+        match self.stop(
             EpisodeOutcome::Aborted,
             FailureCategory::None,
             "recorder shut down",
             now_ns,
-        )
-        .map(Some)
+        ) {
+            Ok(p) => Ok(Some(p)),
+            // Abandoned (logged): the file stays `.mcap.part`.
+            Err(e) if e.is_storage() => self.abandon_on_storage_error(Err(e)).map(|_| None),
+            Err(e) => Err(e),
+        }
     }
 }
 
