@@ -185,13 +185,23 @@ impl Recorder {
                 };
                 self.abandoned += 1;
                 let samples = std::mem::take(&mut self.episode_written);
-                tracing::error!(file = %file.display(), samples, error = %e,
+                // The whole chain: the MCAP library's message alone does not name the cause.
+                let mut error = e.to_string();
+                let mut cause = std::error::Error::source(&e);
+                while let Some(c) = cause {
+                    let text = c.to_string();
+                    if !error.ends_with(&text) {
+                        error = format!("{error}: {text}");
+                    }
+                    cause = c.source();
+                }
+                tracing::error!(file = %file.display(), samples, error = %error,
                     "episode abandoned: writing failed; the file stays .mcap.part, readable up \
                      to its last complete chunk");
                 Ok(Event::Abandoned {
                     file,
                     samples,
-                    error: e.to_string(),
+                    error,
                 })
             }
             other => other,

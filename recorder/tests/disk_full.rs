@@ -53,13 +53,7 @@ fn proprio(i: u64) -> AnyMessage {
         .unwrap();
     p.t_obs = i;
     let mut x = i.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    for v in p.state.iter_mut() {
-        x ^= x << 13;
-        x ^= x >> 7;
-        x ^= x << 17;
-        *v = (x % 10_000) as f32 / 1000.0;
-    }
-    for v in p.joint_positions.iter_mut() {
+    for v in p.joint_positions.iter_mut().chain(p.joint_velocities.iter_mut()) {
         x ^= x << 13;
         x ^= x >> 7;
         x ^= x << 17;
