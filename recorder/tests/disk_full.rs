@@ -53,7 +53,11 @@ fn proprio(i: u64) -> AnyMessage {
         .unwrap();
     p.t_obs = i;
     let mut x = i.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    for v in p.joint_positions.iter_mut().chain(p.joint_velocities.iter_mut()) {
+    for v in p
+        .joint_positions
+        .iter_mut()
+        .chain(p.joint_velocities.iter_mut())
+    {
         x ^= x << 13;
         x ^= x >> 7;
         x ^= x << 17;
@@ -231,7 +235,10 @@ fn a_full_disk_abandons_the_episode_keeps_its_complete_chunks_and_the_recorder_r
         recovered += 1;
     }
     // The command is one of the samples handed to the writer.
-    assert!(recovered < handed, "{recovered} recovered of {handed} handed over");
+    assert!(
+        recovered < handed,
+        "{recovered} recovered of {handed} handed over"
+    );
     let per_chunk = (CHUNK_KIB * 1024) / got.messages[1].data.len() as u64 + 1;
     assert!(
         recovered + 1 + per_chunk >= handed,

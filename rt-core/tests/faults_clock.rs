@@ -1,6 +1,6 @@
 //! Fault injection across processes: the wall clock of the controller jumps (+1 h, then -1 h,
 //! then back) while `vca-rt` executes. `vca-rt` runs under libfaketime (LD_PRELOAD) with the
-//! offset read from a file at every call (`FAKETIME_TIMESTAMP_FILE`, `FAKETIME_NO_CACHE`) and
+//! offset read from a file once a second (`FAKETIME_TIMESTAMP_FILE`, `FAKETIME_CACHE_DURATION`) and
 //! the monotonic clock left alone (`FAKETIME_DONT_FAKE_MONOTONIC`), which is what a wall-clock
 //! step (NTP, an operator's `date -s`) does to a process. Each arm's drives run in their own
 //! `vca-sim-drives` process, this test is the console and the ml-worker (real clock).
@@ -78,6 +78,7 @@ async fn ride(c: &Console, secs: u64, expected_offset_s: f64, what: &str) -> (Rt
     let mut last = first.clone();
     let until = std::time::Instant::now() + Duration::from_secs(secs);
     while std::time::Instant::now() < until {
+        while let Ok(Some(_)) = c.proprio.try_recv() {}
         let s = next(&c.status, "RtStatus").await;
         assert_eq!(s.state, RtState::Executing, "{what}: {s:?}");
         assert!(s.worker_alive && s.operator_present, "{what}: {s:?}");
@@ -134,7 +135,9 @@ async fn wall_clock_jumps_leave_vca_rt_executing_within_limits() {
             .args(["--rt-priority", "0", "--no-mlock", "--duration-s", "80"])
             .env("LD_PRELOAD", &lib)
             .env("FAKETIME_TIMESTAMP_FILE", &offset_file)
-            .env("FAKETIME_NO_CACHE", "1")
+            // Re-read at most once a second (reading it at every clock call slows vca-rt to a
+            // crawl: zenoh and tokio read the clock constantly).
+            .env("FAKETIME_CACHE_DURATION", "1")
             .env("FAKETIME_DONT_FAKE_MONOTONIC", "1")
             .stdin(Stdio::null())
             .spawn()
@@ -148,20 +151,21 @@ async fn wall_clock_jumps_leave_vca_rt_executing_within_limits() {
     let stop = Arc::new(AtomicBool::new(false));
     let watcher = watch_commands(&c, stop.clone());
 
-    c.status_until("Disabled", 20, |s| s.state == RtState::Disabled)
-        .await;
+    status_until_draining(&c, "Disabled", 20, |s| s.state == RtState::Disabled).await;
     c.command(CommandKind::Enable).await;
-    c.status_until("Executing", 30, |s| s.state == RtState::Executing)
-        .await;
+    status_until_draining(&c, "Executing", 30, |s| s.state == RtState::Executing).await;
     tokio::time::sleep(Duration::from_millis(500)).await;
     let (base, base_skew) = ride(&c, 2, 0.0, "before the jumps").await;
 
     let mut observed = Vec::new();
     let mut last = base.clone();
     for (offset, seconds) in [("+1h", 3600.0), ("-1h", -3600.0), ("+0", 0.0)] {
-        std::fs::write(&offset_file, format!("{offset}\n")).unwrap();
-        // The first status after the write may still carry the old stamp.
-        tokio::time::sleep(Duration::from_millis(400)).await;
+        // Written aside and renamed: libfaketime never reads a half-written file.
+        let next_file = dir.path().join("faketime.next");
+        std::fs::write(&next_file, format!("{offset}\n")).unwrap();
+        std::fs::rename(&next_file, &offset_file).unwrap();
+        // libfaketime re-reads the file within a second.
+        tokio::time::sleep(Duration::from_millis(1500)).await;
         let (s, skew) = ride(&c, 3, seconds, offset).await;
         assert!(
             skew < 30.0,

@@ -48,8 +48,7 @@ fn swing(t: u64, j: usize) -> f32 {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_cut_link_to_the_worker_makes_rt_core_finish_its_chunk_and_hold_and_it_heals_by_itself()
-{
+async fn a_cut_link_to_the_worker_makes_rt_core_finish_its_chunk_and_hold_and_it_heals_by_itself() {
     let hubs: Vec<UdpHub> = (0..2)
         .map(|_| UdpHub::bind(common::sim_arm::any()).unwrap())
         .collect();
@@ -91,19 +90,18 @@ async fn a_cut_link_to_the_worker_makes_rt_core_finish_its_chunk_and_hold_and_it
     let stop = Arc::new(AtomicBool::new(false));
     let watcher = watch_commands(&c, stop.clone());
 
-    c.status_until("Disabled", 20, |s| s.state == RtState::Disabled)
-        .await;
+    status_until_draining(&c, "Disabled", 20, |s| s.state == RtState::Disabled).await;
     c.command(CommandKind::Enable).await;
     eprintln!("faults_link: enable sent");
     // Homing, then the worker's chunks (they arrive from the start).
-    c.status_until("enabled", 20, |s| {
+    status_until_draining(&c, "enabled", 20, |s| {
         matches!(
             s.state,
             RtState::Homing | RtState::Idle | RtState::Executing
         )
     })
     .await;
-    c.status_until("Executing the worker's chunks", 15, |s| {
+    status_until_draining(&c, "Executing the worker's chunks", 15, |s| {
         s.state == RtState::Executing
     })
     .await;

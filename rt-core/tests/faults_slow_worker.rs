@@ -91,10 +91,10 @@ async fn child_worker_at_one_chunk_per_second() {
     }
 }
 
-/// One RtStatus or Proprio as it arrived.
+/// One RtStatus, or one Proprio's policy tick and shoulder-pan speed (the faster one, rad/s).
 enum Seen {
-    Status(Instant, RtStatus),
-    Speed(Instant, f64),
+    Status(RtStatus),
+    Speed(u64, f64),
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -123,7 +123,11 @@ async fn a_worker_at_one_chunk_per_second_is_executed_chunk_by_chunk_and_rt_core
 
     let mut child = common::cross::Killed(
         Command::new(std::env::current_exe().unwrap())
-            .args(["--exact", "child_worker_at_one_chunk_per_second", "--nocapture"])
+            .args([
+                "--exact",
+                "child_worker_at_one_chunk_per_second",
+                "--nocapture",
+            ])
             .env(ENDPOINT_ENV, format!("tcp/127.0.0.1:{port}"))
             .stdout(Stdio::piped())
             .stderr(Stdio::null())
@@ -146,18 +150,17 @@ async fn a_worker_at_one_chunk_per_second_is_executed_chunk_by_chunk_and_rt_core
 
     let stop = Arc::new(AtomicBool::new(false));
     let watcher = watch_commands(&c, stop.clone());
-    c.status_until("Disabled", 20, |s| s.state == RtState::Disabled)
-        .await;
+    status_until_draining(&c, "Disabled", 20, |s| s.state == RtState::Disabled).await;
     c.command(CommandKind::Enable).await;
     // Homing, then the worker's chunks (they arrive from the start).
-    c.status_until("enabled", 20, |s| {
+    status_until_draining(&c, "enabled", 20, |s| {
         matches!(
             s.state,
             RtState::Homing | RtState::Idle | RtState::Executing
         )
     })
     .await;
-    c.status_until("Executing a slow chunk", 15, |s| {
+    status_until_draining(&c, "Executing a slow chunk", 15, |s| {
         s.state == RtState::Executing
     })
     .await;
@@ -173,9 +176,9 @@ async fn a_worker_at_one_chunk_per_second_is_executed_chunk_by_chunk_and_rt_core
         tokio::select! {
             p = next(&c.proprio, "Proprio") => {
                 let v = p.joint_velocities[0].abs().max(p.joint_velocities[7].abs());
-                seen.push(Seen::Speed(Instant::now(), v));
+                seen.push(Seen::Speed(p.t_obs, v));
             }
-            s = next(&c.status, "RtStatus") => seen.push(Seen::Status(Instant::now(), s)),
+            s = next(&c.status, "RtStatus") => seen.push(Seen::Status(s)),
         }
     }
     let last = c.newest_status().await;
@@ -183,12 +186,13 @@ async fn a_worker_at_one_chunk_per_second_is_executed_chunk_by_chunk_and_rt_core
     let accepted = last.chunks_accepted - first.chunks_accepted;
     let starved = last.starvation_events - first.starvation_events;
 
-    // Hold windows: between two Starved statuses of the same gap (same counters), from 100 ms
-    // after the first (the arms decelerate), the arms are still.
-    let statuses: Vec<(Instant, &RtStatus)> = seen
+    // Hold windows: between the policy ticks of two Starved statuses of the same gap (same
+    // counters), from 5 ticks (100 ms) after the first (the arms decelerate), the arms are
+    // still. Ticks, not arrival times: the two topics' messages arrive in their own order.
+    let statuses: Vec<(u64, &RtStatus)> = seen
         .iter()
         .filter_map(|s| match s {
-            Seen::Status(t, s) => Some((*t, s)),
+            Seen::Status(s) => Some((s.policy_tick, s)),
             Seen::Speed(..) => None,
         })
         .collect();
@@ -204,7 +208,7 @@ async fn a_worker_at_one_chunk_per_second_is_executed_chunk_by_chunk_and_rt_core
         let executing = a.state == RtState::Executing && b.state == RtState::Executing;
         for s in &seen {
             if let Seen::Speed(t, v) = s {
-                if same_gap && *t > t0 + Duration::from_millis(100) && *t < t1 {
+                if same_gap && *t > t0 + 5 && *t < t1 {
                     held_max = held_max.max(*v);
                 }
                 if executing && *t > t0 && *t < t1 {

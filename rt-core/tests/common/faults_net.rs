@@ -195,3 +195,26 @@ pub async fn pan_speed_of_next(c: &Console, n: usize) -> f64 {
     }
     max
 }
+
+/// [`Console::status_until`] that also empties the console's Proprio queue at each status: a
+/// full subscriber queue (256 Proprio, 5 s at 50 Hz) makes zenoh's receive task wait, which
+/// stops every other topic of the session too (RtStatus included).
+pub async fn status_until_draining(
+    c: &Console,
+    what: &str,
+    secs: u64,
+    pred: impl Fn(&RtStatus) -> bool,
+) -> RtStatus {
+    let deadline = std::time::Instant::now() + Duration::from_secs(secs);
+    loop {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no RtStatus with {what}"
+        );
+        while let Ok(Some(_)) = c.proprio.try_recv() {}
+        let s = crate::common::cross::next(&c.status, "RtStatus").await;
+        if pred(&s) {
+            return s;
+        }
+    }
+}
