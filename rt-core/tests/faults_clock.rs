@@ -1,5 +1,5 @@
-//! Fault injection across processes: the wall clock of the controller jumps (+1 h, then -1 h,
-//! then back) while `vca-rt` executes. `vca-rt` runs under libfaketime (LD_PRELOAD) with the
+//! Fault injection across processes: the wall clock of the controller jumps (+1 h, then 2 h
+//! back to -1 h) while `vca-rt` executes. `vca-rt` runs under libfaketime (LD_PRELOAD) with the
 //! offset read from a file once a second (`FAKETIME_TIMESTAMP_FILE`, `FAKETIME_CACHE_DURATION`) and
 //! the monotonic clock left alone (`FAKETIME_DONT_FAKE_MONOTONIC`), which is what a wall-clock
 //! step (NTP, an operator's `date -s`) does to a process. Each arm's drives run in their own
@@ -159,7 +159,9 @@ async fn wall_clock_jumps_leave_vca_rt_executing_within_limits() {
 
     let mut observed = Vec::new();
     let mut last = base.clone();
-    for (offset, seconds) in [("+1h", 3600.0), ("-1h", -3600.0), ("+0", 0.0)] {
+    // Forward 1 h, then 2 h back. (Not back to +0 after that: libfaketime times its re-reads
+    // of the file on the faked clock, so after a step back it does not look again for as long.)
+    for (offset, seconds) in [("+1h", 3600.0), ("-1h", -3600.0)] {
         // Written aside and renamed: libfaketime never reads a half-written file.
         let next_file = dir.path().join("faketime.next");
         std::fs::write(&next_file, format!("{offset}\n")).unwrap();
@@ -190,7 +192,7 @@ async fn wall_clock_jumps_leave_vca_rt_executing_within_limits() {
     );
     assert!(commanded.actions > 100, "{} actions", commanded.actions);
     println!(
-        "FAULT|wall clock of vca-rt jumps +1 h, then -1 h, then back (libfaketime, monotonic clock untouched)|\
+        "FAULT|wall clock of vca-rt jumps +1 h, then 2 h back to -1 h (libfaketime, monotonic clock untouched)|\
          keeps executing: no e-stop or quick stop, no starvation, chunks accepted, worker and operator present|\
          {}; no e-stop, 0 starvations; header stamps of vca-rt's messages follow the jump (before: within {base_skew:.2} s)|{}|\
          none lost; vca-rt's header stamps (Proprio, Action, RtStatus) jump with its wall clock (a recorder stores them as publish_time)",

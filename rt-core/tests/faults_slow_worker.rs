@@ -93,7 +93,7 @@ async fn child_worker_at_one_chunk_per_second() {
 
 /// One RtStatus, or one Proprio's policy tick and shoulder-pan speed (the faster one, rad/s).
 enum Seen {
-    Status(RtStatus),
+    Status(Box<RtStatus>),
     Speed(u64, f64),
 }
 
@@ -178,7 +178,7 @@ async fn a_worker_at_one_chunk_per_second_is_executed_chunk_by_chunk_and_rt_core
                 let v = p.joint_velocities[0].abs().max(p.joint_velocities[7].abs());
                 seen.push(Seen::Speed(p.t_obs, v));
             }
-            s = next(&c.status, "RtStatus") => seen.push(Seen::Status(s)),
+            s = next(&c.status, "RtStatus") => seen.push(Seen::Status(Box::new(s))),
         }
     }
     let last = c.newest_status().await;
@@ -192,7 +192,7 @@ async fn a_worker_at_one_chunk_per_second_is_executed_chunk_by_chunk_and_rt_core
     let statuses: Vec<(u64, &RtStatus)> = seen
         .iter()
         .filter_map(|s| match s {
-            Seen::Status(s) => Some((s.policy_tick, s)),
+            Seen::Status(s) => Some((s.policy_tick, &**s)),
             Seen::Speed(..) => None,
         })
         .collect();
