@@ -242,8 +242,11 @@ async fn a_worker_at_one_chunk_per_second_is_executed_chunk_by_chunk_and_rt_core
         sent_in_window >= 5,
         "the worker sent {sent_in_window} chunks in 8 s"
     );
+    // None rejected; the counts may differ by the chunks in flight at either end (the status
+    // is 5 Hz and reaches the test later than the worker's line).
+    assert_eq!(last.rejected, first.rejected, "chunks rejected");
     assert!(
-        accepted + 1 >= sent_in_window,
+        accepted + 2 >= sent_in_window,
         "every chunk accepted: {accepted} of {sent_in_window}"
     );
     assert!(
