@@ -228,7 +228,7 @@ async fn a_worker_at_one_chunk_per_second_is_executed_chunk_by_chunk_and_rt_core
     let other: Vec<RtState> = statuses
         .iter()
         .map(|(_, s)| s.state)
-        .filter(|s| !matches!(s, RtState::Executing | RtState::Starved))
+        .filter(|s| !matches!(s, RtState::Executing | RtState::Starved | RtState::Idle))
         .collect();
 
     stop.store(true, Ordering::Relaxed);
@@ -254,7 +254,10 @@ async fn a_worker_at_one_chunk_per_second_is_executed_chunk_by_chunk_and_rt_core
         "a starvation between chunks: {starved} for {accepted} chunks"
     );
     assert!(executing_entries >= 3, "executing again after each gap");
-    assert!(other.is_empty(), "only Executing and Starved: {other:?}");
+    assert!(
+        other.is_empty(),
+        "only Executing, Starved and Idle (held still long enough): {other:?}"
+    );
     assert!(!worker_lost, "the worker's health kept it alive");
     assert!(windows >= 3, "only {windows} hold windows seen");
     assert!(

@@ -128,7 +128,7 @@ impl Commanded {
     /// The table's "within limits" cell.
     pub fn cell(&self) -> String {
         format!(
-            "{} ({} commanded Actions checked: finite, |q| <= {POSITION_MAX} rad, <= {:.3} rad per tick; {} violations)",
+            "{} ({} commanded Actions checked: finite, abs(q) <= {POSITION_MAX} rad, <= {:.3} rad per tick; {} violations)",
             if self.violations.is_empty() {
                 "yes"
             } else {
