@@ -235,3 +235,178 @@ fn typed_errors() {
     // Nothing was changed by the failed calls.
     assert!(!t.is_tracked(0) && t.memory_entries() == 0);
 }
+
+// The choices below are where the VCA authors' predictor (robrosinc/REALTIME_SAM2) behaves
+// otherwise; python/crosscheck/realtime_sam2_compare.py's `DIFFERENCES` names each of them and
+// docs/tracker.md explains them.
+
+#[test]
+fn class_never_prompted_is_absent_and_costs_nothing() {
+    // Theirs prompts every class at frame 0 with a "not a point" click and tracks it; ours
+    // leaves it empty: no memory, placeholder outputs, and the prompted class's outputs are
+    // what a tracker with that class alone gives.
+    let mut t = Tracker::new(model(), 3);
+    let mut alone = Tracker::new(model(), 1);
+    for i in 0..2 {
+        let out = t.track(&frame(128, 128, i)).unwrap();
+        assert!(
+            out.present.iter().all(|p| !p),
+            "frame {i}: nothing prompted yet"
+        );
+        assert_eq!(out.mask_logits.max().double_value(&[]), -1024.0);
+        assert_eq!(t.memory_entries(), 0, "no memory before any prompt");
+    }
+    alone.track(&frame(128, 128, 1)).unwrap();
+    let out = t.prompt(2, &click(38.0, 64.0)).unwrap();
+    let one = alone.prompt(0, &click(38.0, 64.0)).unwrap();
+    assert_eq!(
+        max_diff(&out.mask_logits.get(2), &one.mask_logits.get(0)),
+        0.0
+    );
+    for i in 2..5 {
+        let out = t.track(&frame(128, 128, i)).unwrap();
+        let one = alone.track(&frame(128, 128, i)).unwrap();
+        assert_eq!(
+            t.memory_entries(),
+            alone.memory_entries(),
+            "frame {i}: only class 2 stores"
+        );
+        for c in [0, 1] {
+            assert!(!out.present[c] && out.object_scores[c] == -1024.0);
+            assert_eq!(
+                out.mask_logits.get(c as i64).max().double_value(&[]),
+                -1024.0
+            );
+        }
+        assert_eq!(
+            max_diff(&out.mask_logits.get(2), &one.mask_logits.get(0)),
+            0.0
+        );
+        assert_eq!(out.object_scores[2], one.object_scores[0]);
+    }
+}
+
+#[test]
+fn a_prompt_replaces_the_earlier_prompt_of_its_class() {
+    // Theirs accumulates a class's clicks on a frame (`clear_old_points=False`); ours decodes
+    // each prompt alone: a second prompt on the same frame gives what that prompt alone gives.
+    let f = frame(128, 128, 0);
+    let mut twice = Tracker::new(model(), 1);
+    twice.track(&f).unwrap();
+    twice.prompt(0, &click(38.0, 64.0)).unwrap();
+    let second = twice.prompt(0, &click(90.0, 30.0)).unwrap();
+    let mut once = Tracker::new(model(), 1);
+    once.track(&f).unwrap();
+    let only = once.prompt(0, &click(90.0, 30.0)).unwrap();
+    // Mask logits are -1024 where the object-score head says absent: compare the scores too.
+    assert_eq!(max_diff(&second.mask_logits, &only.mask_logits), 0.0);
+    assert_eq!(
+        (second.object_scores[0], second.ious[0]),
+        (only.object_scores[0], only.ious[0])
+    );
+    let mut both = Tracker::new(model(), 1);
+    both.track(&f).unwrap();
+    let accumulated = both
+        .prompt(
+            0,
+            &Prompt::Points(vec![(38.0, 64.0, true), (90.0, 30.0, true)]),
+        )
+        .unwrap();
+    assert_ne!(
+        second.object_scores[0], accumulated.object_scores[0],
+        "the two clicks together decode differently, so the check above can fail"
+    );
+    let mut first = Tracker::new(model(), 1);
+    first.track(&f).unwrap();
+    let first = first.prompt(0, &click(38.0, 64.0)).unwrap();
+    assert_ne!(
+        second.object_scores[0], first.object_scores[0],
+        "the first prompt is gone"
+    );
+    assert_eq!(twice.memory_entries(), once.memory_entries());
+    let a = twice.track(&frame(128, 128, 1)).unwrap();
+    let b = once.track(&frame(128, 128, 1)).unwrap();
+    assert_eq!(
+        max_diff(&a.mask_logits, &b.mask_logits),
+        0.0,
+        "the same memory follows"
+    );
+}
+
+#[test]
+fn restart_keeps_tracked_memories_as_encoded() {
+    // On a restart theirs re-encodes every class's memory of the restart frame from its
+    // binarised mask (`is_mask_from_pts=True`); ours keeps the tracked classes' memories as
+    // encoded when tracked, so a restart by a prompt on another class equals a restart by a
+    // reset of another class (neither touches class 0's entry; equal up to the float
+    // differences of batching one class or two).
+    let run = |restart_by_prompt: bool| {
+        let mut t = Tracker::new(model(), 2);
+        t.track(&frame(128, 128, 0)).unwrap();
+        t.prompt(0, &click(38.0, 64.0)).unwrap();
+        if !restart_by_prompt {
+            t.prompt(1, &click(90.0, 30.0)).unwrap();
+        }
+        t.track(&frame(128, 128, 1)).unwrap();
+        let tracked = t.track(&frame(128, 128, 2)).unwrap();
+        let restarted = if restart_by_prompt {
+            t.prompt(1, &click(90.0, 30.0)).unwrap()
+        } else {
+            t.reset(1).unwrap()
+        };
+        assert_eq!(
+            max_diff(&tracked.mask_logits.get(0), &restarted.mask_logits.get(0)),
+            0.0,
+            "class 0's output of the restart frame is its tracked one"
+        );
+        (3..5)
+            .map(|i| {
+                let out = t.track(&frame(128, 128, i)).unwrap();
+                (out.mask_logits.get(0), out.object_scores[0])
+            })
+            .collect::<Vec<_>>()
+    };
+    let by_prompt = run(true);
+    let by_reset = run(false);
+    for (i, ((a, sa), (b, sb))) in by_prompt.iter().zip(&by_reset).enumerate() {
+        let d = max_diff(a, b) + (sa - sb).abs() as f64;
+        assert!(d < 1e-4, "frame {}: {d}", i + 3);
+    }
+}
+
+#[test]
+fn pointers_after_a_restart_are_kept() {
+    // Theirs restarts its frame count on a mid-stream first hit (`num_frames` = 1) while frame
+    // indices go on, so its pointer loop stops at once and no non-conditioning pointer is
+    // attended after the restart; ours keeps each tracked frame's pointer (up to 15) and
+    // memory (up to 6) after a restart: the bank grows by a memory and a pointer per frame.
+    let config = TrackerConfig::tiny();
+    let mut t = Tracker::new(model(), 1);
+    for i in 0..3 {
+        t.track(&frame(128, 128, i)).unwrap();
+    }
+    t.prompt(0, &click(50.0, 64.0)).unwrap();
+    assert_eq!(t.memory_entries(), 2);
+    let mut fresh = Tracker::new(model(), 1);
+    fresh.track(&frame(128, 128, 2)).unwrap();
+    fresh.prompt(0, &click(50.0, 64.0)).unwrap();
+    // Up to two frames past the memory window: the pointers outgrow the memories.
+    for k in 1..=(config.num_maskmem as usize + 1) {
+        let a = t.track(&frame(128, 128, 2 + k as i64)).unwrap();
+        let memories = k.min(config.num_maskmem as usize - 1);
+        let pointers = k.min(config.max_obj_ptrs as usize - 1);
+        assert_eq!(
+            t.memory_entries(),
+            2 + memories + pointers,
+            "{k} frames after the restart"
+        );
+        if k <= 2 {
+            let b = fresh.track(&frame(128, 128, 2 + k as i64)).unwrap();
+            assert_eq!(
+                max_diff(&a.mask_logits, &b.mask_logits),
+                0.0,
+                "frame indices before the restart play no part"
+            );
+        }
+    }
+}
