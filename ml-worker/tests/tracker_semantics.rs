@@ -369,7 +369,7 @@ fn restart_keeps_tracked_memories_as_encoded() {
     let by_prompt = run(true);
     let by_reset = run(false);
     for (i, ((a, sa), (b, sb))) in by_prompt.iter().zip(&by_reset).enumerate() {
-        let d = max_diff(a, b) + (sa - sb).abs() as f64;
+        let d = max_diff(a, b) + f64::from((sa - sb).abs());
         assert!(d < 1e-4, "frame {}: {d}", i + 3);
     }
 }

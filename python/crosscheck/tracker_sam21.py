@@ -6,6 +6,8 @@ seeded inputs.
                                          FPN neck), SAM heads with high-resolution features,
                                          memory encoder with no_obj_embed_spatial, pointer
                                          temporal encodings
+    tracker_sam21.py parity DIR NAME SIZE   the same for config NAME at SIZE (the slow tier:
+                                         Hiera-S/B+/L at 1024, tracker_sam21_full.rs)
     tracker_sam21.py keys DIR            key -> shape of every official model at 1024 (JSON)
     tracker_sam21.py stream DIR N        Hiera-T at 128: a synthetic stream with a click at
                                          frame 0, N frames, the official video predictor
@@ -125,10 +127,10 @@ def components(model, out: Path, seed: int) -> None:
                for k, v in io.items()}, out / "io.safetensors")
 
 
-def parity(out: Path) -> None:
+def parity(out: Path, name: str = "sam2.1_hiera_t", size: int = 256) -> None:
     torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "2")))
-    model = made("sam2.1_hiera_t", 256, 0, out / "sam2.1_hiera_t")
-    components(model, out / "sam2.1_hiera_t", 100)
+    model = made(name, size, 0, out / name)
+    components(model, out / name, 100)
 
 
 def keys(out: Path) -> None:
@@ -198,7 +200,7 @@ def main() -> None:
     cmd, out = sys.argv[1], Path(sys.argv[2])
     out.mkdir(parents=True, exist_ok=True)
     if cmd == "parity":
-        parity(out)
+        parity(out, *(sys.argv[3:4] + [int(a) for a in sys.argv[4:5]]))
     elif cmd == "keys":
         keys(out)
     elif cmd == "stream":
