@@ -11,8 +11,13 @@
 //! the median of its round medians. `TRACKER_BENCH_N` (default 8) frames are timed per round;
 //! `TRACKER_BENCH_THREADS` (default: the CPUs) sets both sides' threads. Prints `name value unit`.
 //!
-//! `cargo bench -p vca-ml-worker --bench tracker_latency -- [--device cuda] [--skip-growth]`:
-//! with `--device cuda` only our side runs (on the GPU; untested on the CPU-only CI).
+//! Then SAM 2.1 Hiera-T at its released 1024x1024 input, 1 and 4 classes, ours vs the official
+//! sam2 1.1.0 video predictor (python/crosscheck/tracker_sam21.py `time`), the same way
+//! (`--skip-sam21` leaves it out).
+//!
+//! `cargo bench -p vca-ml-worker --bench tracker_latency -- [--device cuda] [--skip-growth]
+//! [--skip-sam21]`: with `--device cuda` only our side runs (on the GPU; untested on the
+//! CPU-only CI).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -23,6 +28,7 @@ use vca_ml_worker::device::DeviceRequest;
 use vca_ml_worker::tracker::{EfficientTam, Prompt, Tracker, TrackerConfig};
 
 const CONFIG: &str = "efficienttam_ti_512x512";
+const SAM21: &str = "sam2.1_hiera_t";
 
 fn env_usize(name: &str, default: usize) -> usize {
     std::env::var(name)
@@ -73,13 +79,36 @@ fn python() -> PathBuf {
     Path::new(venv.lines().last().unwrap()).join("bin/python")
 }
 
-/// Runs the official timing; returns its `key value` lines.
+/// Runs the official EfficientTAM timing; returns its `key value` lines.
 fn official(py: &Path, dir: &Path, classes: usize, n: usize, threads: usize) -> Vec<(String, f64)> {
+    official_script(
+        py,
+        "tracker_efficienttam.py",
+        dir,
+        &[CONFIG],
+        classes,
+        n,
+        threads,
+    )
+}
+
+/// Runs `python/crosscheck/<script> time DIR <config...> CLASSES N`; returns its `key value`
+/// lines.
+fn official_script(
+    py: &Path,
+    script: &str,
+    dir: &Path,
+    config: &[&str],
+    classes: usize,
+    n: usize,
+    threads: usize,
+) -> Vec<(String, f64)> {
     let out = Command::new(py)
-        .arg(root().join("python/crosscheck/tracker_efficienttam.py"))
+        .arg(root().join("python/crosscheck").join(script))
         .args(["time"])
         .arg(dir)
-        .args([CONFIG, &classes.to_string(), &n.to_string()])
+        .args(config)
+        .args([classes.to_string(), n.to_string()])
         .env("OMP_NUM_THREADS", threads.to_string())
         .output()
         .expect("run tracker_efficienttam.py");
@@ -120,10 +149,26 @@ fn frame(side: i64, t: i64, device: Device) -> Tensor {
 /// Ours: `classes` clicked at frame 0, then `n` timed frames after 2 warm-up ones (median ms),
 /// and the RSS after the warm-up and at the end (MB).
 fn ours(weights: &Path, classes: usize, n: usize, device: Device) -> (f64, f64, f64) {
+    ours_with(
+        weights,
+        TrackerConfig::efficienttam_ti_512(),
+        classes,
+        n,
+        device,
+    )
+}
+
+/// As [`ours`] for any configuration (frames at its input size).
+fn ours_with(
+    weights: &Path,
+    config: TrackerConfig,
+    classes: usize,
+    n: usize,
+    device: Device,
+) -> (f64, f64, f64) {
     let _g = tch::no_grad_guard();
-    let (_vs, model) =
-        EfficientTam::load(weights, TrackerConfig::efficienttam_ti_512(), device).expect("load");
-    let s = 512i64;
+    let s = config.image_size;
+    let (_vs, model) = EfficientTam::load(weights, config, device).expect("load");
     let mut t = Tracker::new(model, classes);
     t.track(&frame(s, 0, device)).unwrap();
     for c in 0..classes {
@@ -201,6 +246,9 @@ fn main() {
             ours_ms / official_ms
         );
     }
+    if !std::env::args().any(|a| a == "--skip-sam21") {
+        sam21(&py, &dir, n, rounds, threads, device);
+    }
     if !std::env::args().any(|a| a == "--skip-growth") {
         let off = official(&py, &dir, 4, 57, threads);
         let get = |k: &str| {
@@ -216,6 +264,41 @@ fn main() {
         println!(
             "tracker_ti512_4cls_60frames_ours_rss_growth {:.1} MB",
             last - first
+        );
+    }
+}
+
+/// SAM 2.1 Hiera-T at 1024, 1 and 4 classes, ours vs the official sam2 1.1.0 predictor (its
+/// `time` writes the weights on its first run).
+fn sam21(py: &Path, dir: &Path, n: usize, rounds: usize, threads: usize, device: Device) {
+    let config = TrackerConfig::by_name(SAM21).expect("known config");
+    let size = config.image_size.to_string();
+    let weights = dir.join(SAM21).join("model.safetensors");
+    for classes in [1usize, 4] {
+        let (mut o, mut p) = (Vec::new(), Vec::new());
+        for _ in 0..rounds {
+            let off = official_script(
+                py,
+                "tracker_sam21.py",
+                dir,
+                &[SAM21, &size],
+                classes,
+                n,
+                threads,
+            );
+            let ms = off
+                .iter()
+                .find(|(k, _)| k == "official_ms")
+                .expect("official_ms");
+            p.push(ms.1);
+            o.push(ours_with(&weights, config.clone(), classes, n, device).0);
+        }
+        let (ours_ms, official_ms) = (median(&mut o), median(&mut p));
+        println!("tracker_sam21_hiera_t_{classes}cls_cpu_ours_ms {ours_ms:.1} ms");
+        println!("tracker_sam21_hiera_t_{classes}cls_cpu_official_ms {official_ms:.1} ms");
+        println!(
+            "tracker_sam21_hiera_t_{classes}cls_cpu_ratio {:.3} x",
+            ours_ms / official_ms
         );
     }
 }
