@@ -40,7 +40,8 @@
 //! (one operator command). A drive whose heartbeat was lost is brought back by re-running its
 //! bus's CANopen start-up (NMT reset communication, configuration, start; non-blocking steps on
 //! this thread, while the arms are quick-stopped), and the latch clears once every drive
-//! communicates again; the operator then enables.
+//! communicates again; the operator then enables. A bus whose start-up re-run gave up (every
+//! attempt failed) is started again by the next `ClearFault`.
 //!
 //! Hand-off with the non-real-time bus side goes through bounded `std::sync::mpsc::sync_channel`s
 //! used with `try_send`/`try_recv` only (preallocated arrays, no locks taken while nobody waits,
@@ -502,10 +503,14 @@ impl<T: CanTransport> Controller<T> {
             }
             CommandKind::ClearFault if matches!(self.state, RtState::Fault | RtState::EStop) => {
                 // A faulted drive needs a fault reset, a lost one its start-up again (explicit
-                // operator decisions); the lifecycle judges the clear once they are back.
+                // operator decisions); the lifecycle judges the clear once they are back. A bus
+                // whose earlier start-up re-run gave up (all attempts failed: its master is not
+                // operational, no PDO flows, and the failed start-up cleared the axes' lost
+                // flags) is started again too: otherwise its FeedbackLost stays present and the
+                // e-stop latched however often the operator clears.
                 let mut waiting = false;
                 for (b, m) in self.masters.iter_mut().enumerate() {
-                    let mut lost = false;
+                    let mut lost = m.phase() != MasterPhase::Operational;
                     for i in 0..m.axes().len() {
                         let a = &m.axes()[i];
                         lost |= a.is_lost();
