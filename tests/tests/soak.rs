@@ -1,10 +1,12 @@
 //! The CI soak: `vca-soak` for 50 s (the whole simulated robot with random prompts, resets,
 //! worker restarts and CAN noise; see `vca_tests::soak`). Asserts what the soak checks (no
 //! process died, RSS growth within its bound, no measured position or speed outside the limits,
-//! rt-core following again after every worker restart) through its exit status (faults and
-//! e-stops nobody caused are reported in its output, not asserted: on this loaded host a
-//! scheduling stall trips the drive feedback watchdog), and that the session really exercised what it claims: at least one worker
-//! restart (a restart every ~10 s on average here), prompts, CAN frames dropped and duplicated.
+//! rt-core following again after every worker restart, no commanded speed over its limit, every
+//! fault or e-stop cleared by ClearFault within 30 s) through its exit status (faults and
+//! e-stops nobody caused are counted in its output, not asserted: on this loaded host a
+//! scheduling stall trips the drive feedback watchdog), and that the session really exercised
+//! what it claims: at least one worker restart (a restart every ~10 s on average here), prompts,
+//! CAN frames dropped and duplicated, commanded speeds checked.
 //! Needs the sibling binaries (vca-rt, vca-sim-drives, vca-sim-scene) built beside vca-soak, as
 //! a workspace test run does.
 
@@ -79,5 +81,18 @@ fn a_50_s_soak_with_prompts_resets_worker_restarts_and_can_noise_passes() {
     );
     assert!(figure(&stdout, "soak_proprio_checked") > 500.0, "{stdout}");
     assert_eq!(figure(&stdout, "soak_limit_violations"), 0.0, "{stdout}");
+    // Commanded speeds were checked (from the Action topic), and none was over its limit.
+    assert!(
+        figure(&stdout, "soak_command_pairs_checked") > 100.0,
+        "{stdout}"
+    );
+    assert_eq!(
+        figure(&stdout, "soak_command_speed_violations"),
+        0.0,
+        "{stdout}"
+    );
+    // Every fault or e-stop was cleared by ClearFault within the bound (the exit status says
+    // so too; the figure names it).
+    assert_eq!(figure(&stdout, "soak_estops_over_bound"), 0.0, "{stdout}");
     let _ = std::fs::remove_dir_all(&dir);
 }

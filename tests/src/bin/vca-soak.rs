@@ -18,9 +18,11 @@ use vca_tests::soak::{self, Options};
     long_about = "Runs vca-sim-drives (both arms, on UDP CAN hubs with frame loss, duplication and \
 delay), vca-rt and vca-sim-scene (the scripted expert) as separate processes, plays the operator \
 and the console over zenoh, kills and restarts vca-sim-scene (the worker) at random, and checks: \
-no process dies, resident memory stays within a bound, no measured position or speed leaves the \
-limits, and rt-core follows commands again after every worker restart; faults and e-stops \
-(none is injected) are reported, and fail the soak with --strict. Prints `name value unit` lines and tables; exits 1 if a check failed."
+no process dies, resident memory stays within a bound, no commanded speed and no measured position \
+leaves the limits (measured over-speed only inside a fault or e-stop episode, where it is the \
+drive's catch-up after a stall), every fault or e-stop is cleared within --max-latched-s of the \
+first ClearFault, and rt-core follows commands again after every worker restart; faults and \
+e-stops (none is injected) are counted, and fail the soak with --strict. Prints `name value unit` lines and tables; exits 1 if a check failed."
 )]
 struct Args {
     /// Length of the session after start-up, s.
@@ -77,6 +79,11 @@ struct Args {
     /// real-time scheduling a stall of the processes trips the drive feedback watchdog.
     #[arg(long)]
     strict: bool,
+    /// Longest a fault or e-stop may stay latched after the first ClearFault the soak sends for
+    /// it, s; asserted with or without --strict (rt-core gives a ClearFault 10 s for the drives
+    /// to come back, a bus start-up re-run takes 1-3 s).
+    #[arg(long, default_value_t = 30.0)]
+    max_latched_s: f64,
     /// Folder for the generated config and the processes' logs [default: a new one under the
     /// system's temporary folder].
     #[arg(long)]
@@ -118,6 +125,7 @@ async fn main() -> Result<ExitCode> {
         rss_growth_fraction: a.rss_growth_fraction,
         feedback_ms: a.feedback_watchdog_ms,
         strict: a.strict,
+        max_latched_s: a.max_latched_s,
         work_dir: work_dir.clone(),
     };
     let report = soak::run(&opts).await?;

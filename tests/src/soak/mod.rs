@@ -12,7 +12,16 @@
 //!
 //! Events come from a seeded Poisson schedule ([`Schedule`]); a worker restart kills
 //! `vca-sim-scene` with SIGKILL, waits 1-3 s, starts a new one and requires rt-core to report
-//! the worker alive and a commanded state (Idle, Executing or Starved) within 30 s.
+//! the worker alive and a commanded state (Idle, Executing or Starved) within 40 s.
+//!
+//! Faults and e-stops: none is injected, so each is unexplained and counted; on a loaded host
+//! without real-time scheduling they are the drive feedback watchdog tripping on scheduling
+//! stalls, which is the watchdog doing its job. What is asserted is the recovery: every episode
+//! leaves `Fault`/`EStop` within [`Options::max_latched_s`] of the soak's first `ClearFault` for
+//! it ([`episodes`]), and rt-core follows again after every worker restart. Commanded speeds
+//! are checked exactly from the `Action` topic ([`commands`]); measured speeds with slack, and
+//! a measured over-speed inside an episode's window is the drive's catch-up after the stall,
+//! counted apart ([`episodes`] says why).
 //!
 //! What is and is not accelerated: the events are (a prompt every few seconds, a worker restart
 //! every half minute: a 1-hour soak carries the restarts of weeks of operation); the processes
@@ -20,6 +29,8 @@
 //! they must across processes). Camera frames run at `--fps` (2 by default, to leave CPU to
 //! the servo loop on a shared machine).
 
+pub mod commands;
+pub mod episodes;
 pub mod procs;
 pub mod report;
 pub mod rng;
@@ -35,6 +46,7 @@ use vca_hw_drivers::can::{HubNoise, UdpHub};
 use vca_protocol::msg::*;
 use vca_rt_core::config::RobotConfig;
 
+use commands::CommandCheck;
 use procs::{Proc, RssTrack};
 use report::{Limits, Report};
 use rng::Rng;
@@ -74,6 +86,11 @@ pub struct Options {
     pub feedback_ms: u32,
     /// Fail on an unexplained fault or e-stop (else it is reported only).
     pub strict: bool,
+    /// Longest a fault or e-stop may stay latched after the soak's first `ClearFault` for it,
+    /// s (asserted, strict or not). rt-core waits up to 10 s for the drives of a `ClearFault`
+    /// to come back (a bus start-up re-run takes 1-3 s, and one that gives up is re-run by the
+    /// next `ClearFault`, 200 ms later).
+    pub max_latched_s: f64,
     /// Folder for the config and the processes' logs (kept).
     pub work_dir: PathBuf,
 }
@@ -263,6 +280,7 @@ pub async fn run(opts: &Options) -> Result<Report> {
     let bus = Bus::open(&bus_cfg).await?;
     let k = bus.keys().clone();
     let proprio = bus.subscriber(topics::proprio(&k))?;
+    let actions = bus.subscriber(topics::action(&k))?;
     let status = bus.subscriber(topics::status(&k))?;
     let commands = bus.publisher(topics::command(&k))?;
     let prompts = bus.publisher(topics::prompt(&k))?;
@@ -297,79 +315,30 @@ pub async fn run(opts: &Options) -> Result<Report> {
     let mut prompt_seq = 1_000u64;
     let mut next_command = t0;
     let mut next_rss = warm;
-    let mut last: Option<RtStatus> = None;
-    let mut enabled_once = false;
-    let mut in_fault = false;
+    let mut watch = Watch {
+        t0,
+        warm,
+        tick_s: 1.0 / f64::from(cfg.rates.policy_hz),
+        last: None,
+        enabled_once: false,
+        recovering: None,
+        commands: CommandCheck::default(),
+    };
     let mut rss: BTreeMap<String, RssTrack> = BTreeMap::new();
-    let mut recovering: Option<Instant> = None;
 
     while Instant::now() < end {
         let now = Instant::now();
-        // Proprio: every measured position and speed inside the limits.
-        while let Ok(Some(p)) = proprio.try_recv() {
-            report.proprio_checked += 1;
-            limits.check(&p.msg, &mut report);
-        }
-        while let Ok(Some(s)) = status.try_recv() {
-            let s = s.msg;
-            *report
-                .state_samples
-                .entry(format!("{:?}", s.state))
-                .or_default() += 1;
-            if let Some(prev) = &last
-                && prev.state != s.state
-            {
-                report.transitions += 1;
-            }
-            if faulted(s.state) && !in_fault {
-                in_fault = true;
-                report.unexplained.push(format!(
-                    "t={:.1}s {:?} ({:?}: {})",
-                    t0.elapsed().as_secs_f64(),
-                    s.state,
-                    s.estop_source,
-                    s.estop_reason
-                ));
-            } else if !faulted(s.state) {
-                in_fault = false;
-            }
-            if commanded(s.state) {
-                enabled_once = true;
-            }
-            if let Some(since) = recovering
-                && s.worker_alive
-                && commanded(s.state)
-            {
-                report.recoveries_s.push(since.elapsed().as_secs_f64());
-                recovering = None;
-            }
-            if report.first_status.is_none() && Instant::now() >= warm {
-                report.first_status = Some(s.clone());
-            }
-            last = Some(s);
-        }
+        watch.drain(&proprio, &actions, &status, &limits, &mut report);
 
         // The operator: Enable until enabled (and after a fault was cleared), heartbeats,
         // ClearFault after a fault.
         if now >= next_command {
             next_command = now + Duration::from_millis(200);
-            let kind = match last.as_ref().map(|s| s.state) {
-                Some(s) if faulted(s) => CommandKind::ClearFault,
-                Some(RtState::Disabled) | None => CommandKind::Enable,
-                _ => CommandKind::Heartbeat,
-            };
             cmd_seq += 1;
-            let c = OperatorCommand {
-                header: Header::new(Time::now(), "vca-soak"),
-                seq: cmd_seq,
-                operator_id: "vca-soak".into(),
-                command: kind,
-                ..OperatorCommand::default()
-            };
-            if commands.put(&c).await.is_err() {
-                report.bus_errors += 1;
-            }
+            watch.operator(&commands, cmd_seq, &mut report).await;
         }
+        let enabled_once = watch.enabled_once;
+        let recovering = watch.recovering;
 
         // Events, once rt-core has been enabled.
         let scene_up = matches!(worker, Worker::Up(_));
@@ -434,7 +403,7 @@ pub async fn run(opts: &Options) -> Result<Report> {
                 match job.await.context("joining the worker start")? {
                     Ok(p) => {
                         tracing::info!(pid = p.pid(), "worker (vca-sim-scene) started again");
-                        recovering = Some(since);
+                        watch.recovering = Some(since);
                         Worker::Up(p)
                     }
                     Err(e) => {
@@ -451,11 +420,11 @@ pub async fn run(opts: &Options) -> Result<Report> {
             }
             w => w,
         };
-        if let Some(since) = recovering
+        if let Some(since) = watch.recovering
             && since.elapsed() > Duration::from_secs(40)
         {
             report.not_recovered += 1;
-            recovering = None;
+            watch.recovering = None;
         }
 
         // Processes that died, and their events.
@@ -491,7 +460,7 @@ pub async fn run(opts: &Options) -> Result<Report> {
                 }
             }
             if let Worker::Up(p) = &worker
-                && recovering.is_none()
+                && watch.recovering.is_none()
                 && let Some(kib) = p.rss_kib()
             {
                 rss.entry(p.name.clone()).or_default().sample(kib);
@@ -517,7 +486,7 @@ pub async fn run(opts: &Options) -> Result<Report> {
     let _worker = match worker {
         Worker::Starting { since, job } => match job.await.context("joining the worker start")? {
             Ok(p) => {
-                recovering = Some(since);
+                watch.recovering = Some(since);
                 Some(p)
             }
             Err(e) => {
@@ -530,34 +499,166 @@ pub async fn run(opts: &Options) -> Result<Report> {
         Worker::Up(p) => Some(p),
         Worker::Down { .. } => None,
     };
-    if recovering.is_some() {
-        // The session ended during a recovery: give it its remaining time.
-        let deadline = Instant::now() + Duration::from_secs(30);
-        while Instant::now() < deadline {
-            if let Ok(Some(s)) = status.try_recv() {
-                if s.msg.worker_alive && commanded(s.msg.state) {
-                    report
-                        .recoveries_s
-                        .push(recovering.take().map_or(0.0, |t| t.elapsed().as_secs_f64()));
-                    last = Some(s.msg);
-                    break;
-                }
-                last = Some(s.msg);
-            }
-            tokio::time::sleep(Duration::from_millis(20)).await;
+    // The session ended during a worker recovery or a latched episode: give them their
+    // remaining time (the operator goes on: ClearFault, Enable, heartbeats).
+    let recovery_deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let now = Instant::now();
+        let latched_until = report.episodes.open().map(|e| {
+            t0 + Duration::from_secs_f64(
+                e.first_clear_s.unwrap_or(t0.elapsed().as_secs_f64()) + opts.max_latched_s + 1.0,
+            )
+        });
+        let waiting_recovery = watch.recovering.is_some() && now < recovery_deadline;
+        let waiting_clear = latched_until.is_some_and(|t| now < t);
+        if !waiting_recovery && !waiting_clear {
+            break;
         }
-        if recovering.is_some() {
-            report.not_recovered += 1;
+        watch.drain(&proprio, &actions, &status, &limits, &mut report);
+        if now >= next_command {
+            next_command = now + Duration::from_millis(200);
+            cmd_seq += 1;
+            watch.operator(&commands, cmd_seq, &mut report).await;
         }
+        tokio::time::sleep(Duration::from_millis(20)).await;
     }
-    report.last_status = last;
+    if watch.recovering.is_some() {
+        report.not_recovered += 1;
+    }
+    report.duration_s = report.duration_s.max(t0.elapsed().as_secs_f64());
+    report.episodes.finish();
+    report.last_status = watch.last.take();
     report.rss = rss;
     report.hubs = hubs.iter().map(UdpHub::stats).collect();
-    report.enabled = enabled_once;
+    report.enabled = watch.enabled_once;
     // The report does not depend on a clean close (zenoh's can time out on a loaded host).
     if let Err(e) = bus.close().await {
         tracing::warn!(%e, "closing the zenoh session");
     }
     drop(fixed);
     Ok(report)
+}
+
+/// The soak's view of rt-core while the session runs: the newest status, whether rt-core was
+/// ever enabled, a worker recovery under way, and the commanded-speed check.
+struct Watch {
+    t0: Instant,
+    warm: Instant,
+    /// Seconds per policy tick.
+    tick_s: f64,
+    last: Option<RtStatus>,
+    enabled_once: bool,
+    /// A worker restart (killed at this instant) waiting for rt-core to follow again.
+    recovering: Option<Instant>,
+    commands: CommandCheck,
+}
+
+impl Watch {
+    /// Takes what arrived: Proprio (measured positions and speeds against the limits), Action
+    /// (commanded speeds) and RtStatus (states, episodes, recoveries).
+    fn drain(
+        &mut self,
+        proprio: &vca_bus::Subscriber<Proprio>,
+        actions: &vca_bus::Subscriber<Action>,
+        status: &vca_bus::Subscriber<RtStatus>,
+        limits: &Limits,
+        report: &mut Report,
+    ) {
+        let at = || self.t0.elapsed().as_secs_f64();
+        while let Ok(Some(p)) = proprio.try_recv() {
+            report.proprio_checked += 1;
+            limits.check(&p.msg, report, at());
+        }
+        while let Ok(Some(a)) = actions.try_recv() {
+            self.commands.on_action(a.msg.t_obs, a.msg.values);
+        }
+        while let Ok(Some(s)) = status.try_recv() {
+            let s = s.msg;
+            *report
+                .state_samples
+                .entry(format!("{:?}", s.state))
+                .or_default() += 1;
+            if let Some(prev) = &self.last
+                && prev.state != s.state
+            {
+                report.transitions += 1;
+            }
+            report
+                .episodes
+                .on_status(at(), s.state, s.estop_source, &s.estop_reason);
+            self.commands.on_status(s.policy_tick, s.state);
+            if commanded(s.state) {
+                self.enabled_once = true;
+            }
+            if let Some(since) = self.recovering
+                && s.worker_alive
+                && commanded(s.state)
+            {
+                report.recoveries_s.push(since.elapsed().as_secs_f64());
+                self.recovering = None;
+            }
+            if report.first_status.is_none() && Instant::now() >= self.warm {
+                report.first_status = Some(s.clone());
+            }
+            self.last = Some(s);
+        }
+        self.commands.judge(limits, self.tick_s, report);
+        report.commands_unjudged = self.commands.unjudged;
+    }
+
+    /// The operator's command for now: ClearFault while latched (noted for the episode's
+    /// clear time), Enable while disabled, heartbeats otherwise.
+    async fn operator(
+        &mut self,
+        commands: &vca_bus::Publisher<OperatorCommand>,
+        seq: u64,
+        report: &mut Report,
+    ) {
+        let kind = match self.last.as_ref().map(|s| s.state) {
+            Some(s) if faulted(s) => CommandKind::ClearFault,
+            Some(RtState::Disabled) | None => CommandKind::Enable,
+            _ => CommandKind::Heartbeat,
+        };
+        let c = OperatorCommand {
+            header: Header::new(Time::now(), "vca-soak"),
+            seq,
+            operator_id: "vca-soak".into(),
+            command: kind,
+            ..OperatorCommand::default()
+        };
+        if commands.put(&c).await.is_err() {
+            report.bus_errors += 1;
+        } else if kind == CommandKind::ClearFault {
+            report
+                .episodes
+                .on_clear_sent(self.t0.elapsed().as_secs_f64());
+        }
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests_support {
+    use super::*;
+
+    /// Options for the unit tests of the soak's modules (nothing is run with them).
+    pub(crate) fn options() -> Options {
+        Options {
+            duration: Duration::from_secs(1),
+            seed: 1,
+            bin_dir: PathBuf::from("."),
+            config: PathBuf::from("sim.toml"),
+            noise: HubNoise::default(),
+            prompt_every_s: 0.0,
+            reset_every_s: 0.0,
+            restart_every_s: 0.0,
+            fps: 1.0,
+            warmup_s: 0.0,
+            rss_growth_mib: 16.0,
+            rss_growth_fraction: 0.1,
+            feedback_ms: 100,
+            strict: false,
+            max_latched_s: 30.0,
+            work_dir: PathBuf::from("."),
+        }
+    }
 }

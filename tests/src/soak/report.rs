@@ -9,6 +9,7 @@ use vca_protocol::msg::{Proprio, RtStatus};
 use vca_rt_core::config::RobotConfig;
 
 use super::Options;
+use super::episodes::{DESCRIBED_MAX, Episodes, Excursion};
 use super::procs::RssTrack;
 
 /// Position and speed limits of every axis (arm by arm: joints, then the gripper).
@@ -26,12 +27,19 @@ pub const POSITION_SLACK: f64 = 0.02;
 /// overshoots its open end stop by up to 0.03 when commanded fully open (measured), as a
 /// real jaw against its stop would show compliance.
 pub const GRIPPER_SLACK: f64 = 0.05;
-/// Slack on measured speeds: a fraction of `max_velocity` plus this many rad/s (measured speed
-/// is a difference of encoder positions over one PDO period, so it carries quantisation and
-/// jitter that the command does not).
+/// Slack on measured speeds: a fraction of `max_velocity` plus this many rad/s (the drives'
+/// velocity actual carries their position loop's corrections, which the command does not).
+/// A measured speed over it is a violation unless it falls in a fault or e-stop episode's window
+/// (see [`super::episodes`] for why).
 pub const SPEED_SLACK_FRACTION: f64 = 0.15;
 /// See [`SPEED_SLACK_FRACTION`].
 pub const SPEED_SLACK_ABS: f64 = 0.05;
+/// Relative tolerance on *commanded* speeds (from consecutive `Action`s): the limiter keeps
+/// them at or below the limit exactly; this covers the `f32` of the message only.
+pub const COMMAND_TOLERANCE: f64 = 1e-3;
+/// Absolute tolerance on commanded speeds, rad/s: `f32` rounding of positions up to ~3 rad
+/// (2.4e-7 rad) over one 20 ms policy tick, with a margin.
+pub const COMMAND_TOLERANCE_ABS: f64 = 1e-4;
 
 impl Limits {
     /// The limits of `cfg`.
@@ -49,8 +57,10 @@ impl Limits {
         Self { axes }
     }
 
-    /// Counts the axes of `p` outside their limits (with the slack above) into `report`.
-    pub fn check(&self, p: &Proprio, report: &mut Report) {
+    /// Counts the axes of `p` outside their position limits (with the slack above) into
+    /// `report`, and hands its speeds over the limit to the episodes' attribution (`at_s`: when
+    /// it arrived, s since the session's start).
+    pub fn check(&self, p: &Proprio, report: &mut Report, at_s: f64) {
         for (i, &(lo, hi, vmax)) in self.axes.iter().enumerate() {
             let (Some(&q), Some(&v)) = (p.joint_positions.get(i), p.joint_velocities.get(i)) else {
                 continue;
@@ -74,12 +84,44 @@ impl Limits {
             }
             let ratio = v.abs() / vmax;
             report.max_speed_ratio = report.max_speed_ratio.max(ratio);
-            if v.abs() > vmax * (1.0 + SPEED_SLACK_FRACTION) + SPEED_SLACK_ABS || !v.is_finite() {
+            if !v.is_finite() {
                 report.violations += 1;
+            } else if v.abs() > vmax * (1.0 + SPEED_SLACK_FRACTION) + SPEED_SLACK_ABS {
+                report.episodes.on_excursion(Excursion {
+                    at_s,
+                    axis: i,
+                    ratio,
+                });
+            }
+        }
+    }
+
+    /// Checks the commands of two `Action`s `ticks` policy ticks of `tick_s` seconds apart
+    /// against the speed limits (exactly, up to [`COMMAND_TOLERANCE`]); counts into `report`.
+    pub fn check_command(
+        &self,
+        before: &[f32],
+        after: &[f32],
+        ticks: u64,
+        tick_s: f64,
+        report: &mut Report,
+    ) {
+        if ticks == 0 {
+            return;
+        }
+        let dt = ticks as f64 * tick_s;
+        report.command_pairs_checked += 1;
+        for (i, (&(_, _, vmax), (&a, &b))) in
+            self.axes.iter().zip(before.iter().zip(after)).enumerate()
+        {
+            let v = (f64::from(b) - f64::from(a)).abs() / dt;
+            report.max_command_ratio = report.max_command_ratio.max(v / vmax);
+            if v > vmax * (1.0 + COMMAND_TOLERANCE) + COMMAND_TOLERANCE_ABS || !v.is_finite() {
+                report.command_violations += 1;
                 if report.violation_examples.len() < 5 {
-                    report
-                        .violation_examples
-                        .push(format!("axis {i} at {v:.3} rad/s, limit {vmax}"));
+                    report.violation_examples.push(format!(
+                        "axis {i} commanded at {v:.3} rad/s over {ticks} policy ticks, limit {vmax}"
+                    ));
                 }
             }
         }
@@ -119,8 +161,19 @@ pub struct Report {
     pub state_samples: BTreeMap<String, u64>,
     /// State changes seen.
     pub transitions: u64,
-    /// Fault or e-stop episodes (none is injected: each is unexplained).
-    pub unexplained: Vec<String>,
+    /// Fault and e-stop episodes (none is injected: each is unexplained), their clear times,
+    /// and the measured over-speed attributed to them.
+    pub episodes: Episodes,
+    /// Longest an episode may stay latched after the first `ClearFault`, s.
+    pub max_latched_s: f64,
+    /// Pairs of consecutive `Action`s whose commanded speeds were checked.
+    pub command_pairs_checked: u64,
+    /// Commanded speeds over the limit (must be 0).
+    pub command_violations: u64,
+    /// Largest commanded speed over its limit (1.0: at the limit).
+    pub max_command_ratio: f64,
+    /// Action pairs not judged (their statuses were not kept).
+    pub commands_unjudged: u64,
     /// Prompts sent.
     pub prompts: u64,
     /// Resets sent.
@@ -171,7 +224,12 @@ impl Report {
             max_speed_ratio: 0.0,
             state_samples: BTreeMap::new(),
             transitions: 0,
-            unexplained: Vec::new(),
+            episodes: Episodes::default(),
+            max_latched_s: opts.max_latched_s,
+            command_pairs_checked: 0,
+            command_violations: 0,
+            max_command_ratio: 0.0,
+            commands_unjudged: 0,
             prompts: 0,
             resets: 0,
             restarts: 0,
@@ -215,19 +273,51 @@ impl Report {
         if !self.enabled {
             f.push("rt-core was never enabled".into());
         }
-        if self.violations > 0 {
+        let violations = self.limit_violations();
+        if violations > 0 {
+            let speeds = self.episodes.excursions_outside.iter().take(5).map(|x| {
+                format!(
+                    "axis {} measured at {:.2} x its speed limit at t={:.1}s, outside every e-stop",
+                    x.axis, x.ratio, x.at_s
+                )
+            });
+            let examples: Vec<String> = self
+                .violation_examples
+                .iter()
+                .cloned()
+                .chain(speeds)
+                .collect();
             f.push(format!(
-                "{} limit violations: {}",
-                self.violations,
-                self.violation_examples.join("; ")
+                "{violations} limit violations: {}",
+                examples.join("; ")
             ));
         }
         if self.strict {
             f.extend(
-                self.unexplained
+                self.episodes
+                    .all
                     .iter()
-                    .map(|u| format!("unexplained state: {u}")),
+                    .map(|e| format!("unexplained state: {}", describe(e))),
             );
+        }
+        for e in self
+            .episodes
+            .latched_longer_than(self.max_latched_s, self.duration_s)
+        {
+            f.push(format!(
+                "latched {:.1} s after the first ClearFault (bound {:.0} s): {}",
+                e.latched_after_clear_s(self.duration_s),
+                self.max_latched_s,
+                describe(e)
+            ));
+        }
+        if let Some(e) = self
+            .episodes
+            .all
+            .iter()
+            .find(|e| e.end_s.is_none() && e.first_clear_s.is_none())
+        {
+            f.push(format!("never sent ClearFault for: {}", describe(e)));
         }
         if self.not_recovered > 0 {
             f.push(format!(
@@ -300,7 +390,47 @@ impl Report {
         line("scene_grasps", self.grasps.to_string(), "count");
         line("scene_objects_placed", self.placed.to_string(), "count");
         line("proprio_checked", self.proprio_checked.to_string(), "count");
-        line("limit_violations", self.violations.to_string(), "count");
+        line(
+            "limit_violations",
+            self.limit_violations().to_string(),
+            "count",
+        );
+        line("position_violations", self.violations.to_string(), "count");
+        line(
+            "speed_violations_outside_estops",
+            self.episodes.excursions_outside.len().to_string(),
+            "count",
+        );
+        line(
+            "speed_excursions_in_estops",
+            self.episodes.excursions_in_episodes.to_string(),
+            "count",
+        );
+        line(
+            "speed_excursion_max_ratio",
+            format!("{:.3}", self.episodes.excursion_max_ratio),
+            "ratio",
+        );
+        line(
+            "command_pairs_checked",
+            self.command_pairs_checked.to_string(),
+            "count",
+        );
+        line(
+            "command_speed_violations",
+            self.command_violations.to_string(),
+            "count",
+        );
+        line(
+            "command_pairs_unjudged",
+            self.commands_unjudged.to_string(),
+            "count",
+        );
+        line(
+            "max_command_speed_ratio",
+            format!("{:.4}", self.max_command_ratio),
+            "ratio",
+        );
         line(
             "max_position_excess",
             format!("{:.4}", self.max_position_excess),
@@ -316,10 +446,51 @@ impl Report {
             format!("{:.3}", self.max_speed_ratio),
             "ratio",
         );
+        let eps = &self.episodes;
+        line("unexplained_states", eps.all.len().to_string(), "count");
+        line("estops", eps.all.len().to_string(), "count");
+        let by: Vec<String> = eps
+            .by_source()
+            .iter()
+            .map(|(k, n)| format!("{k}={n}"))
+            .collect();
+        line("estops_by_source", format!("[{}]", by.join(",")), "counts");
+        let clears = eps.clear_times_s();
+        line("estops_cleared", clears.len().to_string(), "count");
+        let (cmean, cmax) = mean_max(&clears);
+        line("estop_clear_mean", format!("{cmean:.2}"), "s");
+        line("estop_clear_max", format!("{cmax:.2}"), "s");
         line(
-            "unexplained_states",
-            self.unexplained.len().to_string(),
+            "estop_clear_p95",
+            format!("{:.2}", quantile(&clears, 0.95)),
+            "s",
+        );
+        let longest = eps
+            .all
+            .iter()
+            .map(|e| e.latched_after_clear_s(self.duration_s))
+            .fold(0.0, f64::max);
+        line(
+            "estop_latched_after_clear_max",
+            format!("{longest:.2}"),
+            "s",
+        );
+        line(
+            "estops_over_bound",
+            eps.latched_longer_than(self.max_latched_s, self.duration_s)
+                .len()
+                .to_string(),
             "count",
+        );
+        let latched_s: f64 = eps
+            .all
+            .iter()
+            .map(|e| e.end_s.unwrap_or(self.duration_s) - e.start_s)
+            .sum();
+        line(
+            "estop_time_share",
+            format!("{:.1}", 100.0 * latched_s / self.duration_s.max(1e-9)),
+            "%",
         );
         line("state_transitions", self.transitions.to_string(), "count");
         line("processes_died", self.died.len().to_string(), "count");
@@ -459,9 +630,57 @@ impl Report {
                 100.0 * *n as f64 / total.max(1) as f64
             );
         }
-        for u in &self.unexplained {
-            let _ = writeln!(o, "unexplained: {u}");
+        for e in self.episodes.all.iter().take(DESCRIBED_MAX) {
+            let _ = writeln!(o, "episode: {}", describe(e));
+        }
+        if self.episodes.all.len() > DESCRIBED_MAX {
+            let _ = writeln!(
+                o,
+                "episode: ... {} more (counted above)",
+                self.episodes.all.len() - DESCRIBED_MAX
+            );
         }
         o
     }
+
+    /// Measured positions out of range, non-finite measurements, measured over-speed outside
+    /// every e-stop episode's window, and commanded over-speed.
+    pub fn limit_violations(&self) -> u64 {
+        self.violations + self.episodes.excursions_outside.len() as u64 + self.command_violations
+    }
+}
+
+/// One line for an episode.
+fn describe(e: &super::episodes::Episode) -> String {
+    let opt = |v: Option<f64>| v.map_or("-".to_string(), |t| format!("{t:.1}s"));
+    format!(
+        "t={:.1}s {:?} ({:?}: {}), first ClearFault {}, cleared {}",
+        e.start_s,
+        e.state,
+        e.source,
+        e.reason,
+        opt(e.first_clear_s),
+        opt(e.end_s)
+    )
+}
+
+/// Mean and largest of `v` (0 for none).
+fn mean_max(v: &[f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (0.0, 0.0);
+    }
+    (
+        v.iter().sum::<f64>() / v.len() as f64,
+        v.iter().copied().fold(0.0, f64::max),
+    )
+}
+
+/// The `q` quantile of `v` (nearest rank; 0 for none).
+fn quantile(v: &[f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    s[((q * s.len() as f64).ceil() as usize).clamp(1, s.len()) - 1]
 }
