@@ -111,6 +111,7 @@ mod tests {
     fn only_pairs_in_governed_states_are_judged_and_a_fast_one_is_a_violation() {
         let limits = Limits {
             axes: vec![(-3.0, 3.0, 1.5)],
+            catch_up: false,
         };
         let opts = crate::soak::tests_support::options();
         let mut r = Report::new(&opts, limits.clone());

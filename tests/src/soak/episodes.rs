@@ -65,6 +65,9 @@ pub struct Excursion {
     pub axis: usize,
     /// Measured speed over the limit (1.0: at the limit).
     pub ratio: f64,
+    /// Within the catch-up after a missed target (the CAN noise loses or delays frames and the
+    /// speed is at most [`super::report::CATCH_UP_FACTOR`] x the limit).
+    pub catch_up: bool,
 }
 
 /// The episodes of a session and the over-speed samples attributed to them.
@@ -76,8 +79,15 @@ pub struct Episodes {
     pub excursions_in_episodes: u64,
     /// Largest ratio of those.
     pub excursion_max_ratio: f64,
-    /// Over-speed samples outside every episode's window: limit violations.
+    /// Over-speed samples outside every episode's window within the catch-up bound.
+    pub catch_ups: u64,
+    /// Largest ratio of those.
+    pub catch_up_max_ratio: f64,
+    /// Over-speed samples outside every episode's window and over the catch-up bound: limit
+    /// violations (the first few kept; all counted in [`Self::outside`]).
     pub excursions_outside: Vec<Excursion>,
+    /// Count of those.
+    pub outside: u64,
     /// Over-speed samples not yet judged (an episode may still claim them).
     pending: VecDeque<Excursion>,
 }
@@ -143,7 +153,7 @@ impl Episodes {
         if self.pending.len() == PENDING_MAX
             && let Some(old) = self.pending.pop_front()
         {
-            self.excursions_outside.push(old);
+            self.judge_outside(old);
         }
         self.pending.push_back(x);
         self.judge_before(x.at_s - LEAD_S);
@@ -156,7 +166,20 @@ impl Episodes {
                 break;
             }
             self.pending.pop_front();
-            self.excursions_outside.push(x);
+            self.judge_outside(x);
+        }
+    }
+
+    /// `x` belongs to no episode: a catch-up, or a violation.
+    fn judge_outside(&mut self, x: Excursion) {
+        if x.catch_up {
+            self.catch_ups += 1;
+            self.catch_up_max_ratio = self.catch_up_max_ratio.max(x.ratio);
+        } else {
+            self.outside += 1;
+            if self.excursions_outside.len() < 8 {
+                self.excursions_outside.push(x);
+            }
         }
     }
 
@@ -220,6 +243,7 @@ mod tests {
             at_s,
             axis: 3,
             ratio: 1.3,
+            catch_up: false,
         }
     }
 
@@ -234,7 +258,12 @@ mod tests {
         e.on_clear_sent(10.4);
         assert!(!e.on_status(11.0, RtState::Disabled, EStopSource::None, ""));
         e.on_excursion(x(13.0)); // after, and no episode follows
+        e.on_excursion(Excursion {
+            catch_up: true,
+            ..x(20.0)
+        }); // within the catch-up bound: counted apart
         e.finish();
+        assert_eq!((e.catch_ups, e.outside), (1, 2));
         assert_eq!(e.excursions_in_episodes, 2);
         assert_eq!(
             e.excursions_outside

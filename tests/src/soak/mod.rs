@@ -250,7 +250,10 @@ pub async fn run(opts: &Options) -> Result<Report> {
     ];
     let config = write_config(&opts.config, &addrs, opts.feedback_ms, &opts.work_dir)?;
     let cfg = RobotConfig::load(&config)?;
-    let limits = Limits::from_config(&cfg);
+    let noise = &opts.noise;
+    let catch_up =
+        noise.drop_probability > 0.0 || (noise.delay_probability > 0.0 && !noise.delay.is_zero());
+    let limits = Limits::from_config(&cfg, catch_up);
     let clicks = click_points(&cfg, opts.seed)?;
     let up = Duration::from_secs(60);
 
@@ -429,6 +432,8 @@ pub async fn run(opts: &Options) -> Result<Report> {
 
         // Processes that died, and their events.
         for p in fixed.iter_mut() {
+            // Their stdout is not used after "ready"; drained so that nothing queues up.
+            drop(p.new_lines());
             if let Some(st) = p.exited() {
                 report.died.push(format!(
                     "{} exited ({st}); log:\n{}",

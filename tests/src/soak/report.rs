@@ -17,6 +17,9 @@ use super::procs::RssTrack;
 pub struct Limits {
     /// `(min, max, max_velocity)` per axis: rad and rad/s (gripper: 0..1 and 1/s).
     pub axes: Vec<(f64, f64, f64)>,
+    /// The CAN hubs lose or delay frames: measured speeds up to [`CATCH_UP_FACTOR`] x the limit
+    /// are the drives' catch-up after a missed target, not violations.
+    pub catch_up: bool,
 }
 
 /// Slack on measured positions, rad: the drives' position loop may overshoot a command at the
@@ -34,6 +37,17 @@ pub const GRIPPER_SLACK: f64 = 0.05;
 pub const SPEED_SLACK_FRACTION: f64 = 0.15;
 /// See [`SPEED_SLACK_FRACTION`].
 pub const SPEED_SLACK_ABS: f64 = 0.05;
+/// Measured speed, as a multiple of the limit (plus [`SPEED_SLACK_ABS`]), that a drive may
+/// reach catching up after a target it missed at its SYNC (a frame lost, or a packet delayed by
+/// more than a period: the hubs' noise). The commanded step is at the limit; a drive that missed
+/// one or two targets is one or two periods behind, and its position loop closes that
+/// following error `e` at up to `sqrt(2 a e)` above the feed-forward. For the simulated drives
+/// (`vca-sim-mock`: joints 20 rad/s^2 and 2 rad/s at most, grippers 40 strokes/s^2) at the
+/// limits of config/sim.toml (1.5 rad/s, 2 strokes/s) and two missed 4 ms periods: joints
+/// 1.5 + sqrt(2 * 20 * 0.012) > 2.0, so the drive's own 2.0 rad/s (1.33 x); grippers
+/// 2 + sqrt(2 * 40 * 0.016) = 3.13 strokes/s (1.57 x). Measured, not commanded: the commands are
+/// checked exactly ([`COMMAND_TOLERANCE`]).
+pub const CATCH_UP_FACTOR: f64 = 1.6;
 /// Relative tolerance on *commanded* speeds (from consecutive `Action`s): the limiter keeps
 /// them at or below the limit exactly; this covers the `f32` of the message only.
 pub const COMMAND_TOLERANCE: f64 = 1e-3;
@@ -42,8 +56,9 @@ pub const COMMAND_TOLERANCE: f64 = 1e-3;
 pub const COMMAND_TOLERANCE_ABS: f64 = 1e-4;
 
 impl Limits {
-    /// The limits of `cfg`.
-    pub fn from_config(cfg: &RobotConfig) -> Self {
+    /// The limits of `cfg`; `catch_up`: the CAN noise loses or delays frames (see
+    /// [`CATCH_UP_FACTOR`]).
+    pub fn from_config(cfg: &RobotConfig, catch_up: bool) -> Self {
         let axes = cfg
             .arms
             .iter()
@@ -54,7 +69,7 @@ impl Limits {
                     .chain(std::iter::once((0.0, 1.0, a.gripper.velocity_max)))
             })
             .collect();
-        Self { axes }
+        Self { axes, catch_up }
     }
 
     /// Counts the axes of `p` outside their position limits (with the slack above) into
@@ -91,6 +106,7 @@ impl Limits {
                     at_s,
                     axis: i,
                     ratio,
+                    catch_up: self.catch_up && v.abs() <= vmax * CATCH_UP_FACTOR + SPEED_SLACK_ABS,
                 });
             }
         }
@@ -277,7 +293,7 @@ impl Report {
         if violations > 0 {
             let speeds = self.episodes.excursions_outside.iter().take(5).map(|x| {
                 format!(
-                    "axis {} measured at {:.2} x its speed limit at t={:.1}s, outside every e-stop",
+                    "axis {} measured at {:.2} x its speed limit at t={:.1}s, outside every e-stop and over the catch-up bound",
                     x.axis, x.ratio, x.at_s
                 )
             });
@@ -398,8 +414,18 @@ impl Report {
         line("position_violations", self.violations.to_string(), "count");
         line(
             "speed_violations_outside_estops",
-            self.episodes.excursions_outside.len().to_string(),
+            self.episodes.outside.to_string(),
             "count",
+        );
+        line(
+            "speed_catch_ups",
+            self.episodes.catch_ups.to_string(),
+            "count",
+        );
+        line(
+            "speed_catch_up_max_ratio",
+            format!("{:.3}", self.episodes.catch_up_max_ratio),
+            "ratio",
         );
         line(
             "speed_excursions_in_estops",
@@ -646,7 +672,7 @@ impl Report {
     /// Measured positions out of range, non-finite measurements, measured over-speed outside
     /// every e-stop episode's window, and commanded over-speed.
     pub fn limit_violations(&self) -> u64 {
-        self.violations + self.episodes.excursions_outside.len() as u64 + self.command_violations
+        self.violations + self.episodes.outside + self.command_violations
     }
 }
 
