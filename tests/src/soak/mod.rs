@@ -602,6 +602,12 @@ impl Watch {
                 report.recoveries_s.push(since.elapsed().as_secs_f64());
                 self.recovering = None;
             }
+            if Instant::now() >= self.warm {
+                report.period_window(
+                    f64::from(s.loop_stats.period_p99_us),
+                    f64::from(s.loop_stats.period_max_us),
+                );
+            }
             if report.first_status.is_none() && Instant::now() >= self.warm {
                 report.first_status = Some(s.clone());
             }

@@ -48,6 +48,8 @@ pub const SPEED_SLACK_ABS: f64 = 0.05;
 /// 2 + sqrt(2 * 40 * 0.016) = 3.13 strokes/s (1.57 x). Measured, not commanded: the commands are
 /// checked exactly ([`COMMAND_TOLERANCE`]).
 pub const CATCH_UP_FACTOR: f64 = 1.6;
+/// Bins of [`Report::period_p99_bins`] (0.1 ms each).
+pub const PERIOD_BINS: usize = 1000;
 /// Relative tolerance on *commanded* speeds (from consecutive `Action`s): the limiter keeps
 /// them at or below the limit exactly; this covers the `f32` of the message only.
 pub const COMMAND_TOLERANCE: f64 = 1e-3;
@@ -190,6 +192,11 @@ pub struct Report {
     pub max_command_ratio: f64,
     /// Action pairs not judged (their statuses were not kept).
     pub commands_unjudged: u64,
+    /// Servo period p99 of each status window (about 200 ms) after the warm-up, in 0.1 ms
+    /// bins up to 100 ms (the last bin holds everything above): a fixed array.
+    pub period_p99_bins: Box<[u32; PERIOD_BINS]>,
+    /// Largest servo period of any status window after the warm-up, us.
+    pub period_max_us: f64,
     /// Prompts sent.
     pub prompts: u64,
     /// Resets sent.
@@ -246,6 +253,8 @@ impl Report {
             command_violations: 0,
             max_command_ratio: 0.0,
             commands_unjudged: 0,
+            period_p99_bins: Box::new([0; PERIOD_BINS]),
+            period_max_us: 0.0,
             prompts: 0,
             resets: 0,
             restarts: 0,
@@ -262,6 +271,34 @@ impl Report {
             last_status: None,
             hubs: Vec::new(),
         }
+    }
+
+    /// Records one status window's servo period p99 and max (us).
+    pub fn period_window(&mut self, p99_us: f64, max_us: f64) {
+        if p99_us.is_finite() && p99_us >= 0.0 {
+            let bin = ((p99_us / 100.0) as usize).min(PERIOD_BINS - 1);
+            self.period_p99_bins[bin] += 1;
+        }
+        if max_us.is_finite() {
+            self.period_max_us = self.period_max_us.max(max_us);
+        }
+    }
+
+    /// The `q` quantile of the windows' p99 (us, the upper edge of its 0.1 ms bin).
+    pub fn period_p99_quantile_us(&self, q: f64) -> f64 {
+        let total: u64 = self.period_p99_bins.iter().map(|&n| u64::from(n)).sum();
+        if total == 0 {
+            return 0.0;
+        }
+        let rank = ((q * total as f64).ceil() as u64).max(1);
+        let mut seen = 0;
+        for (i, &n) in self.period_p99_bins.iter().enumerate() {
+            seen += u64::from(n);
+            if seen >= rank {
+                return (i as f64 + 1.0) * 100.0;
+            }
+        }
+        PERIOD_BINS as f64 * 100.0
     }
 
     /// Counts one stdout line of vca-sim-scene.
@@ -580,6 +617,21 @@ impl Report {
             line(
                 "rt_period_max",
                 format!("{:.0}", s.loop_stats.period_max_us),
+                "us",
+            );
+            line(
+                "rt_period_p99_window_median",
+                format!("{:.0}", self.period_p99_quantile_us(0.5)),
+                "us",
+            );
+            line(
+                "rt_period_p99_window_p99",
+                format!("{:.0}", self.period_p99_quantile_us(0.99)),
+                "us",
+            );
+            line(
+                "rt_period_max_session",
+                format!("{:.0}", self.period_max_us),
                 "us",
             );
             let errors: u64 = s.buses.iter().map(|b| b.error_frames).sum();
