@@ -507,7 +507,9 @@ pub async fn run(opts: &Options) -> Result<Report> {
     // The session ended during a worker recovery or a latched episode: give them their
     // remaining time (the operator goes on: ClearFault, Enable, heartbeats).
     let recovery_deadline = Instant::now() + Duration::from_secs(30);
-    loop {
+    // Bounded however many episodes come and go meanwhile.
+    let hard_end = Instant::now() + Duration::from_secs_f64(opts.max_latched_s.max(30.0) + 2.0);
+    while Instant::now() < hard_end {
         let now = Instant::now();
         let latched_until = report.episodes.open().map(|e| {
             t0 + Duration::from_secs_f64(
@@ -530,7 +532,7 @@ pub async fn run(opts: &Options) -> Result<Report> {
     if watch.recovering.is_some() {
         report.not_recovered += 1;
     }
-    report.duration_s = report.duration_s.max(t0.elapsed().as_secs_f64());
+    report.ended_s = t0.elapsed().as_secs_f64();
     report.episodes.finish();
     report.last_status = watch.last.take();
     report.rss = rss;

@@ -161,6 +161,9 @@ pub struct Report {
     pub startup_s: f64,
     /// Length of the session, s.
     pub duration_s: f64,
+    /// When the soak stopped watching (the session and the time given to a recovery or a
+    /// latched episode under way at its end), s since the session's start.
+    pub ended_s: f64,
     /// rt-core was enabled at least once.
     pub enabled: bool,
     /// Proprio messages checked against the limits.
@@ -238,6 +241,7 @@ impl Report {
             rss_growth: (opts.rss_growth_mib, opts.rss_growth_fraction),
             startup_s: 0.0,
             duration_s: 0.0,
+            ended_s: 0.0,
             enabled: false,
             proprio_checked: 0,
             violations: 0,
@@ -355,11 +359,11 @@ impl Report {
         }
         for e in self
             .episodes
-            .latched_longer_than(self.max_latched_s, self.duration_s)
+            .latched_longer_than(self.max_latched_s, self.ended_s)
         {
             f.push(format!(
                 "latched {:.1} s after the first ClearFault (bound {:.0} s): {}",
-                e.latched_after_clear_s(self.duration_s),
+                e.latched_after_clear_s(self.ended_s),
                 self.max_latched_s,
                 describe(e)
             ));
@@ -531,7 +535,7 @@ impl Report {
         let longest = eps
             .all
             .iter()
-            .map(|e| e.latched_after_clear_s(self.duration_s))
+            .map(|e| e.latched_after_clear_s(self.ended_s))
             .fold(0.0, f64::max);
         line(
             "estop_latched_after_clear_max",
@@ -540,7 +544,7 @@ impl Report {
         );
         line(
             "estops_over_bound",
-            eps.latched_longer_than(self.max_latched_s, self.duration_s)
+            eps.latched_longer_than(self.max_latched_s, self.ended_s)
                 .len()
                 .to_string(),
             "count",
@@ -548,11 +552,11 @@ impl Report {
         let latched_s: f64 = eps
             .all
             .iter()
-            .map(|e| e.end_s.unwrap_or(self.duration_s) - e.start_s)
+            .map(|e| e.end_s.unwrap_or(self.ended_s) - e.start_s)
             .sum();
         line(
             "estop_time_share",
-            format!("{:.1}", 100.0 * latched_s / self.duration_s.max(1e-9)),
+            format!("{:.1}", 100.0 * latched_s / self.ended_s.max(1e-9)),
             "%",
         );
         line("state_transitions", self.transitions.to_string(), "count");
