@@ -44,6 +44,9 @@ pub struct Episode {
     pub first_clear_s: Option<f64>,
     /// First status outside `Fault` and `EStop`.
     pub end_s: Option<f64>,
+    /// Largest servo period of the status window that reported it, ms (a stall of rt-core's
+    /// own thread shows here; one of the drives' or the hubs' threads does not).
+    pub window_max_ms: f64,
 }
 
 impl Episode {
@@ -106,6 +109,7 @@ impl Episodes {
         state: RtState,
         source: EStopSource,
         reason: &str,
+        window_max_ms: f64,
     ) -> bool {
         let faulted = matches!(state, RtState::Fault | RtState::EStop);
         match (faulted, self.all.last_mut().filter(|e| e.end_s.is_none())) {
@@ -117,6 +121,7 @@ impl Episodes {
                     reason: reason.chars().take(120).collect(),
                     first_clear_s: None,
                     end_s: None,
+                    window_max_ms,
                 });
                 self.claim(now_s - LEAD_S);
                 true
@@ -252,11 +257,17 @@ mod tests {
         let mut e = Episodes::default();
         e.on_excursion(x(1.0)); // 9 s before the episode: a violation
         e.on_excursion(x(9.5)); // in the lead-in
-        assert!(e.on_status(10.0, RtState::EStop, EStopSource::FeedbackLost, "feedback"));
+        assert!(e.on_status(
+            10.0,
+            RtState::EStop,
+            EStopSource::FeedbackLost,
+            "feedback",
+            4.0
+        ));
         e.on_excursion(x(10.1)); // during
         e.on_clear_sent(10.2);
         e.on_clear_sent(10.4);
-        assert!(!e.on_status(11.0, RtState::Disabled, EStopSource::None, ""));
+        assert!(!e.on_status(11.0, RtState::Disabled, EStopSource::None, "", 4.0));
         e.on_excursion(x(13.0)); // after, and no episode follows
         e.on_excursion(Excursion {
             catch_up: true,
@@ -280,8 +291,8 @@ mod tests {
     #[test]
     fn a_latched_episode_is_reported_once_past_its_bound() {
         let mut e = Episodes::default();
-        e.on_status(5.0, RtState::Fault, EStopSource::None, "drive fault");
-        e.on_status(5.2, RtState::EStop, EStopSource::FeedbackLost, "");
+        e.on_status(5.0, RtState::Fault, EStopSource::None, "drive fault", 4.0);
+        e.on_status(5.2, RtState::EStop, EStopSource::FeedbackLost, "", 4.0);
         e.on_clear_sent(5.4);
         assert_eq!(e.all.len(), 1, "escalation stays one episode");
         assert_eq!(e.all[0].source, EStopSource::FeedbackLost);

@@ -590,9 +590,13 @@ impl Watch {
             {
                 report.transitions += 1;
             }
-            report
-                .episodes
-                .on_status(at(), s.state, s.estop_source, &s.estop_reason);
+            report.episodes.on_status(
+                at(),
+                s.state,
+                s.estop_source,
+                &s.estop_reason,
+                f64::from(s.loop_stats.period_max_us) / 1000.0,
+            );
             self.commands.on_status(s.policy_tick, s.state);
             if commanded(s.state) {
                 self.enabled_once = true;

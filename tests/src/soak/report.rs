@@ -554,6 +554,13 @@ impl Report {
             .iter()
             .map(|e| e.end_s.unwrap_or(self.ended_s) - e.start_s)
             .sum();
+        let mut stall: Vec<f64> = eps.all.iter().map(|e| e.window_max_ms).collect();
+        stall.sort_by(f64::total_cmp);
+        line(
+            "estop_window_period_max_median",
+            format!("{:.1}", stall.get(stall.len() / 2).copied().unwrap_or(0.0)),
+            "ms",
+        );
         line(
             "estop_time_share",
             format!("{:.1}", 100.0 * latched_s / self.ended_s.max(1e-9)),
@@ -736,11 +743,12 @@ impl Report {
 fn describe(e: &super::episodes::Episode) -> String {
     let opt = |v: Option<f64>| v.map_or("-".to_string(), |t| format!("{t:.1}s"));
     format!(
-        "t={:.1}s {:?} ({:?}: {}), first ClearFault {}, cleared {}",
+        "t={:.1}s {:?} ({:?}: {}), servo period max {:.1} ms in its status window, first ClearFault {}, cleared {}",
         e.start_s,
         e.state,
         e.source,
         e.reason,
+        e.window_max_ms,
         opt(e.first_clear_s),
         opt(e.end_s)
     )
