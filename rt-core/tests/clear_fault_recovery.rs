@@ -32,7 +32,9 @@ const HOME: [f64; 7] = [
 fn a_clear_fault_after_a_bus_restart_that_gave_up_restarts_the_bus_again() {
     let mut rig = Rig::new(&HOME, "");
     rig.enable_and_home();
-    rig.sim(0, |bus| bus.drive_mut(2).unwrap().faults_mut().absent = true);
+    rig.sim(0, |bus| {
+        bus.drive_mut(2).unwrap().faults_mut().absent = true
+    });
     let s = rig.until("EStop", 500, |s| s.state == RtState::EStop);
     assert_eq!(s.estop, EStopSource::FeedbackLost);
 
@@ -46,7 +48,9 @@ fn a_clear_fault_after_a_bus_restart_that_gave_up_restarts_the_bus_again() {
 
     // The drive is back; the operator clears again, every 200 ms as the console and the soak
     // do, for at most 12 s.
-    rig.sim(0, |bus| bus.drive_mut(2).unwrap().faults_mut().absent = false);
+    rig.sim(0, |bus| {
+        bus.drive_mut(2).unwrap().faults_mut().absent = false
+    });
     let mut cleared = false;
     for _ in 0..60 {
         rig.command(CommandKind::ClearFault);
