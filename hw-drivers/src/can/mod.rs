@@ -34,7 +34,7 @@ pub use frame::{
     BitRate, BusState, CanFrame, CanId, ErrorFrame, ExtendedId, FdFlags, FrameKind, StandardId,
     Stuffing, WireBits, classic_frame_bits, wire_bits,
 };
-pub use hub_noise::HubNoise;
+pub use hub_noise::{HubCorruption, HubNoise};
 #[cfg(all(feature = "socketcan", target_os = "linux"))]
 pub use socketcan::SocketCan;
 pub use transport::{CanTransport, Received, TimestampSource};

@@ -52,6 +52,7 @@
 use std::io::{self, ErrorKind};
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, Sender, channel};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -59,8 +60,8 @@ use std::time::{Duration, Instant};
 use super::cannelloni::{self, HEADER_LEN, MAX_FRAME_LEN, PacketBuilder};
 use super::clock::{Clock, MonotonicClock};
 use super::error::CanError;
-use super::frame::{BusState, CanFrame};
-use super::hub_noise::{HubNoise, Noise};
+use super::frame::{BusState, CanFrame, ErrorFrame};
+use super::hub_noise::{HubCorruption, HubNoise, Noise};
 use super::ring::Ring;
 use super::transport::{BusStateTracker, CanTransport, Received, TimestampSource};
 
@@ -467,6 +468,23 @@ pub struct HubStats {
     pub noise_duplicated: u64,
     /// Packets the hub's noise delayed.
     pub noise_delayed: u64,
+    /// Data frames dropped as CAN CRC errors (corrupted on the wire: [`HubCorruption`]).
+    pub crc_errors: u64,
+    /// Relayed datagrams damaged so that the receivers' parser rejects them ([`HubCorruption`];
+    /// counted once per packet, whatever the number of receivers).
+    pub damaged_datagrams: u64,
+    /// Frames not relayed because the bus was off ([`UdpHub::set_bus_off`]).
+    pub bus_off_dropped: u64,
+    /// Whether the bus is off now.
+    pub bus_off: bool,
+}
+
+/// A change the hub's thread applies between packets.
+#[derive(Debug)]
+enum Control {
+    Noise(HubNoise),
+    Corruption(HubCorruption),
+    BusOff(bool),
 }
 
 /// One endpoint the hub relays to.
@@ -487,6 +505,7 @@ pub const MAX_HUB_PEERS: usize = 64;
 #[derive(Debug)]
 pub struct UdpHub {
     addr: SocketAddr,
+    control: Mutex<Sender<Control>>,
     stop: Arc<AtomicBool>,
     stats: Arc<Mutex<HubStats>>,
     thread: Option<JoinHandle<()>>,
@@ -534,6 +553,7 @@ impl UdpHub {
             .map_err(|e| CanError::io("setting the hub timeout", e))?;
         let stop = Arc::new(AtomicBool::new(false));
         let stats = Arc::new(Mutex::new(HubStats::default()));
+        let (control, commands) = channel();
         let peers: Vec<Peer> = peers
             .iter()
             .map(|&addr| Peer {
@@ -546,18 +566,56 @@ impl UdpHub {
             let (stop, stats) = (Arc::clone(&stop), Arc::clone(&stats));
             std::thread::Builder::new()
                 .name("vca-can-udp-hub".into())
-                .spawn(move || {
-                    let noise = (!noise.is_none()).then(|| Noise::new(noise));
-                    relay(&socket, peers, noise, &stop, &stats)
-                })
+                .spawn(move || relay(&socket, peers, noise, &commands, &stop, &stats))
                 .map_err(|e| CanError::io("spawning the hub thread", e))?
         };
         Ok(Self {
             addr,
+            control: Mutex::new(control),
             stop,
             stats,
             thread: Some(thread),
         })
+    }
+
+    /// Replaces the noise from the next packet on (fault tests switch it on once the drives
+    /// are started, so that the start-up's SDO transfers are not what they test).
+    ///
+    /// # Errors
+    /// [`CanError::InvalidConfig`] for probabilities outside `[0, 1]`.
+    pub fn set_noise(&self, noise: HubNoise) -> Result<(), CanError> {
+        noise.validate()?;
+        self.send_control(Control::Noise(noise));
+        Ok(())
+    }
+
+    /// Replaces the corruption (CRC errors on the wire, damaged datagrams: see
+    /// [`HubCorruption`]) from the next packet on.
+    ///
+    /// # Errors
+    /// [`CanError::InvalidConfig`] for probabilities outside `[0, 1]`.
+    pub fn set_corruption(&self, corruption: HubCorruption) -> Result<(), CanError> {
+        corruption.validate()?;
+        self.send_control(Control::Corruption(corruption));
+        Ok(())
+    }
+
+    /// Takes the bus off (`true`): every endpoint is sent a bus-off error frame (its
+    /// [`CanTransport::bus_state`] becomes [`BusState::BusOff`] and its sends fail), and nothing
+    /// is relayed until the bus is back. `false`: the bus is back, every endpoint is sent a
+    /// "restarted" error frame (bus state error active) and relaying resumes. Models a bus that
+    /// is down for everyone on it (a short, a lost termination, a controller restart).
+    pub fn set_bus_off(&self, off: bool) {
+        self.send_control(Control::BusOff(off));
+    }
+
+    fn send_control(&self, c: Control) {
+        // The thread ends only when the hub is dropped: a send error cannot happen before.
+        let _ = self
+            .control
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .send(c);
     }
 
     /// The address endpoints connect to.
@@ -587,16 +645,34 @@ struct Delayed {
     bytes: Vec<u8>,
 }
 
-/// The hub's loop: receive a packet, learn its sender, relay it to every other peer with that
-/// peer's sequence number (after the noise, if any: dropped and duplicated frames, delayed
-/// packets relayed when due).
+/// The noise generator for `noise` and `corruption`, `None` when both are off.
+fn noise_for(noise: HubNoise, corruption: HubCorruption) -> Option<Noise> {
+    (!noise.is_none() || !corruption.is_none()).then(|| Noise::new(noise, corruption))
+}
+
+/// Sends one packet of `frames` from the hub itself to every peer.
+fn broadcast(socket: &UdpSocket, peers: &mut [Peer], frames: &[CanFrame], local: &mut HubStats) {
+    let mut pkt = [0u8; HEADER_LEN + 4 * MAX_FRAME_LEN];
+    if let Ok(n) = cannelloni::encode_packet(0, frames, &mut pkt) {
+        let none = peers.len();
+        relay_to_others(socket, peers, none, &mut pkt[..n], local);
+    }
+}
+
+/// The hub's loop: apply control changes, receive a packet, learn its sender, relay it to every
+/// other peer with that peer's sequence number (after the noise, if any: dropped, duplicated
+/// and CRC-failed frames, delayed packets relayed when due, damaged datagrams; nothing while
+/// the bus is off).
 fn relay(
     socket: &UdpSocket,
     mut peers: Vec<Peer>,
-    mut noise: Option<Noise>,
+    noise_config: HubNoise,
+    commands: &Receiver<Control>,
     stop: &AtomicBool,
     stats: &Mutex<HubStats>,
 ) {
+    let (mut noise_config, mut corruption) = (noise_config, HubCorruption::NONE);
+    let mut noise = noise_for(noise_config, corruption);
     peers.reserve_exact(MAX_HUB_PEERS.saturating_sub(peers.len()));
     let mut buf = vec![0u8; MAX_DATAGRAM];
     // Room for every frame of a full datagram twice (duplicates).
@@ -607,6 +683,38 @@ fn relay(
         ..HubStats::default()
     };
     while !stop.load(Ordering::Acquire) {
+        while let Ok(c) = commands.try_recv() {
+            let reconfigure = !matches!(c, Control::BusOff(_));
+            match c {
+                Control::Noise(n) => noise_config = n,
+                Control::Corruption(c) => corruption = c,
+                Control::BusOff(off) => {
+                    if off != local.bus_off {
+                        if off {
+                            broadcast(
+                                socket,
+                                &mut peers,
+                                &[ErrorFrame::BUS_OFF.to_frame()],
+                                &mut local,
+                            );
+                            delayed.clear();
+                        } else {
+                            broadcast(
+                                socket,
+                                &mut peers,
+                                &[ErrorFrame::RESTARTED.to_frame()],
+                                &mut local,
+                            );
+                        }
+                        local.bus_off = off;
+                    }
+                }
+            }
+            if reconfigure {
+                noise = noise_for(noise_config, corruption);
+            }
+            publish(stats, local);
+        }
         // Relay what is due, then wait at most until the next one is.
         if !delayed.is_empty() {
             let now = Instant::now();
@@ -661,13 +769,23 @@ fn relay(
         if header.count > 0 {
             local.packets_in += 1;
             local.lost_packets += peers[src].rx_seq.observe(header.seq);
+            if local.bus_off {
+                local.bus_off_dropped += u64::from(header.count);
+                publish(stats, local);
+                continue;
+            }
             match noise.as_mut() {
                 None => relay_to_others(socket, &mut peers, src, &mut buf[..n], &mut local),
                 Some(noise) => {
-                    if let Ok((m, applied)) = noise.apply(&packet, &mut noisy) {
+                    if let Ok((mut m, applied)) = noise.apply(&packet, &mut noisy) {
                         local.noise_dropped += applied.dropped;
                         local.noise_duplicated += applied.duplicated;
+                        local.crc_errors += applied.crc_errors;
                         let has_frames = m > HEADER_LEN && noisy[3..5] != [0, 0];
+                        if has_frames && noise.damage_next() {
+                            local.damaged_datagrams += 1;
+                            m = noise.damage(&mut noisy, m);
+                        }
                         if applied.delay {
                             local.noise_delayed += 1;
                             delayed.push(Delayed {

@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! vca-sim-drives [--hub ADDR | --listen ADDR] [--nodes 1-7] [--grippers 7] [--bus arm0]
-//!                [--local ADDR] [--duration-s N]
+//!                [--local ADDR] [--duration-s N] [--never-enable LIST]
 //! ```
 //!
 //! Until the robot configuration format is settled, node ids and the bus name come from these
@@ -33,12 +33,16 @@ OPTIONS:
     --bus NAME         bus name, for messages only [default: arm0]
     --local ADDR       local UDP address of the drives' endpoint [default: 127.0.0.1:0]
     --duration-s N     exit after N seconds [default: run until killed]
+    --never-enable LIST  these nodes refuse \"enable operation\" from the start (they stay in
+                       switched on), as `never-enable NODE` below [default: none]
     -h, --help         this text
 
 Fault injection (for tests): lines on stdin, one command each:
     fault NODE [CODE]  the drive faults (EMCY CODE, hex or decimal; default 0x2310 over-current)
     silence NODE       the drive stops producing heartbeats
     unsilence NODE     and starts again
+    never-enable NODE  the drive refuses \"enable operation\": it stays in switched on
+    allow-enable NODE  and accepts it again
 
 The robot configuration format is not settled yet, so node ids and the bus name are taken from
 these flags; run one process per bus (one per arm: 6 joints + 1 gripper).
@@ -53,6 +57,7 @@ struct Args {
     bus: String,
     local: SocketAddr,
     duration: Option<Duration>,
+    never_enable: Vec<u8>,
 }
 
 fn parse_list(s: &str) -> Result<Vec<u8>, String> {
@@ -98,6 +103,7 @@ fn parse_args() -> Result<Option<Args>, String> {
         bus: "arm0".into(),
         local: addr("127.0.0.1:0", "--local")?,
         duration: None,
+        never_enable: Vec::new(),
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -116,6 +122,7 @@ fn parse_args() -> Result<Option<Args>, String> {
                 }
                 a.duration = Some(Duration::from_secs_f64(s));
             }
+            "--never-enable" => a.never_enable = parse_list(&value()?)?,
             "-h" | "--help" => return Ok(None),
             other => return Err(format!("unknown argument {other:?} (see --help)")),
         }
@@ -145,7 +152,12 @@ fn run(a: &Args) -> Result<(), String> {
         } else {
             SimDriveConfig::joint(node, 0.0)
         };
-        drives.push(SimDrive::new(c));
+        let mut d = SimDrive::new(c);
+        d.faults_mut().never_enable = a.never_enable.contains(&n);
+        drives.push(d);
+    }
+    if let Some(n) = a.never_enable.iter().find(|n| !a.nodes.contains(n)) {
+        return Err(format!("--never-enable: node {n} is not in --nodes"));
     }
     let mut sims = SimBus::new(Arc::new(MonotonicClock::new()), drives, vec![endpoint]);
     // Output errors (a closed pipe) must not stop the drives.
@@ -218,6 +230,17 @@ fn inject<T: vca_hw_drivers::can::CanTransport>(sims: &mut SimBus<T>, line: &str
         "silence" | "unsilence" => {
             drive.faults_mut().heartbeat_silent = verb == "silence";
             format!("node {node} heartbeat {verb}d")
+        }
+        "never-enable" | "allow-enable" => {
+            drive.faults_mut().never_enable = verb == "never-enable";
+            format!(
+                "node {node} {} enable operation",
+                if verb == "never-enable" {
+                    "refuses"
+                } else {
+                    "accepts"
+                }
+            )
         }
         _ => "not understood (see --help)".into(),
     }
