@@ -472,7 +472,14 @@ impl<T: CanTransport> Controller<T> {
 
     fn read_positions(&mut self) {
         let mut i = 0;
-        for m in &self.masters {
+        for (b, m) in self.masters.iter().enumerate() {
+            // A bus re-running its start-up reports what its drives send while they are being
+            // configured (a reset drive's position reads 0 on the simulated drives): its axes
+            // keep their last cyclic feedback until it is operational again.
+            if b < MAX_BUSES && self.restarting[b] > 0 {
+                i += m.axes().len();
+                continue;
+            }
             for a in m.axes() {
                 if i < MAX_AXES {
                     let f = a.feedback();

@@ -54,8 +54,14 @@ pub struct DrivesProcess {
 impl DrivesProcess {
     /// Starts it and waits for its `ready` line.
     pub fn start(hub: SocketAddr, bus: &str) -> DrivesProcess {
+        Self::start_with(hub, bus, &[])
+    }
+
+    /// [`DrivesProcess::start`] with more arguments (e.g. `--never-enable 4`).
+    pub fn start_with(hub: SocketAddr, bus: &str, extra: &[&str]) -> DrivesProcess {
         let mut child = Command::new(sim_drives_exe())
             .args(["--hub", &hub.to_string(), "--bus", bus, "--nodes", "1-7"])
+            .args(extra)
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .spawn()
