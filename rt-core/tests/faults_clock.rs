@@ -99,6 +99,10 @@ async fn ride(c: &Console, secs: u64, expected_offset_s: f64, what: &str) -> (Rt
     (last, worst)
 }
 
+// Not in the CI tier: passed 4 of 7 runs at load 12-19 (once an e-stop, FeedbackLost with the
+// servo period at 100 ms, after the 2 h step back; once no Executing within 30 s), under
+// investigation (docs/reliability.md). `scripts/faults` runs it (`--run-ignored all`).
+#[ignore = "slow tier: flaky under load, see docs/reliability.md (clock jumps)"]
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn wall_clock_jumps_leave_vca_rt_executing_within_limits() {
     let Some(lib) = libfaketime() else {

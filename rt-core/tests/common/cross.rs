@@ -207,7 +207,9 @@ impl Console {
             .unwrap();
     }
 
-    /// The next RtStatus that satisfies `pred`, within `secs` s.
+    /// The next RtStatus that satisfies `pred`, within `secs` s. Empties the Proprio queue on
+    /// the way: a full subscriber queue (256 Proprio, 5 s) stops the session's reception of
+    /// everything, RtStatus included.
     pub async fn status_until(
         &self,
         what: &str,
@@ -217,6 +219,7 @@ impl Console {
         let deadline = Instant::now() + Duration::from_secs(secs);
         loop {
             assert!(Instant::now() < deadline, "no RtStatus with {what}");
+            while let Ok(Some(_)) = self.proprio.try_recv() {}
             let s = next(&self.status, "RtStatus").await;
             if pred(&s) {
                 return s;
