@@ -7,6 +7,9 @@
 //! `cargo bench -p vca-ml-worker --bench tracker_stream -- [--device cpu|cuda|cuda:N]
 //! [--frames N] [--skip-tiny] [--skip-ti]`; `--frames` caps the tiny stream (default 10,000).
 //! `TRACKER_BENCH_THREADS` sets libtorch's threads (default: libtorch's choice).
+//! Besides wall time, each frame's process CPU time is printed (`..._cpu_ms`): on a shared,
+//! loaded machine the wall time includes waiting for a core, the CPU time only the work, so the
+//! flatness ratio is also given on CPU time.
 //! The CUDA path runs the same code on the GPU; it is not exercised on the CPU-only CI.
 
 use std::time::Instant;
@@ -20,6 +23,26 @@ fn arg(name: &str) -> Option<String> {
     args.iter()
         .position(|a| a == name)
         .and_then(|i| args.get(i + 1).cloned())
+}
+
+/// CPU time of this process (all threads), in milliseconds.
+fn process_cpu_ms() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_PROCESS_CPUTIME_ID is always supported
+    // on Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0, "clock_gettime(CLOCK_PROCESS_CPUTIME_ID)");
+    ts.tv_sec as f64 * 1e3 + ts.tv_nsec as f64 / 1e6
+}
+
+/// Median of the last 25 values (fewer at the start).
+fn median_last25(values: &[f64], t: usize) -> f64 {
+    let mut w: Vec<f64> = values[t.saturating_sub(25)..].to_vec();
+    w.sort_by(f64::total_cmp);
+    w[w.len() / 2]
 }
 
 fn rss_mb() -> f64 {
@@ -60,7 +83,7 @@ fn run(
     config: TrackerConfig,
     checkpoints: &[usize],
     device: Device,
-) -> Vec<(usize, f64, f64)> {
+) -> Vec<(usize, f64, f64, f64)> {
     tch::manual_seed(0);
     let vs = nn::VarStore::new(device);
     let model = EfficientTam::new(&vs, config.clone()).expect("config");
@@ -75,28 +98,31 @@ fn run(
     }
     let last = *checkpoints.iter().max().unwrap();
     let mut times = Vec::new();
+    let mut cpu_times = Vec::new();
     let mut out = Vec::new();
     for t in 1..=last {
         let f = frame(side, t as i64, device);
         let start = Instant::now();
+        let cpu_start = process_cpu_ms();
         let o = tracker.track(&f).unwrap();
         if let Device::Cuda(i) = device {
             tch::Cuda::synchronize(i as i64);
         }
         let _ = o.present;
         times.push(start.elapsed().as_secs_f64() * 1e3);
+        cpu_times.push(process_cpu_ms() - cpu_start);
         if checkpoints.contains(&t) {
-            let mut w: Vec<f64> = times[t.saturating_sub(25)..].to_vec();
-            w.sort_by(f64::total_cmp);
-            let ms = w[w.len() / 2];
+            let ms = median_last25(&times, t);
+            let cpu_ms = median_last25(&cpu_times, t);
             let rss = rss_mb();
             println!("tracker_{name}_4cls_frame{t}_ms {ms:.3} ms");
+            println!("tracker_{name}_4cls_frame{t}_cpu_ms {cpu_ms:.3} ms");
             println!("tracker_{name}_4cls_frame{t}_rss {rss:.1} MB");
             println!(
                 "tracker_{name}_4cls_frame{t}_memory_entries {} entries",
                 tracker.memory_entries()
             );
-            out.push((t, ms, rss));
+            out.push((t, ms, rss, cpu_ms));
         }
     }
     out
@@ -139,6 +165,12 @@ fn main() {
             last.0,
             first.0,
             last.1 / first.1
+        );
+        println!(
+            "tracker_tiny_cpu_ratio_frame{}_over_frame{} {:.3} x",
+            last.0,
+            first.0,
+            last.3 / first.3
         );
         println!(
             "tracker_tiny_rss_ratio_frame{}_over_frame{} {:.3} x",
