@@ -40,8 +40,24 @@ fn a_clear_fault_after_a_bus_restart_that_gave_up_restarts_the_bus_again() {
 
     // Cleared while the drive is still absent: every start-up attempt fails (boot-up and SDO
     // timeouts), and the bus is left not operational.
-    rig.command(CommandKind::ClearFault);
-    rig.until("restarting", 50, |s| s.restarting[0]);
+    // The operator clears every 200 ms (as the console and the soak do): the bus start-up is
+    // re-run once the absent drive's heartbeat has timed out (its axis lost), which may be after
+    // the feedback watchdog's e-stop.
+    let mut restarting = false;
+    for _ in 0..25 {
+        rig.command(CommandKind::ClearFault);
+        for _ in 0..50 {
+            rig.cycle();
+            if rig.last.is_some_and(|s| s.restarting[0]) {
+                restarting = true;
+                break;
+            }
+        }
+        if restarting {
+            break;
+        }
+    }
+    assert!(restarting, "no bus restart within 5 s of ClearFault every 200 ms");
     rig.until("the restart gave up", 2500, |s| !s.restarting[0]);
     rig.run(25);
     assert_eq!(rig.last.unwrap().state, RtState::EStop);
