@@ -107,8 +107,9 @@ struct PipelineArgs {
     /// Seed of the first evaluation trial (unseen scenes: away from the episodes' seeds).
     #[arg(long, default_value_t = 1_000_000)]
     eval_seed: u64,
-    /// Simulated seconds per learned-policy trial.
-    #[arg(long, default_value_t = 30.0)]
+    /// Simulated seconds per trial (the limit of a learned policy's trial; the expert's trial
+    /// ends when it is idle, or here): a handover takes the expert up to about 40 s.
+    #[arg(long, default_value_t = 60.0)]
     time_limit_s: f64,
     /// Policy ticks between a learned policy's chunks.
     #[arg(long, default_value_t = 2)]
