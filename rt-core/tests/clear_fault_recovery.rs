@@ -57,7 +57,10 @@ fn a_clear_fault_after_a_bus_restart_that_gave_up_restarts_the_bus_again() {
             break;
         }
     }
-    assert!(restarting, "no bus restart within 5 s of ClearFault every 200 ms");
+    assert!(
+        restarting,
+        "no bus restart within 5 s of ClearFault every 200 ms"
+    );
     rig.until("the restart gave up", 2500, |s| !s.restarting[0]);
     rig.run(25);
     assert_eq!(rig.last.unwrap().state, RtState::EStop);
