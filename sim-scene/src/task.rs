@@ -188,21 +188,32 @@ pub fn populate(scene: &mut Scene, spec: &TaskSpec) {
                 } else {
                     r
                 };
+                let free = |x: f64, y: f64| {
+                    placed
+                        .iter()
+                        .all(|&(px, py, pr)| (px - x).hypot(py - y) >= pr + reach + 0.012)
+                };
+                let from_centre = |(x, y): (f64, f64)| (x - 0.5).hypot(y - 0.04);
                 let mut best: Option<(f64, f64)> = None;
                 for _ in 0..400 {
                     let x = rng.random_range(0.38..0.62);
                     let y = rng.random_range(-0.10..0.18);
-                    if placed
-                        .iter()
-                        .all(|&(px, py, pr)| (px - x).hypot(py - y) >= pr + reach + 0.012)
-                    {
-                        let d = (x - 0.5).hypot(y - 0.04);
-                        if best.is_none_or(|(bx, by)| d < (bx - 0.5).hypot(by - 0.04)) {
-                            best = Some((x, y));
-                        }
+                    if free(x, y) && best.is_none_or(|b| from_centre((x, y)) < from_centre(b)) {
+                        best = Some((x, y));
                     }
                 }
-                let (x, y) = best.unwrap_or((0.5, 0.04));
+                // No free spot drawn (a full pack of large square rings): the free point of a
+                // 4 mm grid nearest the centre, over the same area and then wider ones (the
+                // widest always has room for 7 rings; the centre is never reached).
+                let (x, y) = best
+                    .or_else(|| {
+                        [0.0, 0.03, 0.06, 0.2].iter().find_map(|&grow| {
+                            grid(0.38 - grow, 0.62 + grow, -0.10 - grow, 0.18 + grow)
+                                .filter(|&(x, y)| free(x, y))
+                                .min_by(|&a, &b| from_centre(a).total_cmp(&from_centre(b)))
+                        })
+                    })
+                    .unwrap_or((0.5, 0.04));
                 placed.push((x, y, reach));
                 let height = 0.015;
                 let shape = if square {
@@ -234,6 +245,13 @@ pub fn populate(scene: &mut Scene, spec: &TaskSpec) {
             });
         }
     }
+}
+
+/// The points of a 4 mm grid over [x0, x1] x [y0, y1], m.
+fn grid(x0: f64, x1: f64, y0: f64, y1: f64) -> impl Iterator<Item = (f64, f64)> {
+    let (nx, ny) = (((x1 - x0) / 0.004) as usize, ((y1 - y0) / 0.004) as usize);
+    (0..=nx)
+        .flat_map(move |i| (0..=ny).map(move |j| (x0 + 0.004 * i as f64, y0 + 0.004 * j as f64)))
 }
 
 /// A target for a trial of `spec`: an object id chosen from the seed.

@@ -370,6 +370,42 @@ fn tasks_are_seeded_and_laid_out_as_the_paper_describes() {
     assert_eq!(a.table.texture, TableTexture::DarkPlaid);
 }
 
+/// Every ring pack (both shapes) leaves the packing's 12 mm between the rings' outlines
+/// (a square ring's circumscribed circle): seeds 1043, 1070 and 1087 once put the last square
+/// ring on top of the first (no free spot drawn), and the expert's fingers then took both.
+#[test]
+fn rings_are_packed_without_overlap_on_every_seed() {
+    let mut s = scene();
+    for variant in [Variant::Basic, Variant::SquareRings] {
+        for seed in (0..1500).chain([1043, 1070, 1087]) {
+            task::populate(
+                &mut s,
+                &TaskSpec {
+                    kind: TaskKind::RingPlacement,
+                    variant,
+                    seed,
+                },
+            );
+            let reach = |o: &Object| match o.shape {
+                Shape::SquareRing { outer, .. } => outer * std::f64::consts::SQRT_2,
+                Shape::Ring { outer, .. } => outer,
+                s => panic!("not a ring: {s:?}"),
+            };
+            for (i, o) in s.objects.iter().enumerate() {
+                for p in &s.objects[i + 1..] {
+                    let d = (o.center() - p.center()).xy().norm();
+                    assert!(
+                        d >= reach(o) + reach(p) + 0.012 - 1e-9,
+                        "{variant:?} seed {seed}: rings {} and {} are {d:.4} m apart",
+                        o.id,
+                        p.id
+                    );
+                }
+            }
+        }
+    }
+}
+
 #[test]
 fn trials_are_judged_in_the_papers_categories() {
     let mut s = scene();

@@ -6,7 +6,9 @@
 //!   (`prev_gap >= w - slack` and `gap <= w + slack`) while its centre lies between the fingers
 //!   in the tool-centre-point frame (across the gap: within the free play `(prev_gap - w) / 2`
 //!   plus `lateral`; along the finger width: within `lateral`; along the fingers: within
-//!   `depth`). A gripper that closes past an object without surrounding it takes nothing.
+//!   `depth`). A gripper that closes past an object without surrounding it takes nothing;
+//!   of several objects it surrounds in one step (packed rings), it takes the one whose centre
+//!   is nearest the tool centre point.
 //! - **Hold**: the object keeps its pose relative to the holding tool; the fingers rest on it
 //!   (drawn `w` apart however far the drive closes).
 //! - **Release**: when the commanded gap opens beyond `w + release_margin`, the object drops

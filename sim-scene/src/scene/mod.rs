@@ -331,8 +331,13 @@ impl Scene {
                 }
                 continue;
             }
+            // Of the objects the closing fingers surround (packed rings: a neighbour can fit
+            // too), the one whose centre is nearest the tool centre point is taken.
+            let at = nalgebra::Point3::from(tcp.translation.vector);
+            let off_centre = |k: usize| nalgebra::distance(&self.objects[k].center(), &at);
             let taken = (0..self.objects.len())
-                .find(|&i| grasp::takes(&tcp, prev_gap, gap, &self.objects[i], &tol));
+                .filter(|&i| grasp::takes(&tcp, prev_gap, gap, &self.objects[i], &tol))
+                .min_by(|&i, &j| off_centre(i).total_cmp(&off_centre(j)));
             if let Some(i) = taken {
                 let rel = tcp.inverse() * self.objects[i].pose;
                 let id = self.objects[i].id;
