@@ -23,7 +23,9 @@ use zenoh::qos::{CongestionControl, Priority};
 /// How a subscriber buffers messages its owner has not taken yet.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Queue {
-    /// Every message, in order, up to this many; beyond that zenoh's receive task waits.
+    /// Every message, in order, up to this many; beyond that zenoh's receive task waits, and
+    /// with it the session's reception of every other topic (for topics whose every message
+    /// matters and whose owner drains them: control).
     Fifo(usize),
     /// Only the newest this many; older ones are overwritten (frames).
     Latest(usize),
@@ -55,12 +57,15 @@ impl Qos {
         priority: Priority::RealTime,
         ..Qos::CONTROL
     };
-    /// Proprio, actions, joint states, status, masks, health.
+    /// Proprio, actions, joint states, status, masks, health. The subscriber keeps the newest
+    /// 256 (about 5 s of Proprio at 50 Hz): one that is not drained loses its oldest, never
+    /// stalls the session (zenoh's FIFO handler blocks the session's reception of every topic
+    /// while one FIFO is full).
     pub const TELEMETRY: Qos = Qos {
         priority: Priority::DataHigh,
         congestion: CongestionControl::Drop,
         express: true,
-        queue: Queue::Fifo(256),
+        queue: Queue::Latest(256),
     };
     /// Camera frames.
     pub const FRAMES: Qos = Qos {

@@ -212,3 +212,55 @@ async fn control_topics_deliver_every_message_in_order() {
     a.close().await.unwrap();
     b.close().await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_undrained_telemetry_subscriber_keeps_the_newest_and_blocks_no_other_topic() {
+    let (a, b) = loopback_pair().await;
+    // Never drained while 1,000 Proprio arrive (four times its queue).
+    let proprio_sub = b.subscriber(topics::proprio(b.keys())).unwrap();
+    let chunk_sub = b.subscriber(topics::chunk(b.keys())).unwrap();
+    let proprio_pub = a.publisher(topics::proprio(a.keys())).unwrap();
+    let chunk_pub = a.publisher(topics::chunk(a.keys())).unwrap();
+    linked(&proprio_pub).await;
+    linked(&chunk_pub).await;
+    let mut proprio = sample::all()
+        .into_iter()
+        .find_map(|m| match m {
+            vca_protocol::AnyMessage::Proprio(p) => Some(p),
+            _ => None,
+        })
+        .unwrap();
+    for t in 0..1000u64 {
+        proprio.t_obs = t;
+        proprio_pub.put(&proprio).await.unwrap();
+        if t % 100 == 0 {
+            // Pace a little so that the publisher's link queue does not drop them first.
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    // The session still receives the other topic (a blocking FIFO would stall it here).
+    chunk_pub.put(&sample::action_chunk(10, 14)).await.unwrap();
+    let got = tokio::time::timeout(Duration::from_secs(5), chunk_sub.recv()).await;
+    assert!(
+        matches!(got, Ok(Ok(_))),
+        "a chunk was not delivered while a telemetry queue was full"
+    );
+    // The telemetry subscriber holds the newest messages, oldest first, up to its queue.
+    let mut seen = Vec::new();
+    while let Ok(Some(p)) = proprio_sub.try_recv() {
+        seen.push(p.msg.t_obs);
+    }
+    assert!(
+        !seen.is_empty() && seen.len() <= 256,
+        "{} queued",
+        seen.len()
+    );
+    assert!(
+        seen.windows(2).all(|w| w[0] < w[1]),
+        "out of order: {seen:?}"
+    );
+    assert_eq!(*seen.last().unwrap(), 999);
+    a.close().await.unwrap();
+    b.close().await.unwrap();
+}
