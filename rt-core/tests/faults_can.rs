@@ -25,7 +25,10 @@
 //! `scripts/faults`.
 
 mod common;
-use common::cross::{Console, DrivesProcess, Killed, free_port, next};
+use common::cross::{
+    Commanded, Console, DrivesProcess, Killed, POSITION_MAX, free_port, max_step, next,
+    watch_commands,
+};
 
 use std::io::Read;
 use std::path::PathBuf;
@@ -42,8 +45,6 @@ use vca_protocol::msg::*;
 /// Both arms' home: the shoulders panned by 0.3 rad, the rest at 0 where the drives start.
 const HOME: [f64; 7] = [0.3, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0];
 /// Joint range and speed limit of the rig's joints (common::rig::sim_config): rad, rad/s.
-const POSITION_MAX: f64 = 3.0;
-const VELOCITY_MAX: f64 = 2.0; // the gripper's; the joints' is 1.5
 const JOINT_VELOCITY_MAX: f64 = 1.5;
 /// The joints' encoder counts per rad (4096 counts, 100:1).
 const COUNTS_PER_RAD: f64 = 4096.0 * 100.0 / std::f64::consts::TAU;
@@ -75,51 +76,6 @@ fn fresh_sim_drives() {
         "{} is older than its source: cargo build -p vca-sim-mock --bin vca-sim-drives",
         common::cross::sim_drives_exe().display()
     );
-}
-
-/// Every commanded Action: finite, in range, at most one tick's worth of speed from the last.
-#[derive(Default, Debug)]
-struct Commanded {
-    actions: u64,
-    violations: Vec<String>,
-}
-
-fn watch_actions(c: &Console, stop: Arc<AtomicBool>) -> JoinHandle<Commanded> {
-    let k = c.bus.keys().clone();
-    let sub = c.bus.subscriber(vca_bus::topics::action(&k)).unwrap();
-    std::thread::spawn(move || {
-        let mut out = Commanded::default();
-        let mut last: Option<(u64, Vec<f32>)> = None;
-        // One policy tick's worth at the fastest axis's limit, 50 % margin for rounding.
-        let step = VELOCITY_MAX / 50.0 * 1.5;
-        while !stop.load(Ordering::Relaxed) {
-            let Ok(Some(a)) = sub.recv_timeout(Duration::from_millis(100)) else {
-                continue;
-            };
-            out.actions += 1;
-            let (t, v) = (a.msg.t_obs, a.msg.values);
-            for (j, x) in v.iter().enumerate() {
-                if !x.is_finite() || f64::from(x.abs()) > POSITION_MAX {
-                    out.violations
-                        .push(format!("action {} value {j} = {x}", out.actions));
-                }
-            }
-            if let Some((lt, l)) = &last {
-                // Telemetry may drop a message under load: the limit is per tick between them.
-                let ticks = t.saturating_sub(*lt).max(1) as f64;
-                for (j, (x, y)) in v.iter().zip(l).enumerate() {
-                    if f64::from((x - y).abs()) > step * ticks {
-                        out.violations.push(format!(
-                            "action {} (t_obs {t}) value {j} moved {y} -> {x} in {ticks} ticks",
-                            out.actions
-                        ));
-                    }
-                }
-            }
-            last = Some((t, v));
-        }
-        out
-    })
 }
 
 /// What a monitor endpoint on one hub saw: the joints' servo targets (RPDO1) and the datagrams
@@ -237,7 +193,7 @@ async fn start(drive_feedback_ms: u32) -> Rig {
     let stop = Arc::new(AtomicBool::new(false));
     let servo = hubs.iter().map(|h| watch_servo(h, stop.clone())).collect();
     let c = Console::connect("sim_pair", port).await;
-    let actions = Some(watch_actions(&c, stop.clone()));
+    let actions = Some(watch_commands(&c, stop.clone()));
     let r = Rig {
         c,
         hubs,
@@ -485,7 +441,7 @@ impl Rig {
              {JOINT_VELOCITY_MAX} rad/s per SYNC + 10 cycles' slack; {} + {} pairs not step-checked \
              after the monitor's own socket lost datagrams): 0 violations",
             a.actions,
-            VELOCITY_MAX / 50.0 * 1.5,
+            max_step(),
             servo[0].targets,
             servo[1].targets,
             servo[0].unchecked,

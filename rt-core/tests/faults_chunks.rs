@@ -15,7 +15,9 @@
 //! `scripts/faults`' summary table.
 
 mod common;
-use common::cross::{Console, DrivesProcess, Killed, free_port, next};
+use common::cross::{
+    Console, DrivesProcess, Killed, POSITION_MAX, free_port, max_step, next, watch_commands,
+};
 
 use std::io::Read;
 use std::process::{Command, Stdio};
@@ -29,8 +31,6 @@ use vca_protocol::msg::*;
 
 const HOME: [f64; 7] = [0.3, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0];
 /// Joint range and speed limit of the rig's joints (common::rig::sim_config): rad, rad/s.
-const POSITION_MAX: f64 = 3.0;
-const VELOCITY_MAX: f64 = 2.0; // the gripper's; the joints' is 1.5
 const EXTRA: &str = "[safety]\ntable_z = -0.6\nworkspace_min = [-1.2, -1.2, -0.7]\n\
                      [watchdogs]\nworker_heartbeat_ms = 1000\noperator_heartbeat_ms = 600\n\
                      drive_feedback_ms = 200\ndrive_heartbeat_ms = 500\n";
@@ -113,51 +113,6 @@ fn policy(c: &Console, inject: Arc<Mutex<Vec<Bad>>>) -> tokio::task::JoinHandle<
 
 /// The RtStatus rejection counter a bad chunk should move.
 type Counter = fn(&RejectionCounters) -> u64;
-
-/// Every commanded Action: finite, in range, at most one tick's worth of speed from the last.
-#[derive(Default)]
-struct Commanded {
-    actions: u64,
-    violations: Vec<String>,
-}
-
-fn watch_commands(c: &Console, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<Commanded> {
-    let k = c.bus.keys().clone();
-    let sub = c.bus.subscriber(vca_bus::topics::action(&k)).unwrap();
-    std::thread::spawn(move || {
-        let mut out = Commanded::default();
-        let mut last: Option<(u64, Vec<f32>)> = None;
-        // One policy tick's worth at the fastest axis's limit, 50 % margin for rounding.
-        let step = VELOCITY_MAX / 50.0 * 1.5;
-        while !stop.load(Ordering::Relaxed) {
-            let Ok(Some(a)) = sub.recv_timeout(Duration::from_millis(100)) else {
-                continue;
-            };
-            out.actions += 1;
-            let (t, v) = (a.msg.t_obs, a.msg.values);
-            for (j, x) in v.iter().enumerate() {
-                if !x.is_finite() || f64::from(x.abs()) > POSITION_MAX {
-                    out.violations
-                        .push(format!("action {} value {j} = {x}", out.actions));
-                }
-            }
-            if let Some((lt, l)) = &last {
-                // Telemetry may drop a message under load: the limit is per tick between them.
-                let ticks = t.saturating_sub(*lt).max(1) as f64;
-                for (j, (x, y)) in v.iter().zip(l).enumerate() {
-                    if f64::from((x - y).abs()) > step * ticks {
-                        out.violations.push(format!(
-                            "action {} (t_obs {t}) value {j} moved {y} -> {x} in {ticks} ticks",
-                            out.actions
-                        ));
-                    }
-                }
-            }
-            last = Some((t, v));
-        }
-        out
-    })
-}
 
 fn summary(fault: &str, expected: &str, observed: &str, within_limits: bool) {
     println!(
@@ -371,7 +326,7 @@ async fn bad_chunks_from_the_worker_are_rejected_and_a_lost_console_makes_rt_cor
     println!(
         "FAULT_NOTE|commanded actions checked: {} (finite, |q| <= {POSITION_MAX} rad, step <= {:.3} rad/tick): {} violations",
         commanded.actions,
-        VELOCITY_MAX / 50.0 * 1.5,
+        max_step(),
         commanded.violations.len()
     );
     c.close().await;

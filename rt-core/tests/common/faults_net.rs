@@ -17,12 +17,11 @@ use vca_protocol::msg::*;
 
 use crate::common::cross::{Console, Killed};
 
-/// Joint range of the rig's joints (common::rig::sim_config), rad.
-pub const POSITION_MAX: f64 = 3.0;
-/// The fastest axis's speed limit in the rig (the gripper's; the joints' is 1.5), rad/s.
-pub const VELOCITY_MAX: f64 = 2.0;
-/// The rig's policy rate, Hz.
-pub const POLICY_HZ: f64 = 50.0;
+// The limit check of every commanded Action, for the tests that glob-import this module.
+#[allow(unused_imports)]
+pub use crate::common::cross::{
+    Commanded, POLICY_HZ, POSITION_MAX, VELOCITY_MAX, max_step, watch_commands,
+};
 
 /// `vca-router` of the workspace's target folder, built first if it is not there (a package's
 /// tests only get their own package's binaries).
@@ -111,76 +110,6 @@ pub fn worker(
             }
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
-    })
-}
-
-/// Every commanded Action seen: finite, in range, at most one tick's worth of speed from the
-/// last one.
-#[derive(Default, Debug)]
-pub struct Commanded {
-    /// Actions checked.
-    pub actions: u64,
-    /// What was wrong (empty: all within the limits).
-    pub violations: Vec<String>,
-}
-
-impl Commanded {
-    /// The table's "within limits" cell.
-    pub fn cell(&self) -> String {
-        format!(
-            "{} ({} commanded Actions checked: finite, abs(q) <= {POSITION_MAX} rad, <= {:.3} rad per tick; {} violations)",
-            if self.violations.is_empty() {
-                "yes"
-            } else {
-                "no"
-            },
-            self.actions,
-            max_step(),
-            self.violations.len()
-        )
-    }
-}
-
-/// One policy tick's worth at the fastest axis's limit, with a 50 % margin for rounding, rad.
-pub fn max_step() -> f64 {
-    VELOCITY_MAX / POLICY_HZ * 1.5
-}
-
-/// Checks every Action rt-core publishes on `c`'s bus until `stop` is set.
-pub fn watch_commands(c: &Console, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<Commanded> {
-    let k = c.bus.keys().clone();
-    let sub = c.bus.subscriber(topics::action(&k)).unwrap();
-    std::thread::spawn(move || {
-        let mut out = Commanded::default();
-        let mut last: Option<(u64, Vec<f32>)> = None;
-        let step = max_step();
-        while !stop.load(Ordering::Relaxed) {
-            let Ok(Some(a)) = sub.recv_timeout(Duration::from_millis(100)) else {
-                continue;
-            };
-            out.actions += 1;
-            let (t, v) = (a.msg.t_obs, a.msg.values);
-            for (j, x) in v.iter().enumerate() {
-                if !x.is_finite() || f64::from(x.abs()) > POSITION_MAX {
-                    out.violations
-                        .push(format!("action {} value {j} = {x}", out.actions));
-                }
-            }
-            if let Some((lt, l)) = &last {
-                // Telemetry may drop a message under load: the limit is per tick between them.
-                let ticks = t.saturating_sub(*lt).max(1) as f64;
-                for (j, (x, y)) in v.iter().zip(l).enumerate() {
-                    if f64::from((x - y).abs()) > step * ticks {
-                        out.violations.push(format!(
-                            "action {} (t_obs {t}) value {j} moved {y} -> {x} in {ticks} ticks",
-                            out.actions
-                        ));
-                    }
-                }
-            }
-            last = Some((t, v));
-        }
-        out
     })
 }
 
