@@ -117,6 +117,10 @@ struct PipelineArgs {
     /// Leave the expert's column out.
     #[arg(long)]
     no_expert: bool,
+    /// Read the episodes into memory before training when their samples take at most this
+    /// many GB (random batches then decode nothing); 0: read every batch from the MCAP files.
+    #[arg(long, default_value_t = 4.0)]
+    preload_gb: f64,
     /// No progress bars.
     #[arg(long)]
     quiet: bool,
@@ -244,6 +248,7 @@ fn run_pipeline(a: &PipelineArgs) -> Result<()> {
         },
         eval_expert: !a.no_expert,
         progress: !a.quiet,
+        preload_max_bytes: (a.preload_gb.max(0.0) * 1e9) as u64,
     };
     println!(
         "pipeline: {} expert episodes ({} {}x{}), {} steps x batch {} per policy, {} trials per \

@@ -6,8 +6,11 @@ use anyhow::{Context, Result, bail};
 use clap::Parser;
 use vca_ml_worker::policy::vca::VcaConfig;
 use vca_ml_worker::policy::vca::policy::CONFIG_FILE;
+use vca_ml_worker::train::dataset::sample_bytes;
 use vca_ml_worker::train::synthetic::MaskTask;
-use vca_ml_worker::train::{Dataset, EpisodeDataset, EpisodeOptions, TrainConfig, Trainer};
+use vca_ml_worker::train::{
+    Dataset, EpisodeDataset, EpisodeOptions, TrainConfig, Trainer, VecDataset,
+};
 
 /// Train a VCA policy (`vca`, `vca-nomask`, `vca-small`, `vca-nomask-small`, or a config
 /// file) and write a checkpoint directory (config.json, model.safetensors, stats.json,
@@ -55,6 +58,11 @@ struct Args {
     /// is no sample.
     #[arg(long, default_value_t = 200)]
     max_image_age_ms: u64,
+    /// With --episodes: read the episodes into memory before training when their samples take
+    /// at most this many GB (random batches then decode nothing); 0: read every batch from the
+    /// MCAP files.
+    #[arg(long, default_value_t = 4.0)]
+    preload_gb: f64,
     /// Train on this many episodes of the synthetic mask task (square images of the first
     /// camera's height).
     #[arg(long, value_name = "EPISODES")]
@@ -166,7 +174,20 @@ fn main() -> Result<()> {
                 samples = data.len(),
                 "episodes"
             );
-            Box::new(data)
+            let bytes = data.len() as u64 * sample_bytes(&config);
+            if bytes as f64 <= args.preload_gb * 1e9 {
+                let started = std::time::Instant::now();
+                let held = VecDataset::preload(&data, &mut |_| {})
+                    .with_context(|| format!("reading the episodes of {}", dir.display()))?;
+                tracing::info!(
+                    mbytes = bytes / 1_000_000,
+                    wall_s = started.elapsed().as_secs_f64(),
+                    "episodes read into memory"
+                );
+                Box::new(held)
+            } else {
+                Box::new(data)
+            }
         }
         (None, Some(n)) => {
             Box::new(MaskTask::for_config(&config).dataset(&config, n, args.data_seed))

@@ -19,8 +19,10 @@ use vca_sim_scene::eval::{
 use super::configs::SimModel;
 use super::source::PolicySource;
 use crate::policy::vca::{VcaCheckpointError, VcaConfigError};
+use crate::train::dataset::sample_bytes;
 use crate::train::{
-    EpisodeDataset, EpisodeError, EpisodeOptions, TrainConfig, TrainError, Trainer,
+    Dataset, EpisodeDataset, EpisodeError, EpisodeOptions, TrainConfig, TrainError, Trainer,
+    VecDataset,
 };
 
 /// What the pipeline does.
@@ -52,6 +54,10 @@ pub struct PipelineConfig {
     pub eval_expert: bool,
     /// Progress bars on stderr.
     pub progress: bool,
+    /// Episodes whose samples take at most this many bytes are read into memory once before
+    /// training ([`VecDataset::preload`]); larger ones are read from the MCAP files at every
+    /// batch. 0: never.
+    pub preload_max_bytes: u64,
 }
 
 /// One trained policy.
@@ -142,11 +148,27 @@ fn train(
 ) -> Result<Trained, PipelineError> {
     let mut config = cfg.model.config(masked)?;
     config.device = cfg.device.clone();
-    let data = EpisodeDataset::open(dir, &config, &EpisodeOptions::default())?;
-    let mut trainer = Trainer::new(config, cfg.train.clone(), &data)?;
+    let episodes = EpisodeDataset::open(dir, &config, &EpisodeOptions::default())?;
+    let bytes = episodes.len() as u64 * sample_bytes(&config);
+    let preloaded;
+    let data: &dyn Dataset = if bytes <= cfg.preload_max_bytes {
+        let b = bar(episodes.len(), "preload", cfg.progress);
+        b.set_message(format!("{} MB", bytes / 1_000_000));
+        preloaded = VecDataset::preload(&episodes, &mut |_| b.inc(1)).map_err(TrainError::from)?;
+        b.finish_and_clear();
+        tracing::info!(
+            samples = preloaded.len(),
+            mbytes = bytes / 1_000_000,
+            "episodes read into memory"
+        );
+        &preloaded
+    } else {
+        &episodes
+    };
+    let mut trainer = Trainer::new(config, cfg.train.clone(), data)?;
     let train_samples = trainer.split().0.len();
     let started = Instant::now();
-    let state = trainer.run(&data, Some(out), cfg.progress)?;
+    let state = trainer.run(data, Some(out), cfg.progress)?;
     Ok(Trained {
         label: if masked { "VCA" } else { "ACT" }.into(),
         checkpoint: out.to_owned(),

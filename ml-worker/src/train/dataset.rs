@@ -104,6 +104,34 @@ impl Dataset for VecDataset {
     }
 }
 
+impl VecDataset {
+    /// Every sample of `data`, read once in index order (sequential reads: a recorded episode's
+    /// MCAP chunks are each decompressed once) and then held in memory, so that a trainer's
+    /// random batches cost no decoding. `on_sample` is called after each sample (progress).
+    pub fn preload(
+        data: &dyn Dataset,
+        on_sample: &mut dyn FnMut(usize),
+    ) -> Result<VecDataset, DatasetError> {
+        let mut samples = Vec::with_capacity(data.len());
+        for i in 0..data.len() {
+            samples.push(data.get(i)?);
+            on_sample(i);
+        }
+        Ok(VecDataset(samples))
+    }
+}
+
+/// Bytes one sample of `config` takes in memory (images, masks, proprio, actions, flags): a
+/// bound for [`VecDataset::preload`]'s memory, `len` x this.
+pub fn sample_bytes(config: &VcaConfig) -> u64 {
+    let pixels = |c: &crate::policy::vca::CameraConfig| (c.height * c.width) as u64;
+    let images: u64 = config.cameras.iter().map(|c| 3 * pixels(c)).sum();
+    let masks: u64 = config.masked_cameras().map(pixels).sum();
+    let k = config.chunk_size as u64;
+    let floats = config.proprio_dim as u64 + k * config.action_dim as u64;
+    images + masks + 4 * floats + k + std::mem::size_of::<Sample>() as u64
+}
+
 /// Checks that `s` fits `config` (counts, sizes, buffer lengths, finite values).
 pub fn check_sample(config: &VcaConfig, index: usize, s: &Sample) -> Result<(), DatasetError> {
     let bad = |message: String| Err(DatasetError::Shape { index, message });
@@ -157,4 +185,58 @@ pub fn check_sample(config: &VcaConfig, index: usize, s: &Sample) -> Result<(), 
         return bad("non-finite proprio or action".into());
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::train::synthetic::MaskTask;
+
+    /// A source that fails at one index.
+    struct FailsAt(VecDataset, usize);
+
+    impl Dataset for FailsAt {
+        fn len(&self) -> usize {
+            self.0.len()
+        }
+        fn get(&self, index: usize) -> Result<Sample, DatasetError> {
+            if index == self.1 {
+                return Err(DatasetError::Read {
+                    index,
+                    message: "damaged".into(),
+                });
+            }
+            self.0.get(index)
+        }
+    }
+
+    #[test]
+    fn preload_holds_every_sample_in_index_order() {
+        let config = VcaConfig::named("vca-small").unwrap();
+        let data = MaskTask::for_config(&config).dataset(&config, 3, 3);
+        let mut seen = Vec::new();
+        let held = VecDataset::preload(&data, &mut |i| seen.push(i)).unwrap();
+        assert_eq!(seen, (0..data.len()).collect::<Vec<_>>());
+        assert_eq!(held.len(), data.len());
+        for i in 0..data.len() {
+            assert_eq!(held.get(i).unwrap(), data.get(i).unwrap());
+            assert_eq!(held.meta(i).unwrap(), data.meta(i).unwrap());
+        }
+        // A bound on what it holds: every buffer of a sample is counted.
+        let s = held.get(0).unwrap();
+        let buffers = s.images.iter().map(|i| i.data.len()).sum::<usize>()
+            + s.masks.iter().map(|m| m.data.len()).sum::<usize>()
+            + 4 * (s.proprio.len() + s.actions.len())
+            + s.action_is_pad.len();
+        assert!(sample_bytes(&config) >= buffers as u64);
+    }
+
+    #[test]
+    fn preload_stops_at_the_first_bad_sample() {
+        let config = VcaConfig::named("vca-small").unwrap();
+        let data = MaskTask::for_config(&config).dataset(&config, 2, 3);
+        assert!(data.len() > 4);
+        let err = VecDataset::preload(&FailsAt(data, 4), &mut |_| {}).unwrap_err();
+        assert!(err.to_string().contains("sample 4: damaged"), "{err}");
+    }
 }
