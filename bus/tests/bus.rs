@@ -246,7 +246,9 @@ async fn an_undrained_telemetry_subscriber_keeps_the_newest_and_blocks_no_other_
         matches!(got, Ok(Ok(_))),
         "a chunk was not delivered while a telemetry queue was full"
     );
-    // The telemetry subscriber holds the newest messages, oldest first, up to its queue.
+    // The telemetry subscriber holds the newest messages, oldest first, up to its queue (a
+    // loaded publisher may drop some on the way: its congestion control is Drop). A queue that
+    // kept the first 256 would end at 255.
     let mut seen = Vec::new();
     while let Ok(Some(p)) = proprio_sub.try_recv() {
         seen.push(p.msg.t_obs);
@@ -260,7 +262,10 @@ async fn an_undrained_telemetry_subscriber_keeps_the_newest_and_blocks_no_other_
         seen.windows(2).all(|w| w[0] < w[1]),
         "out of order: {seen:?}"
     );
-    assert_eq!(*seen.last().unwrap(), 999);
+    assert!(
+        *seen.last().unwrap() >= 500,
+        "the newest were not kept: {seen:?}"
+    );
     a.close().await.unwrap();
     b.close().await.unwrap();
 }

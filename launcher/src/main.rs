@@ -3,8 +3,11 @@
 //! `vca demo` starts, as separate processes over zenoh, the simulated drives of both arms
 //! (`vca-sim-drives`, real CiA 402 over the UDP CAN bus), the controller (`vca-rt`), and the
 //! source of masks and chunks: by default the simulated tabletop (`vca-sim-scene`: cameras,
-//! ground-truth masks of the clicked instance, and the scripted expert, labelled as such), or
-//! with `--policy scripted-motion` the older scripted chunk source (a smooth bimanual motion, a
+//! ground-truth masks of the clicked instance, and the scripted expert, labelled as such); with
+//! `--policy ml` the ml-worker (`vca-ml`: the tracker's masks and a trained policy's chunks,
+//! `--policy-checkpoint`, `--tracker-checkpoint` or `--random-tracker`) beside the tabletop's
+//! cameras (`vca-sim-scene --scene-only`); or with `--policy scripted-motion` the older scripted
+//! chunk source (a smooth bimanual motion, a
 //! one-second chunk every `--gap-ms`, so rt-core executes through real inference gaps). It
 //! starts the operator console (`vca-console`, next to this binary) and prints its URL, plays a
 //! present operator (Enable, heartbeats every 200 ms) unless `--operator-from-console` leaves that
@@ -40,8 +43,8 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Cmd {
-    /// Simulated drives + rt-core + the simulated tabletop and scripted expert, over the real
-    /// protocols.
+    /// Simulated drives + rt-core + the simulated tabletop and scripted expert (or the
+    /// ml-worker with a trained policy: --policy ml), over the real protocols.
     Demo {
         /// Robot config of the simulated robot (its buses must be `udp:` interfaces).
         #[arg(long, default_value = "config/sim.toml")]
@@ -49,10 +52,15 @@ enum Cmd {
         /// Seconds to run; 0 runs until Ctrl-C.
         #[arg(long, default_value_t = 0.0)]
         duration_s: f64,
-        /// What produces the chunks: `expert` (vca-sim-scene: cameras, ground-truth masks and
-        /// the scripted expert) or `scripted-motion` (a fixed motion, no scene).
+        /// What produces the masks and chunks: `expert` (vca-sim-scene: cameras, ground-truth
+        /// masks and the scripted expert), `ml` (the ml-worker `vca-ml`: the tracker and a
+        /// trained policy, see --policy-checkpoint) or `scripted-motion` (a fixed motion, no
+        /// scene).
         #[arg(long, value_enum, default_value_t = PolicyArg::Expert)]
         policy: PolicyArg,
+        /// With `--policy ml`: the worker's models.
+        #[command(flatten)]
+        ml: MlArgs,
         /// With `--policy scripted-motion`: milliseconds between chunks (the inference gap).
         #[arg(long, default_value_t = 400)]
         gap_ms: u64,
@@ -141,6 +149,9 @@ enum Cmd {
 enum PolicyArg {
     /// The simulated tabletop's scripted expert with ground-truth masks.
     Expert,
+    /// The ml-worker (`vca-ml`, libtorch): tracker masks and a trained policy's chunks; the
+    /// simulated tabletop publishes its cameras only.
+    Ml,
     /// The fixed scripted motion (no scene, no masks).
     ScriptedMotion,
 }
@@ -153,6 +164,26 @@ fn parse_xy(s: &str) -> Result<(f32, f32), String> {
         return Err("X and Y must be finite and >= 0".into());
     }
     Ok((x, y))
+}
+
+/// The ml-worker's models in `vca demo --policy ml` (each passed to `vca-ml`; unset ones come
+/// from the config's `[ml]` section).
+#[derive(Debug, Clone, Default, clap::Args)]
+struct MlArgs {
+    /// With `--policy ml`: the policy checkpoint directory (e.g. `vca pipeline`'s `OUT/vca`;
+    /// its cameras, proprio and actions must be the simulated robot's).
+    #[arg(long, value_name = "DIR")]
+    policy_checkpoint: Option<PathBuf>,
+    /// With `--policy ml`: the tracker weights (`model.safetensors`).
+    #[arg(long, value_name = "FILE", conflicts_with = "random_tracker")]
+    tracker_checkpoint: Option<PathBuf>,
+    /// With `--policy ml`: the tracker architecture (e.g. `efficienttam_ti_512x512`).
+    #[arg(long, value_name = "NAME")]
+    tracker_config: Option<String>,
+    /// With `--policy ml`: a random-weight tracker of this architecture (e.g. `tiny`) where no
+    /// tracker weights are at hand; its masks are meaningless, and the demo says so.
+    #[arg(long, value_name = "NAME")]
+    random_tracker: Option<String>,
 }
 
 /// A child process killed when the demo ends, however it ends.
@@ -277,6 +308,7 @@ struct DemoArgs {
     config: PathBuf,
     duration: Option<Duration>,
     policy: PolicyArg,
+    ml: MlArgs,
     gap: Duration,
     task: String,
     variant: String,
@@ -293,7 +325,11 @@ struct DemoArgs {
 /// Starts `vca-sim-scene` and waits for its `ready`; its later stdout lines come through the
 /// returned channel.
 fn sim_scene(a: &DemoArgs) -> Result<(Process, std::sync::mpsc::Receiver<String>)> {
-    let mut child = Command::new(sibling("vca-sim-scene")?)
+    let mut cmd = Command::new(sibling("vca-sim-scene")?);
+    if a.policy == PolicyArg::Ml {
+        cmd.arg("--scene-only");
+    }
+    let mut child = cmd
         .arg("--config")
         .arg(&a.config)
         .args(["--task", &a.task, "--variant", &a.variant])
@@ -362,6 +398,36 @@ fn console(
     ))
 }
 
+/// Starts the ml-worker `vca-ml` (tracker and policy) as a peer of rt-core's endpoints.
+fn ml_worker(a: &DemoArgs, rt_endpoints: &[String]) -> Result<Process> {
+    let path = sibling("vca-ml").context(
+        "--policy ml runs the ml-worker, which links libtorch: build it with \
+         scripts/cargo-torch build --release -p vca-ml-worker --bin vca-ml",
+    )?;
+    let mut cmd = Command::new(path);
+    cmd.arg("--config").arg(&a.config).args(["--role", "both"]);
+    for endpoint in rt_endpoints {
+        cmd.args(["--connect", endpoint]);
+    }
+    cmd.args(["--listen", "tcp/127.0.0.1:0"]);
+    if let Some(p) = &a.ml.policy_checkpoint {
+        cmd.arg("--policy-checkpoint").arg(p);
+    }
+    if let Some(p) = &a.ml.tracker_checkpoint {
+        cmd.arg("--tracker-checkpoint").arg(p);
+    }
+    if let Some(n) = &a.ml.tracker_config {
+        cmd.args(["--tracker-config", n]);
+    }
+    if let Some(n) = &a.ml.random_tracker {
+        cmd.args(["--random-tracker", n]);
+    }
+    Ok(Process {
+        name: "vca-ml",
+        child: cmd.spawn().context("starting vca-ml")?,
+    })
+}
+
 async fn demo(a: DemoArgs) -> Result<()> {
     let config = a.config.as_path();
     let buses = udp_buses(config)?;
@@ -381,7 +447,11 @@ async fn demo(a: DemoArgs) -> Result<()> {
         child: rt.spawn().context("starting vca-rt")?,
     });
     let expert = a.policy == PolicyArg::Expert;
-    let sim_lines = if expert {
+    let ml = a.policy == PolicyArg::Ml;
+    // The simulated tabletop runs with the expert and with the ml-worker (its cameras).
+    let scene = expert || ml;
+    let scripted = a.policy == PolicyArg::ScriptedMotion;
+    let sim_lines = if scene {
         tracing::info!("starting vca-sim-scene");
         let (p, rx) = sim_scene(&a)?;
         processes.push(p);
@@ -389,6 +459,10 @@ async fn demo(a: DemoArgs) -> Result<()> {
     } else {
         None
     };
+    if ml {
+        tracing::info!("starting vca-ml");
+        processes.push(ml_worker(&a, &BusConfig::load(config)?.zenoh.listen)?);
+    }
     let mut console_url = None;
     if let Some(path) = &a.console {
         let rt_endpoints = BusConfig::load(config)?.zenoh.listen;
@@ -412,6 +486,7 @@ async fn demo(a: DemoArgs) -> Result<()> {
     let commands = bus.publisher(topics::command(&k))?;
     let health = bus.publisher(topics::worker_health(&k))?;
     let prompts = bus.publisher(topics::prompt(&k))?;
+    let worker_health = bus.subscriber(topics::worker_health(&k))?;
 
     tokio::time::timeout(Duration::from_secs(30), proprio.recv())
         .await
@@ -441,7 +516,7 @@ async fn demo(a: DemoArgs) -> Result<()> {
             if play_console && let Err(e) = commands.put(&beat).await {
                 tracing::warn!(%e, "operator heartbeat not sent");
             }
-            if !expert {
+            if scripted {
                 let report = WorkerHealth {
                     header: Header::new(Time::now(), "vca-demo"),
                     fallback: "scripted-demo".into(),
@@ -482,13 +557,40 @@ async fn demo(a: DemoArgs) -> Result<()> {
         .context("rt-core was not enabled and homed within 30 s")?
         .context("RtStatus")?;
     enabled.store(true, Ordering::Relaxed);
+    if ml {
+        // The worker's first health report names its models (loading them can take minutes).
+        let report = tokio::time::timeout(Duration::from_secs(240), async {
+            loop {
+                let h = worker_health.recv().await?.msg;
+                if h.header.frame_id != "vca-demo" && !h.policy_model_id.is_empty() {
+                    return Ok::<_, vca_bus::BusError>(h);
+                }
+            }
+        })
+        .await
+        .context("vca-ml sent no WorkerHealth with a policy within 240 s of the start")??;
+        println!(
+            "masks: tracker {}{}; policy: {} (vca-ml on {})",
+            report.tracker_model_id,
+            if report.fallback == "random-tracker" {
+                " (RANDOM WEIGHTS: its masks are meaningless)"
+            } else {
+                ""
+            },
+            report.policy_model_id,
+            report.device
+        );
+    }
     println!(
-        "running: drives x{} (vca-sim-drives), vca-rt{}",
+        "running: drives x{} (vca-sim-drives), vca-rt{}{}",
         buses.len() * 7,
-        if expert { ", vca-sim-scene" } else { "" }
+        if scene { ", vca-sim-scene" } else { "" },
+        if ml { ", vca-ml" } else { "" }
     );
-    if expert {
-        println!("masks: simulator ground truth; policy: scripted expert");
+    if scene {
+        if expert {
+            println!("masks: simulator ground truth; policy: scripted expert");
+        }
         println!(
             "prompt with: vca prompt --config {} --class 0 --xy X,Y   (head camera pixels); \
              vca reset --config {} --class 0",
@@ -551,7 +653,7 @@ async fn demo(a: DemoArgs) -> Result<()> {
         while let Ok(Some(s)) = status.try_recv() {
             last_status = Some(s.msg);
         }
-        if !expert {
+        if scripted {
             // Tracking error against what the newest covering chunk asked for this tick.
             if let Some((t0, actions)) = plan
                 .iter()
@@ -597,7 +699,7 @@ async fn demo(a: DemoArgs) -> Result<()> {
         }
         if let Some(s) = &last_status
             && s.state == RtState::EStop
-            && expert
+            && scene
         {
             bail!(
                 "rt-core latched EStop ({:?}: {}); stopping the demo",
@@ -631,14 +733,29 @@ async fn demo(a: DemoArgs) -> Result<()> {
     }
     let s = last_status.context("no RtStatus received")?;
     println!("demo_duration {:.1} s", start.elapsed().as_secs_f64());
-    if !expert {
+    if scripted {
         println!("demo_chunks_sent {seq} count");
     }
     println!("demo_chunks_accepted {} count", s.chunks_accepted);
     println!("demo_chunks_rejected {} count", s.rejected.total());
+    if s.rejected.total() > 0 {
+        let r = &s.rejected;
+        println!(
+            "rejected chunks by reason: malformed {}, unknown version {}, non-finite {}, wrong \
+             dimension {}, stale {}, out of order {}, duplicate {}, out of range {}",
+            r.malformed,
+            r.unknown_version,
+            r.non_finite,
+            r.wrong_dimension,
+            r.stale,
+            r.out_of_order,
+            r.duplicate,
+            r.out_of_range
+        );
+    }
     println!("demo_chunk_latency {} ticks", s.chunk_latency_ticks);
     println!("demo_starvation_events {} count", s.starvation_events);
-    if !expert {
+    if scripted {
         println!("demo_max_tracking_error {max_error:.4} rad");
     } else {
         println!("demo_objects_placed_at_goal {placed} count");
@@ -715,6 +832,7 @@ async fn main() -> Result<()> {
             config,
             duration_s,
             policy,
+            ml,
             gap_ms,
             task,
             variant,
@@ -740,6 +858,7 @@ async fn main() -> Result<()> {
                 config,
                 duration: (duration_s > 0.0).then(|| Duration::from_secs_f64(duration_s)),
                 policy,
+                ml,
                 gap: Duration::from_millis(gap_ms),
                 task,
                 variant,

@@ -3,6 +3,8 @@
 
 use std::path::{Path, PathBuf};
 
+pub mod sim_config;
+
 /// The workspace root (the folder of the root `Cargo.toml` and `Cargo.lock`).
 ///
 /// Found at run time from `CARGO_MANIFEST_DIR`, which cargo and nextest set for every test

@@ -1,8 +1,11 @@
 //! `vca-ml --config robot.toml --role tracker|policy|both`: the ml-worker service. The tracker
 //! serves masks of the head camera for the operator's prompts, the policy serves action chunks
 //! stamped with the Proprio they were computed from, and a WorkerHealth report goes out at
-//! 10 Hz. Models come from the config's `[ml]` section; `--random-weights` runs random networks
-//! (tests and small CPU runs only; reported as such in WorkerHealth). Ctrl-C or SIGTERM stops it.
+//! 10 Hz. Models come from the config's `[ml]` section (or `--policy-checkpoint`,
+//! `--tracker-checkpoint`, `--tracker-config`); `--random-weights` runs random networks (tests and
+//! small CPU runs only) and `--random-tracker` a random tracker beside a trained policy (the
+//! simulated demo, where no tracker weights exist), each reported as such in WorkerHealth.
+//! Ctrl-C or SIGTERM stops it.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -57,8 +60,26 @@ struct Args {
     /// Random-weight models instead of the [ml] checkpoints, for tests and small CPU runs:
     /// `TRACKER[,POLICY]` config names, e.g. `tiny,vca-small` (default policy `vca-small`).
     /// Reported in WorkerHealth as `random-weights`.
-    #[arg(long, value_name = "TRACKER[,POLICY]")]
+    #[arg(
+        long,
+        value_name = "TRACKER[,POLICY]",
+        conflicts_with = "random_tracker"
+    )]
     random_weights: Option<String>,
+    /// A random-weight tracker of this architecture (e.g. `tiny`) beside the configured policy
+    /// checkpoint: a trained policy where no tracker weights are at hand (the simulated demo).
+    /// Reported in WorkerHealth as `random-tracker`.
+    #[arg(long, value_name = "TRACKER")]
+    random_tracker: Option<String>,
+    /// The policy checkpoint directory, instead of `[ml] policy_checkpoint`.
+    #[arg(long, value_name = "DIR")]
+    policy_checkpoint: Option<PathBuf>,
+    /// The tracker weights (`model.safetensors`), instead of `[ml] tracker_checkpoint`.
+    #[arg(long, value_name = "FILE")]
+    tracker_checkpoint: Option<PathBuf>,
+    /// The tracker architecture, instead of `[ml] tracker_config`.
+    #[arg(long, value_name = "NAME")]
+    tracker_config: Option<String>,
     /// Stop after this many seconds (default: run until Ctrl-C).
     #[arg(long)]
     seconds: Option<f64>,
@@ -85,16 +106,29 @@ fn main() -> anyhow::Result<()> {
     if args.client {
         bus_config.zenoh.mode = Mode::Client;
     }
-    let config = MlConfig::load(&args.config)?;
-    let (random_tracker, random_policy) = match &args.random_weights {
-        Some(s) => {
+    let mut config = MlConfig::load(&args.config)?;
+    if let Some(p) = &args.policy_checkpoint {
+        config.ml.policy_checkpoint = Some(p.clone());
+    }
+    if let Some(p) = &args.tracker_checkpoint {
+        config.ml.tracker_checkpoint = Some(p.clone());
+    }
+    if let Some(n) = &args.tracker_config {
+        config.ml.tracker_config = n.clone();
+    }
+    let (random_tracker, random_policy) = match (&args.random_weights, &args.random_tracker) {
+        (Some(s), _) => {
             let mut it = s.splitn(2, ',');
             let t = it.next().unwrap_or("tiny").to_owned();
             let p = it.next().unwrap_or("vca-small").to_owned();
             tracing::warn!(tracker = %t, policy = %p, "RANDOM WEIGHTS: outputs are meaningless (tests only)");
             (Some(t), Some(p))
         }
-        None => (None, None),
+        (None, Some(t)) => {
+            tracing::warn!(tracker = %t, "RANDOM TRACKER: its masks are meaningless; the policy is the configured checkpoint");
+            (Some(t.clone()), None)
+        }
+        (None, None) => (None, None),
     };
     let device = models::device(&config)?;
     let device_name = vca_ml_worker::device::describe(device);
@@ -137,6 +171,8 @@ fn main() -> anyhow::Result<()> {
         device: device_name.clone(),
         fallback: if args.random_weights.is_some() {
             "random-weights".into()
+        } else if args.random_tracker.is_some() && with_tracker {
+            "random-tracker".into()
         } else {
             String::new()
         },

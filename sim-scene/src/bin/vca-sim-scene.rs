@@ -6,7 +6,9 @@
 //! the ground-truth Masks of the prompted classes, and runs the scripted expert: ActionChunks
 //! for rt-core and WorkerHealth reports that say plainly what runs ("masks: simulator ground
 //! truth; policy: scripted expert"). Prompts come from the console or `vca prompt` / `vca
-//! reset`. Prints `ready` on stdout once it is on the bus.
+//! reset`. Prints `ready` on stdout once it is on the bus. With `--scene-only` it publishes the
+//! cameras alone (the ml-worker's tracker and trained policy take the rest) and still follows
+//! the arms, grasps and prints the scene's events.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -73,6 +75,10 @@ struct Cli {
     /// Policy ticks between the expert's chunks.
     #[arg(long, default_value_t = 5)]
     chunk_every: u64,
+    /// The scene and its cameras only: no ground-truth masks, no expert chunks, no worker
+    /// health (the ml-worker's tracker and policy provide them; `vca demo --policy ml`).
+    #[arg(long)]
+    scene_only: bool,
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -153,6 +159,7 @@ async fn main() -> Result<()> {
         let mut renderer = Renderer::new(&service.scene, cli.resolution);
         let head_published = selected.contains(&renderer.head());
         let (done_tx, done_rx) = std::sync::mpsc::channel::<u64>();
+        let scene_only = cli.scene_only;
         std::thread::Builder::new()
             .name("render".into())
             .spawn(move || {
@@ -162,6 +169,10 @@ async fn main() -> Result<()> {
                         if let Err(e) = publisher.put_blocking(&image) {
                             tracing::warn!(%e, "image not published");
                         }
+                    }
+                    if scene_only {
+                        let _ = done_tx.send(images.len() as u64);
+                        continue;
                     }
                     if !head_published {
                         renderer.render(&mut scene, renderer.head());
@@ -179,8 +190,14 @@ async fn main() -> Result<()> {
         variant = ?spec.variant,
         seed = spec.seed,
         cameras = ?selected.iter().map(|&c| names[c].as_str()).collect::<Vec<_>>(),
-        "masks: simulator ground truth; policy: scripted expert"
+        "{}",
+        if cli.scene_only {
+            "scene and cameras only: masks and chunks come from the ml-worker"
+        } else {
+            "masks: simulator ground truth; policy: scripted expert"
+        }
     );
+    let publish_expert = !cli.scene_only;
     println!("ready");
 
     let frame_period = if cli.fps > 0.0 {
@@ -199,7 +216,8 @@ async fn main() -> Result<()> {
                     p = newer.msg;
                 }
                 match service.on_proprio(&p) {
-                    Ok(Some(chunk)) => chunks.put(&chunk).await?,
+                    Ok(Some(chunk)) if publish_expert => chunks.put(&chunk).await?,
+                    Ok(Some(_)) => {}
                     Ok(None) => {}
                     Err(e) => tracing::warn!(%e, "Proprio does not fit the scene"),
                 }
@@ -219,7 +237,7 @@ async fn main() -> Result<()> {
                     }
                     PromptOutcome::Reset(class) => println!("event reset class={class}"),
                 }
-                if let Some(chunk) = chunk {
+                if let Some(chunk) = chunk.filter(|_| publish_expert) {
                     chunks.put(&chunk).await?;
                 }
             }
@@ -233,7 +251,9 @@ async fn main() -> Result<()> {
                 while let Ok(n) = rendered.try_recv() {
                     service.count_frames(n);
                 }
-                health.put(&service.health()).await?;
+                if publish_expert {
+                    health.put(&service.health()).await?;
+                }
             }
             _ = tokio::signal::ctrl_c() => break,
         }

@@ -1,0 +1,132 @@
+//! `vca demo --policy ml` end to end: the launcher starts the simulated drives, `vca-rt`, the
+//! tabletop's cameras (`vca-sim-scene --scene-only`) and the ml-worker `vca-ml` with a policy
+//! checkpoint of the simulation's small VCA configuration and a random-weight tracker (no
+//! tracker weights exist here), all separate processes over zenoh. A click goes to the tracker,
+//! whose masks and the policy's chunks come from `vca-ml`: rt-core accepts the worker's chunks,
+//! the demo says plainly which models run (and that the tracker's weights are random), and it
+//! shuts down cleanly. The policy's output is pinned to the home pose by its normalisation
+//! statistics (what a random network does is not what this tests: the path is).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use vca_ml_worker::eval::configs::SimModel;
+use vca_ml_worker::policy::vca::{NormStats, VcaPolicy};
+use vca_rt_core::config::RobotConfig;
+
+/// `target/<profile>/` of this test binary (where `vca` and its siblings are built).
+fn target_dir() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    exe.parent().unwrap().parent().unwrap().to_owned()
+}
+
+/// The launcher and the processes it starts, built first when missing (a package's tests only
+/// get their own package's binaries; the workspace's test run builds them all).
+fn demo_binaries() -> PathBuf {
+    let dir = target_dir();
+    let names = ["vca", "vca-rt", "vca-sim-drives", "vca-sim-scene"];
+    if names.iter().any(|n| !dir.join(n).exists()) {
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let status = Command::new(cargo)
+            .args(["build", "-p", "vca-launcher", "-p", "vca-rt-core"])
+            .args(["-p", "vca-sim-mock", "-p", "vca-sim-scene", "--bins"])
+            .status()
+            .unwrap();
+        assert!(status.success(), "building the demo's binaries");
+    }
+    // vca finds vca-ml next to itself: this package's binary, built for this test.
+    assert_eq!(
+        Path::new(env!("CARGO_BIN_EXE_vca-ml")).parent().unwrap(),
+        dir
+    );
+    dir.join("vca")
+}
+
+/// The value of the `name value unit` line starting with `name ` in `out`.
+fn figure(out: &str, name: &str) -> f64 {
+    out.lines()
+        .find_map(|l| {
+            l.strip_prefix(name)?
+                .split_whitespace()
+                .next()?
+                .parse()
+                .ok()
+        })
+        .unwrap_or_else(|| panic!("no figure {name} in:\n{out}"))
+}
+
+/// A checkpoint of the simulation's small VCA whose actions are the robot's home pose (to
+/// within 1e-4 rad: the action statistics' mean is home, their spread tiny).
+fn home_checkpoint(dir: &Path, config: &Path) {
+    tch::manual_seed(5);
+    let model = SimModel::default();
+    let mut c = model.config(true).unwrap();
+    c.device = "cpu".into();
+    let mut stats = NormStats::identity(
+        model.cameras.len(),
+        model.proprio_dim as usize,
+        model.action_dim as usize,
+    );
+    let robot = RobotConfig::load(config).unwrap();
+    let home: Vec<f32> = robot
+        .arms
+        .iter()
+        .flat_map(|a| a.home.iter().map(|&q| q as f32))
+        .collect();
+    assert_eq!(home.len(), model.action_dim as usize);
+    // Inside the limits by more than the network's spread: the grippers' home is fully open
+    // (1.0, the limit).
+    stats.action.mean = home.iter().map(|&q| q.min(0.99)).collect();
+    stats.action.std = vec![1e-5; model.action_dim as usize];
+    VcaPolicy::new(c, stats).unwrap().save(dir).unwrap();
+}
+
+#[test]
+fn the_demo_runs_the_ml_worker_with_a_trained_policy_checkpoint() {
+    let vca = demo_binaries();
+    let dir = tempfile::tempdir().unwrap();
+    let config = vca_test_support::sim_config::sim_config(dir.path());
+    let ckpt = dir.path().join("vca");
+    home_checkpoint(&ckpt, &config);
+    let out = Command::new(vca)
+        .arg("demo")
+        .arg("--config")
+        .arg(&config)
+        .args(["--policy", "ml", "--random-tracker", "tiny"])
+        .arg("--policy-checkpoint")
+        .arg(&ckpt)
+        .args(["--seed", "1", "--fps", "5", "--no-console"])
+        // Head-camera pixel of a block (any pixel: the random tracker's mask is meaningless).
+        .args(["--click", "320,300", "--duration-s", "20"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "vca demo --policy ml failed:\n{stdout}\n{stderr}"
+    );
+    assert!(
+        stdout.contains("running: drives x14 (vca-sim-drives), vca-rt, vca-sim-scene, vca-ml"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("masks: tracker tiny:random (RANDOM WEIGHTS: its masks are meaningless)"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains(&format!(
+            "policy: sim-vca-small:{} (vca-ml on cpu",
+            ckpt.display()
+        )),
+        "the demo names the policy checkpoint:\n{stdout}"
+    );
+    assert!(
+        !stdout.contains("scripted expert"),
+        "the expert must not run beside the worker:\n{stdout}"
+    );
+    assert!(stdout.contains("clicked class 0 at 320,300"), "{stdout}");
+    // The worker's chunks reached rt-core and were executed; none was rejected.
+    assert!(figure(&stdout, "demo_chunks_accepted ") >= 10.0, "{stdout}");
+    assert_eq!(figure(&stdout, "demo_chunks_rejected "), 0.0, "{stdout}");
+}
