@@ -486,7 +486,10 @@ async fn demo(a: DemoArgs) -> Result<()> {
     let commands = bus.publisher(topics::command(&k))?;
     let health = bus.publisher(topics::worker_health(&k))?;
     let prompts = bus.publisher(topics::prompt(&k))?;
-    let worker_health = bus.subscriber(topics::worker_health(&k))?;
+    // With --policy ml: the worker's health reports (they name its models).
+    let worker_health = ml
+        .then(|| bus.subscriber(topics::worker_health(&k)))
+        .transpose()?;
 
     tokio::time::timeout(Duration::from_secs(30), proprio.recv())
         .await
@@ -557,12 +560,12 @@ async fn demo(a: DemoArgs) -> Result<()> {
         .context("rt-core was not enabled and homed within 30 s")?
         .context("RtStatus")?;
     enabled.store(true, Ordering::Relaxed);
-    if ml {
+    if let Some(worker_health) = &worker_health {
         // The worker's first health report names its models (loading them can take minutes).
         let report = tokio::time::timeout(Duration::from_secs(240), async {
             loop {
                 let h = worker_health.recv().await?.msg;
-                if h.header.frame_id != "vca-demo" && !h.policy_model_id.is_empty() {
+                if !h.policy_model_id.is_empty() {
                     return Ok::<_, vca_bus::BusError>(h);
                 }
             }
@@ -739,19 +742,13 @@ async fn demo(a: DemoArgs) -> Result<()> {
     println!("demo_chunks_accepted {} count", s.chunks_accepted);
     println!("demo_chunks_rejected {} count", s.rejected.total());
     if s.rejected.total() > 0 {
-        let r = &s.rejected;
-        println!(
-            "rejected chunks by reason: malformed {}, unknown version {}, non-finite {}, wrong \
-             dimension {}, stale {}, out of order {}, duplicate {}, out of range {}",
-            r.malformed,
-            r.unknown_version,
-            r.non_finite,
-            r.wrong_dimension,
-            r.stale,
-            r.out_of_order,
-            r.duplicate,
-            r.out_of_range
-        );
+        let reasons: Vec<String> = s
+            .rejected
+            .by_reason()
+            .iter()
+            .map(|(name, n)| format!("{name} {n}"))
+            .collect();
+        println!("rejected chunks by reason: {}", reasons.join(", "));
     }
     println!("demo_chunk_latency {} ticks", s.chunk_latency_ticks);
     println!("demo_starvation_events {} count", s.starvation_events);

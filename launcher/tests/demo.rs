@@ -9,7 +9,8 @@ mod common;
 
 use std::process::Command;
 
-use common::{click_point, figure, needs_handover, scene_for, siblings_built, sim_config};
+use common::{click_point, needs_handover, scene_for, siblings_built, sim_config};
+use vca_test_support::figure;
 
 /// The scripted session of the issue: the demo with the simulated tabletop and the scripted
 /// expert; a click on a block's pixel in the head camera (what `vca prompt` sends), and the

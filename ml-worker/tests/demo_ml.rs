@@ -13,6 +13,7 @@ use std::process::Command;
 use vca_ml_worker::eval::configs::SimModel;
 use vca_ml_worker::policy::vca::{NormStats, VcaPolicy};
 use vca_rt_core::config::RobotConfig;
+use vca_test_support::figure;
 
 /// `target/<profile>/` of this test binary (where `vca` and its siblings are built).
 fn target_dir() -> PathBuf {
@@ -40,19 +41,6 @@ fn demo_binaries() -> PathBuf {
         dir
     );
     dir.join("vca")
-}
-
-/// The value of the `name value unit` line starting with `name ` in `out`.
-fn figure(out: &str, name: &str) -> f64 {
-    out.lines()
-        .find_map(|l| {
-            l.strip_prefix(name)?
-                .split_whitespace()
-                .next()?
-                .parse()
-                .ok()
-        })
-        .unwrap_or_else(|| panic!("no figure {name} in:\n{out}"))
 }
 
 /// A checkpoint of the simulation's small VCA whose actions are the robot's home pose (to

@@ -5,6 +5,20 @@ use std::path::{Path, PathBuf};
 
 pub mod sim_config;
 
+/// The value of the `name value unit` line starting with `name ` in `out` (the figures the
+/// binaries print); panics naming the figure and showing `out` when there is none.
+pub fn figure(out: &str, name: &str) -> f64 {
+    out.lines()
+        .find_map(|l| {
+            l.strip_prefix(name)?
+                .split_whitespace()
+                .next()?
+                .parse()
+                .ok()
+        })
+        .unwrap_or_else(|| panic!("no figure {name} in:\n{out}"))
+}
+
 /// The workspace root (the folder of the root `Cargo.toml` and `Cargo.lock`).
 ///
 /// Found at run time from `CARGO_MANIFEST_DIR`, which cargo and nextest set for every test

@@ -31,19 +31,6 @@ pub fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap()
 }
 
-/// The value of the `name value unit` line starting with `name ` in `out`.
-pub fn figure(out: &str, name: &str) -> f64 {
-    out.lines()
-        .find_map(|l| {
-            l.strip_prefix(name)?
-                .split_whitespace()
-                .next()?
-                .parse()
-                .ok()
-        })
-        .unwrap_or_else(|| panic!("no figure {name} in:\n{out}"))
-}
-
 pub use vca_test_support::sim_config::{sim_config, sim_config_as_shipped};
 
 /// The folder of the binaries under test: `VCA_BIN_DIR` if set (e.g. `$CARGO_TARGET_DIR/release`

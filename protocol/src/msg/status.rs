@@ -95,6 +95,20 @@ impl RejectionCounters {
         deps: &[],
     };
 
+    /// Every counter with its snake_case name, in declaration order (for reports).
+    pub fn by_reason(&self) -> [(&'static str, u64); 8] {
+        [
+            ("malformed", self.malformed),
+            ("unknown_version", self.unknown_version),
+            ("non_finite", self.non_finite),
+            ("wrong_dimension", self.wrong_dimension),
+            ("stale", self.stale),
+            ("out_of_order", self.out_of_order),
+            ("duplicate", self.duplicate),
+            ("out_of_range", self.out_of_range),
+        ]
+    }
+
     /// Sum of all counters.
     pub fn total(&self) -> u64 {
         self.malformed

@@ -578,21 +578,13 @@ impl Report {
                 s.rejected.total().to_string(),
                 "count",
             );
-            let r = &s.rejected;
-            line(
-                "rt_rejected_by_reason",
-                format!(
-                    "malformed={},non_finite={},wrong_dimension={},stale={},out_of_order={},duplicate={},out_of_range={}",
-                    r.malformed,
-                    r.non_finite,
-                    r.wrong_dimension,
-                    r.stale,
-                    r.out_of_order,
-                    r.duplicate,
-                    r.out_of_range
-                ),
-                "counts",
-            );
+            let reasons: Vec<String> = s
+                .rejected
+                .by_reason()
+                .iter()
+                .map(|(name, n)| format!("{name}={n}"))
+                .collect();
+            line("rt_rejected_by_reason", reasons.join(","), "counts");
             line(
                 "rt_starvation_events",
                 s.starvation_events.to_string(),
