@@ -8,9 +8,9 @@
 use libfuzzer_sys::fuzz_target;
 use vca_fuzz::config_dir;
 use vca_rt_core::assemble;
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 use vca_rt_core::controller::MAX_AXES;
-use vca_rt_core::kinematics::ArmKinematics;
+use vca_robot::kinematics::ArmKinematics;
 
 fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else {

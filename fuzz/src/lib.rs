@@ -9,7 +9,7 @@ pub mod executor;
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 
 /// The repository's `config/` folder.
 pub fn config_dir() -> PathBuf {

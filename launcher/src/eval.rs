@@ -7,7 +7,7 @@ use std::process::Command;
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 use vca_sim_scene::eval::cli::{EvalCommand, PolicyKind};
 use vca_sim_scene::eval::{GROUND_TRUTH_MASKS, PolicyLabel, Report, harness};
 
@@ -83,7 +83,7 @@ pub(crate) fn sibling_ml_eval(sub: &str, raw: &[String]) -> Result<()> {
     if !path.exists() {
         bail!(
             "{} is missing next to {}: build it with `scripts/cargo-torch build --release -p \
-             vca-ml-worker --bin vca-ml-eval` (it links libtorch), or run it directly: \
+             vca-ml-eval --bin vca-ml-eval` (it links libtorch), or run it directly: \
              vca-ml-eval {sub} ...",
             path.display(),
             exe.display()

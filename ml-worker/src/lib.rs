@@ -9,7 +9,6 @@
 //! the ACT/VCA policy, training and the zenoh service (`vca-ml`) build on it.
 
 pub mod device;
-pub mod eval;
 pub mod policy;
 pub mod service;
 pub mod state_dict;

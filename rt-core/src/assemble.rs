@@ -8,12 +8,14 @@ use vca_protocol::msg::ActionSpace;
 
 use crate::cartesian::{ArmAxes, CartesianError, CartesianGuard};
 use crate::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
-use crate::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 use crate::controller::{DIM_CAPACITY, Executor, MAX_AXES, Supervision};
-use crate::kinematics::ArmKinematics;
+use vca_robot::kinematics::ArmKinematics;
 use crate::lifecycle::{Lifecycle, LifecycleConfig, LifecycleError};
 use crate::safety::contact::{ContactConfig, ContactDetector, ContactError};
 use crate::safety::watchdog::{SafetyWatchdogs, WatchdogError};
+use crate::safety::arm_distance::ArmDistanceConfig;
+use crate::safety::workspace::WorkspaceConfig;
 use crate::safety::{JointLimits, Limiter, LimitsError};
 use crate::task_space::TaskSpace;
 
@@ -102,8 +104,8 @@ pub fn supervision(
     let safety = &cfg.safety;
     let cartesian = CartesianGuard::new(
         &arm_layout(cfg, kinematics),
-        Some(safety.workspace()),
-        Some(safety.arm_distance()),
+        Some(WorkspaceConfig::from_settings(safety)),
+        Some(ArmDistanceConfig::from_settings(safety)),
     )?;
     let (violation, margin) = cartesian.check(&home);
     if violation > 0.0 {

@@ -15,7 +15,7 @@
 //! evaluations). [`CartesianGuard::new`] validates the settings.
 
 use crate::controller::MAX_AXES;
-use crate::kinematics::{ArmKinematics, MAX_JOINTS};
+use vca_robot::kinematics::{ArmKinematics, MAX_JOINTS};
 use crate::safety::arm_distance::{
     ArmDistanceConfig, ArmDistanceError, ArmDistanceGuard, ArmDistanceVerdict,
 };
@@ -223,7 +223,7 @@ impl CartesianGuard {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::RobotConfig;
+    use vca_robot::config::RobotConfig;
 
     fn guard() -> (CartesianGuard, [f64; MAX_AXES]) {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/robot.toml");
@@ -244,8 +244,8 @@ mod tests {
             .collect();
         let g = CartesianGuard::new(
             &arms,
-            Some(cfg.safety.workspace()),
-            Some(cfg.safety.arm_distance()),
+            Some(WorkspaceConfig::from_settings(&cfg.safety)),
+            Some(ArmDistanceConfig::from_settings(&cfg.safety)),
         )
         .unwrap();
         let mut home = [0.0; MAX_AXES];

@@ -1,9 +1,11 @@
 //! # vca-rt-core: the hard-real-time controller
 //!
 //! Executes action chunks on the arms over CAN at the servo rate, through inference gaps, with
-//! temporal ensembling and the safety limits of DESIGN.md. Builds and runs without libtorch; it
-//! depends only on `vca-protocol` and `vca-hw-drivers`. Its messages (`Proprio`, `Action`,
-//! `ActionChunk`, `RtStatus`, `OperatorCommand`) are settled in `vca-protocol`.
+//! temporal ensembling and the safety limits of `docs/design.md`. Builds and runs without
+//! libtorch: the library depends on `vca-protocol` (its messages: `Proprio`, `Action`,
+//! `ActionChunk`, `RtStatus`, `OperatorCommand`), `vca-robot` (the robot config, kinematics and
+//! proprio features) and `vca-hw-drivers` (CAN and CiA 402); the binary `vca-rt` adds the zenoh
+//! bus (`vca-bus`, tokio) on its non-real-time threads.
 //!
 //! Where to start reading:
 //! - [`chunk`]: [`chunk::ChunkExecutor`] takes chunks (`on_chunk`, policy ticks) and gives one
@@ -16,9 +18,6 @@
 //!   powers, disables or quick-stops the drives), with the executor, the limiter and the
 //!   hand-off to the bus side; [`servo_loop`]: the loop (absolute deadlines, overruns counted, the grid kept), with [`rt`]
 //!   (mlockall, SCHED_FIFO, pinning) and [`loop_stats`] (lock-free period histogram).
-//! - [`config`]: the robot config, checked at start-up (arms, drives, CAN buses and their load,
-//!   rates, watchdogs, cameras, the URDF); [`kinematics`]: forward and inverse kinematics on
-//!   fixed-size types and the 29-D proprio features.
 //! - [`cartesian`]: the workspace, table and arm-distance checks of a whole command;
 //!   [`task_space`]: end-effector actions to joint targets (IK); [`teleop`]: the master-arm
 //!   source followed in teleoperation mode, [`teleop_gello`] the GELLO master arms as one.
@@ -30,9 +29,7 @@
 pub mod assemble;
 pub mod cartesian;
 pub mod chunk;
-pub mod config;
 pub mod controller;
-pub mod kinematics;
 pub mod lifecycle;
 pub mod loop_stats;
 pub mod rt;

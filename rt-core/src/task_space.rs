@@ -18,7 +18,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use crate::cartesian::{ArmAxes, CartesianError, MAX_ARMS};
 use crate::controller::{DIM_CAPACITY, MAX_AXES};
-use crate::kinematics::{ArmKinematics, IkSettings, arm_features, rotation_from_6d};
+use vca_robot::kinematics::{ArmKinematics, IkSettings, arm_features, rotation_from_6d};
 
 /// Values per arm in the end-effector action space.
 pub const EE_DIM: usize = 10;
@@ -154,7 +154,7 @@ impl TaskSpace {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::RobotConfig;
+    use vca_robot::config::RobotConfig;
 
     #[test]
     fn actions_of_a_pose_come_back_as_joints_that_reach_it() {

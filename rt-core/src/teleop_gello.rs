@@ -15,7 +15,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use vca_hw_drivers::dynamixel::calibration::CalibrationError;
 use vca_hw_drivers::dynamixel::{DxlError, GelloArm, GelloCalibration};
 
-use crate::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 use crate::controller::MAX_AXES;
 use crate::teleop::{TeleopSample, TeleopSource};
 

@@ -5,8 +5,8 @@ use std::path::Path;
 
 use nalgebra::Vector3;
 use proptest::prelude::*;
-use vca_rt_core::config::RobotConfig;
-use vca_rt_core::kinematics::{ArmKinematics, MAX_JOINTS};
+use vca_robot::config::RobotConfig;
+use vca_robot::kinematics::{ArmKinematics, MAX_JOINTS};
 use vca_rt_core::safety::arm_distance::{
     ArmDistanceConfig, ArmDistanceGuard, ArmDistanceVerdict, MAX_POINTS, chain_points,
     segment_distance,

@@ -7,8 +7,8 @@ use std::hint::black_box;
 use std::path::Path;
 
 use vca_protocol::msg::{CommandKind, RtState};
-use vca_rt_core::config::RobotConfig;
-use vca_rt_core::kinematics::{ArmKinematics, MAX_JOINTS};
+use vca_robot::config::RobotConfig;
+use vca_robot::kinematics::{ArmKinematics, MAX_JOINTS};
 use vca_rt_core::lifecycle::{
     DriveConditions, ExecutorConditions, Lifecycle, LifecycleConfig, SafetyConditions, TickInput,
 };

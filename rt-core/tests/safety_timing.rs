@@ -6,8 +6,8 @@ use std::hint::black_box;
 use std::path::Path;
 use std::time::Instant;
 
-use vca_rt_core::config::RobotConfig;
-use vca_rt_core::kinematics::{ArmKinematics, MAX_JOINTS};
+use vca_robot::config::RobotConfig;
+use vca_robot::kinematics::{ArmKinematics, MAX_JOINTS};
 use vca_rt_core::lifecycle::{Lifecycle, LifecycleConfig, TickInput};
 use vca_rt_core::safety::arm_distance::{ArmDistanceConfig, ArmDistanceGuard};
 use vca_rt_core::safety::contact::{ContactConfig, ContactDetector};

@@ -1,7 +1,7 @@
 //! The watchdogs: deadlines on ns timestamps, missed-PDO counting, chunk age, and the report the
 //! lifecycle and executor path read.
 
-use vca_rt_core::config::Watchdogs;
+use vca_robot::config::Watchdogs;
 use vca_rt_core::safety::watchdog::{
     ChunkAgeWatchdog, Deadline, FeedbackWatchdog, Freshness, SafetyWatchdogs, WatchdogError,
 };

@@ -3,8 +3,8 @@
 use std::path::Path;
 
 use proptest::prelude::*;
-use vca_rt_core::config::RobotConfig;
-use vca_rt_core::kinematics::{ArmKinematics, MAX_JOINTS};
+use vca_robot::config::RobotConfig;
+use vca_robot::kinematics::{ArmKinematics, MAX_JOINTS};
 use vca_rt_core::safety::arm_distance::{MAX_POINTS, chain_points};
 use vca_rt_core::safety::workspace::{
     Aabb, WorkspaceConfig, WorkspaceError, WorkspaceLimiter, WorkspaceVerdict,

@@ -24,7 +24,7 @@ use vca_hw_drivers::dynamixel::{
     Bus, GelloArm, GelloCalibration, GripperCalibration, PtyChain, SerialPort, SimChain, SimServo,
 };
 use vca_protocol::msg::{CommandKind, RtState};
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 use vca_rt_core::lifecycle::ServoSource;
 use vca_rt_core::teleop_gello::{GelloTeleop, TeleopGelloError};
 

@@ -10,7 +10,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 use vca_sim_scene::lockstep::LockstepSim;
 use vca_sim_scene::task::{self, TaskKind, TaskSpec, Variant};
 

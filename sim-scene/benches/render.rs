@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 use vca_sim_scene::render::Frame;
 use vca_sim_scene::scene::Scene;
 use vca_sim_scene::task::{self, TaskKind, TaskSpec, Variant};

@@ -6,8 +6,8 @@
 //! last frame is rt-core's tool pose.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use vca_rt_core::config::{ArmConfig, RobotConfig};
-use vca_rt_core::kinematics::{ArmKinematics, KinematicsError};
+use vca_robot::config::{ArmConfig, RobotConfig};
+use vca_robot::kinematics::{ArmKinematics, KinematicsError};
 
 use crate::render::{DrawList, Paint};
 

@@ -30,7 +30,7 @@
 use std::f64::consts::FRAC_PI_2;
 
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
-use vca_rt_core::kinematics::IkSettings;
+use vca_robot::kinematics::IkSettings;
 
 use crate::arm::TCP_OFFSET;
 use crate::scene::{Place, Scene};
@@ -903,7 +903,7 @@ impl Expert {
 mod tests {
     use std::path::Path;
 
-    use vca_rt_core::config::RobotConfig;
+    use vca_robot::config::RobotConfig;
 
     use super::*;
     use crate::lockstep::LockstepSim;

@@ -27,10 +27,13 @@ use vca_protocol::msg::{ActionChunk, ActionSpace, Header, Prompt, PromptKind, Ti
 use vca_rt_core::assemble::{self, AssembleError};
 use vca_rt_core::cartesian::{CartesianError, CartesianGuard};
 use vca_rt_core::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 use vca_rt_core::controller::{Executor, MAX_AXES};
-use vca_rt_core::kinematics::{ArmKinematics, arm_features, relative_features};
+use vca_robot::kinematics::ArmKinematics;
+use vca_robot::proprio;
+use vca_rt_core::safety::arm_distance::ArmDistanceConfig;
 use vca_rt_core::safety::limiter::Limiter;
+use vca_rt_core::safety::workspace::WorkspaceConfig;
 use vca_sim_mock::dynamics::{JointLimits, JointSim};
 
 use crate::eval::source::{ChunkSource, Observation, SourceError, View};
@@ -95,8 +98,8 @@ impl Safety {
         let s = &config.safety;
         let guard = CartesianGuard::new(
             &assemble::arm_layout(config, kinematics),
-            Some(s.workspace()),
-            Some(s.arm_distance()),
+            Some(WorkspaceConfig::from_settings(s)),
+            Some(ArmDistanceConfig::from_settings(s)),
         )?;
         let mut command = [0.0; MAX_AXES];
         command[..start.len()].copy_from_slice(start);
@@ -364,22 +367,7 @@ impl LockstepSim {
     /// `Proprio.state`: per arm tool position m, 6-D rotation and gripper 0..1, then for two
     /// arms the relative pose; 29 values).
     pub fn proprio(&self) -> Vec<f32> {
-        let m = self.measured();
-        let mut state = Vec::with_capacity(29);
-        let mut tools = Vec::new();
-        let mut first = 0;
-        for kin in &self.kinematics {
-            let n = kin.joints();
-            let tool = kin.forward(&m[first..first + n]);
-            let gripper = m[first + n].clamp(0.0, 1.0);
-            state.extend(arm_features(&tool, gripper).iter().map(|&v| v as f32));
-            tools.push(tool);
-            first += n + 1;
-        }
-        if let [t0, t1] = tools[..] {
-            state.extend(relative_features(&t0, &t1).iter().map(|&v| v as f32));
-        }
-        state
+        proprio::features(&self.kinematics, &self.measured())
     }
 
     /// The operator's click at head-camera pixel `(x, y)`: the instance under it in the

@@ -6,7 +6,7 @@
 use std::path::Path;
 
 use vca_recorder::dataset::{Dataset, DatasetOptions};
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 use vca_sim_scene::eval::cli::EvalArgs;
 use vca_sim_scene::eval::collect::{self, CollectConfig};
 use vca_sim_scene::eval::report::CSV_HEADER;

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 use vca_sim_scene::lockstep::LockstepSim;
 use vca_sim_scene::scene::Place;
 use vca_sim_scene::task::{self, Outcome, TaskKind, TaskSpec, Variant};

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 use vca_sim_scene::Frame;
 use vca_sim_scene::arm::TCP_OFFSET;
 use vca_sim_scene::render::TableTexture;

@@ -4,7 +4,7 @@ use std::path::Path;
 
 use vca_protocol::msg::{Prompt, PromptKind, PromptPoint, Proprio, Time};
 use vca_protocol::rle;
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 use vca_sim_scene::expert::MODEL_ID;
 use vca_sim_scene::scene::Scene;
 use vca_sim_scene::service::{MASK_SOURCE, PromptOutcome, ServiceConfig, SimService};

@@ -22,7 +22,7 @@ use vca_protocol::msg::{
     Action, CommandKind, Header, OperatorCommand, Prompt, PromptKind, PromptPoint, Proprio,
     RtState, RtStatus, Time,
 };
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 use vca_sim_scene::scene::Scene;
 use vca_sim_scene::task::{self, TaskKind, TaskSpec, Variant};
 

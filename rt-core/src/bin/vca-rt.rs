@@ -17,9 +17,10 @@ use vca_hw_drivers::can::{CanTransport, Clock, MonotonicClock, UdpEndpoint};
 use vca_hw_drivers::canopen::BusMaster;
 use vca_protocol::msg::*;
 use vca_rt_core::assemble;
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 use vca_rt_core::controller::{self, Controller, MAX_AXES, Snapshot};
-use vca_rt_core::kinematics::{ArmKinematics, arm_features, relative_features};
+use vca_robot::kinematics::ArmKinematics;
+use vca_robot::proprio;
 use vca_rt_core::rt::RtRequest;
 use vca_rt_core::servo_loop;
 use vca_rt_core::teleop_gello::GelloTeleop;
@@ -113,29 +114,12 @@ fn start_buses(
 /// Builds the messages of one snapshot.
 struct Publishing {
     kinematics: Vec<ArmKinematics>,
-    joints_per_arm: Vec<usize>,
     names: Vec<String>,
 }
 
 impl Publishing {
     fn proprio(&self, s: &Snapshot) -> Proprio {
-        let mut state = Vec::with_capacity(29);
-        let mut tools = Vec::new();
-        let mut first = 0;
-        for (kin, &n) in self.kinematics.iter().zip(&self.joints_per_arm) {
-            let tool = kin.forward(&s.position[first..first + n]);
-            let gripper = s.position[first + n].clamp(0.0, 1.0);
-            state.extend(arm_features(&tool, gripper).iter().map(|&v| v as f32));
-            tools.push(tool);
-            first += n + 1;
-        }
-        if tools.len() == 2 {
-            state.extend(
-                relative_features(&tools[0], &tools[1])
-                    .iter()
-                    .map(|&v| v as f32),
-            );
-        }
+        let state = proprio::features(&self.kinematics, &s.position[..s.axes]);
         Proprio {
             header: Header::new(Time::now(), "robot"),
             t_obs: s.policy_tick,
@@ -300,7 +284,6 @@ async fn main() -> Result<()> {
 
     let publishing = Publishing {
         kinematics,
-        joints_per_arm: cfg.arms.iter().map(|a| a.joint.len()).collect(),
         names: cfg
             .arms
             .iter()

@@ -27,7 +27,8 @@
 
 use nalgebra::Vector3;
 
-use crate::kinematics::{ArmKinematics, MAX_JOINTS};
+use vca_robot::config::SafetySettings;
+use vca_robot::kinematics::{ArmKinematics, MAX_JOINTS};
 
 /// Most points of a chain: one per joint origin, plus the tool point.
 pub const MAX_POINTS: usize = MAX_JOINTS + 1;
@@ -136,6 +137,21 @@ impl ArmDistanceConfig {
             radii: [[radius; MAX_JOINTS]; 2],
             min_clearance,
             handover_min_clearance: handover,
+            handover_segments: 2,
+        }
+    }
+
+    /// The robot config's `[safety]` capsules and clearances, the same for both arms (wrist
+    /// and tool are the handover segments).
+    pub fn from_settings(s: &SafetySettings) -> Self {
+        let mut radii = [0.0; MAX_JOINTS];
+        for (r, &v) in radii.iter_mut().zip(&s.capsule_radius) {
+            *r = v;
+        }
+        ArmDistanceConfig {
+            radii: [radii; 2],
+            min_clearance: s.min_arm_distance,
+            handover_min_clearance: s.handover_min_arm_distance,
             handover_segments: 2,
         }
     }

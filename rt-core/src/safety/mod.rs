@@ -8,8 +8,8 @@
 //! closer), one verb, [`arm_distance::ArmDistanceGuard::enforce`]. Real-time safe.
 //! [`workspace`]: a Cartesian box and the table plane for the tool and points along the arm,
 //! one verb, [`workspace::WorkspaceLimiter::enforce`] (scale back or hold). Real-time safe.
-//! [`settings`]: the robot config's `[safety]` and `[teleop]` sections, checked, and the
-//! module settings built from them.
+//! Their settings come from the robot config's `[safety]` section (`vca_robot::settings`)
+//! through `WorkspaceConfig::from_settings` and `ArmDistanceConfig::from_settings`.
 //! [`contact`]: contact detection from the torque feedback (residual over a threshold for K
 //! samples; expected torque a low-pass of the measured one, or a dynamics model's). Real-time
 //! safe.
@@ -17,7 +17,6 @@
 pub mod arm_distance;
 pub mod contact;
 pub mod limiter;
-pub mod settings;
 pub mod watchdog;
 pub mod workspace;
 

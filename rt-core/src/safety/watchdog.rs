@@ -1,7 +1,7 @@
 //! Deadline watchdogs on nanosecond timestamps passed in (no clock is read here): drive feedback
 //! (missed PDOs: N consecutive servo cycles), drive heartbeats, the ml-worker heartbeat, the
 //! operator's console heartbeat, and chunk age. Each has its timeout from
-//! [`crate::config::Watchdogs`], a state ([`Freshness`]) and counted transitions.
+//! [`vca_robot::config::Watchdogs`], a state ([`Freshness`]) and counted transitions.
 //!
 //! What each one asks of the rest of rt-core ([`WatchdogReport`]):
 //! - **drive feedback / heartbeat** lost: [`WatchdogReport::feedback_lost`], an e-stop condition
@@ -24,7 +24,7 @@
 //! drives, `O(1)` otherwise); constructors validate the timeouts and are meant for start-up
 //! (they allocate nothing either).
 
-use crate::config;
+use vca_robot::config;
 
 /// Nanoseconds per millisecond.
 const NS_PER_MS: u64 = 1_000_000;

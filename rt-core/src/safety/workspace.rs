@@ -33,7 +33,8 @@
 use nalgebra::Vector3;
 
 use super::arm_distance::{MAX_POINTS, chain_points};
-use crate::kinematics::{ArmKinematics, MAX_JOINTS};
+use vca_robot::config::SafetySettings;
+use vca_robot::kinematics::{ArmKinematics, MAX_JOINTS};
 
 /// The scale-back stops searching once the command is this close inside the boundary, m.
 pub const BOUNDARY_TOLERANCE: f64 = 1e-4;
@@ -96,6 +97,20 @@ impl WorkspaceConfig {
             search_steps: 12,
             unkeepable_violation: 0.02,
         }
+    }
+
+    /// The robot config's `[safety]` box, table and clearance, with [`WorkspaceConfig::new`]'s
+    /// checked points and search.
+    pub fn from_settings(s: &SafetySettings) -> Self {
+        let mut w = WorkspaceConfig::new(
+            Aabb {
+                min: s.workspace_min,
+                max: s.workspace_max,
+            },
+            s.table_z,
+        );
+        w.table_clearance = s.table_clearance;
+        w
     }
 }
 

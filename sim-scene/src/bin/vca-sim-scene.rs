@@ -18,7 +18,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, ValueEnum};
 use vca_bus::{Bus, BusConfig, topics};
 use vca_protocol::msg::Time;
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 use vca_sim_scene::scene::Scene;
 use vca_sim_scene::service::{PromptOutcome, Renderer, ServiceConfig, SimService};
 use vca_sim_scene::task::{TaskKind, TaskSpec, Variant};

@@ -24,7 +24,7 @@ use vca_protocol::msg::{
 };
 use vca_protocol::{AnyMessage, DecodeLimits, version};
 use vca_recorder::{Event, RecordError, Recorder, RecorderConfig, WriterOptions};
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 
 use crate::eval::harness::{Condition, click_prompt};
 use crate::lockstep::LockstepError;

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 use vca_protocol::msg::{Header, Prompt, PromptKind, PromptPoint, Time};
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 
 use crate::eval::report::ConditionReport;
 use crate::eval::source::{ChunkSource, SourceError};

@@ -9,7 +9,7 @@ pub mod grasp;
 pub mod objects;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 
 use crate::arm::{ArmError, ArmModel, MAX_GAP};
 use crate::render::{DrawList, Frame, Paint, PinholeCamera, TableTexture, render};

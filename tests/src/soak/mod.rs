@@ -44,7 +44,7 @@ use anyhow::{Context, Result, bail};
 use vca_bus::{Bus, BusConfig, topics};
 use vca_hw_drivers::can::{HubNoise, UdpHub};
 use vca_protocol::msg::*;
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 
 use commands::CommandCheck;
 use procs::{Proc, RssTrack};

@@ -6,7 +6,7 @@ use std::fmt::Write as _;
 
 use vca_hw_drivers::can::HubStats;
 use vca_protocol::msg::{Proprio, RtStatus};
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 
 use super::Options;
 use super::episodes::{DESCRIBED_MAX, Episodes, Excursion};

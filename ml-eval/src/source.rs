@@ -7,9 +7,9 @@ use std::path::Path;
 use tch::Device;
 use vca_sim_scene::eval::{ChunkSource, Observation, SourceError, View};
 
-use crate::policy::vca::VcaPolicy;
-use crate::policy::vca::observation::{Image, Mask, Observation as PolicyObservation};
-use crate::policy::vca::policy::VcaCheckpointError;
+use vca_ml_worker::policy::vca::VcaPolicy;
+use vca_ml_worker::policy::vca::observation::{Image, Mask, Observation as PolicyObservation};
+use vca_ml_worker::policy::vca::policy::VcaCheckpointError;
 
 /// A trained policy in the loop. Its cameras must be scene camera names (`head`,
 /// `wrist_left`, `wrist_right` in config/sim.toml); the masked views get the ground-truth mask

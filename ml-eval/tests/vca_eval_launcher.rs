@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use vca_ml_worker::eval::configs::SimModel;
+use vca_ml_eval::configs::SimModel;
 use vca_ml_worker::policy::vca::{NormStats, VcaPolicy};
 
 /// `target/<profile>/` of this test binary (where `vca` and `vca-ml-eval` are built).

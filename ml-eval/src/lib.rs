@@ -1,4 +1,8 @@
-//! The learned policies in the simulated experiment harness: [`source::PolicySource`] puts a
+//! # vca-ml-eval: the learned policies in the simulated experiment harness
+//!
+//! The one crate that joins the policies on libtorch (`vca-ml-worker`) with the lock-step
+//! simulation (`vca-sim-scene`), so that the worker links neither the simulator nor rt-core.
+//! [`source::PolicySource`] puts a
 //! VCA or vanilla ACT checkpoint behind vca-sim-scene's [`ChunkSource`] (the frames the
 //! lock-step simulation renders at the model's resolution, the ground-truth mask of the
 //! clicked instance, rt-core's proprio features), [`configs`] the small CPU configurations

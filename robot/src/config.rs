@@ -16,7 +16,7 @@ use vca_hw_drivers::can::{CanFrame, Stuffing, classic_frame_bits};
 use vca_protocol::Keys;
 use vca_protocol::msg::ActionSpace;
 
-pub use crate::safety::settings::{SafetySettings, TeleopSettings};
+pub use crate::settings::{SafetySettings, TeleopSettings};
 
 /// A config that cannot be used.
 #[derive(Debug, thiserror::Error)]

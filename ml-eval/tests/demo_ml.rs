@@ -10,9 +10,9 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use vca_ml_worker::eval::configs::SimModel;
+use vca_ml_eval::configs::SimModel;
 use vca_ml_worker::policy::vca::{NormStats, VcaPolicy};
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 use vca_test_support::figure;
 
 /// `target/<profile>/` of this test binary (where `vca` and its siblings are built).
@@ -25,21 +25,17 @@ fn target_dir() -> PathBuf {
 /// get their own package's binaries; the workspace's test run builds them all).
 fn demo_binaries() -> PathBuf {
     let dir = target_dir();
-    let names = ["vca", "vca-rt", "vca-sim-drives", "vca-sim-scene"];
+    let names = ["vca", "vca-rt", "vca-sim-drives", "vca-sim-scene", "vca-ml"];
     if names.iter().any(|n| !dir.join(n).exists()) {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let status = Command::new(cargo)
             .args(["build", "-p", "vca-launcher", "-p", "vca-rt-core"])
             .args(["-p", "vca-sim-mock", "-p", "vca-sim-scene", "--bins"])
+            .args(["-p", "vca-ml-worker", "--bin", "vca-ml"])
             .status()
             .unwrap();
         assert!(status.success(), "building the demo's binaries");
     }
-    // vca finds vca-ml next to itself: this package's binary, built for this test.
-    assert_eq!(
-        Path::new(env!("CARGO_BIN_EXE_vca-ml")).parent().unwrap(),
-        dir
-    );
     dir.join("vca")
 }
 

@@ -10,17 +10,17 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 use vca_sim_scene::eval::collect::{self, CollectConfig, CollectError, Recorded};
 use vca_sim_scene::eval::{
     ChunkSource, Condition, EvalError, EvalPlan, GROUND_TRUTH_MASKS, PolicyLabel, Report, harness,
 };
 
-use super::configs::SimModel;
-use super::source::PolicySource;
-use crate::policy::vca::{VcaCheckpointError, VcaConfigError};
-use crate::train::dataset::sample_bytes;
-use crate::train::{
+use crate::configs::SimModel;
+use crate::source::PolicySource;
+use vca_ml_worker::policy::vca::{VcaCheckpointError, VcaConfigError};
+use vca_ml_worker::train::dataset::sample_bytes;
+use vca_ml_worker::train::{
     Dataset, EpisodeDataset, EpisodeError, EpisodeOptions, TrainConfig, TrainError, Trainer,
     VecDataset,
 };
@@ -246,7 +246,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<PipelineResult, PipelineError> {
         rows.extend(evaluate(&robot, &cfg.eval, "expert", None, cfg.progress)?);
     }
     for t in &trained {
-        let device = cfg.device.parse::<crate::device::DeviceRequest>().ok();
+        let device = cfg.device.parse::<vca_ml_worker::device::DeviceRequest>().ok();
         let device = device.and_then(|d| d.resolve().ok());
         let source = PolicySource::load(&t.checkpoint, device)?;
         rows.extend(evaluate(

@@ -6,11 +6,11 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use vca_ml_worker::eval::PolicySource;
-use vca_ml_worker::eval::configs::SimModel;
-use vca_ml_worker::eval::pipeline::{self, PipelineConfig};
+use vca_ml_eval::PolicySource;
+use vca_ml_eval::configs::SimModel;
+use vca_ml_eval::pipeline::{self, PipelineConfig};
 use vca_ml_worker::train::TrainConfig;
-use vca_rt_core::config::RobotConfig;
+use vca_robot::config::RobotConfig;
 use vca_sim_scene::eval::cli::{EvalArgs, EvalCommand, PolicyKind};
 use vca_sim_scene::eval::{
     ChunkSource, Condition, EvalPlan, GROUND_TRUTH_MASKS, Report, TrialConfig,

@@ -1,7 +1,7 @@
 //! The robot config's `[safety]` and `[teleop]` sections: every safety setting that is not a
 //! per-joint limit or a watchdog timeout (those live with the joints and in `[watchdogs]`),
-//! checked at start-up with the dotted name of the field that is wrong, and turned into the
-//! settings of the modules of [`crate::safety`].
+//! checked at start-up with the dotted name of the field that is wrong. rt-core turns them into
+//! the settings of its workspace and arm-distance checks.
 //!
 //! ```toml
 //! [safety]
@@ -24,8 +24,6 @@
 
 use serde::Deserialize;
 
-use super::arm_distance::ArmDistanceConfig;
-use super::workspace::{Aabb, WorkspaceConfig};
 use crate::kinematics::MAX_JOINTS;
 
 /// The `[safety]` section (defaults in the module doc).
@@ -178,33 +176,6 @@ impl SafetySettings {
             }
         }
         Ok(())
-    }
-
-    /// The workspace limiter's settings (elbow, wrists and tool checked).
-    pub fn workspace(&self) -> WorkspaceConfig {
-        let mut w = WorkspaceConfig::new(
-            Aabb {
-                min: self.workspace_min,
-                max: self.workspace_max,
-            },
-            self.table_z,
-        );
-        w.table_clearance = self.table_clearance;
-        w
-    }
-
-    /// The arm-distance guard's settings.
-    pub fn arm_distance(&self) -> ArmDistanceConfig {
-        let mut radii = [0.0; MAX_JOINTS];
-        for (r, &v) in radii.iter_mut().zip(&self.capsule_radius) {
-            *r = v;
-        }
-        ArmDistanceConfig {
-            radii: [radii; 2],
-            min_clearance: self.min_arm_distance,
-            handover_min_clearance: self.handover_min_arm_distance,
-            handover_segments: 2,
-        }
     }
 }
 

@@ -2,7 +2,7 @@
 //! network (small CNN trunks, D = 64, 2 encoder layers) on the simulation's cameras at a low
 //! resolution, rt-core's 29 proprio features and the robot's joint-position actions.
 
-use crate::policy::vca::{CameraConfig, VcaConfig, VcaConfigError};
+use vca_ml_worker::policy::vca::{CameraConfig, VcaConfig, VcaConfigError};
 
 /// What the simulated robot's model sees and does.
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -7,8 +7,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use vca_rt_core::config::RobotConfig;
-use vca_rt_core::kinematics::{ArmKinematics, IkSettings};
+use vca_robot::config::RobotConfig;
+use vca_robot::kinematics::{ArmKinematics, IkSettings};
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -1,0 +1,15 @@
+//! # vca-robot: the robot description
+//!
+//! What every process of VCA-rs agrees on about the robot: the shared `robot.toml` ([`config`]:
+//! arms, joints and their drives, grippers, CAN buses, rates, the policy's action space,
+//! watchdogs, cameras, [`settings`] of the safety checks and teleoperation, all checked at
+//! start-up with the file and field named), the kinematics from its URDF ([`kinematics`]:
+//! forward and inverse, on fixed-size types), and the policy's [`proprio`] features.
+//!
+//! rt-core, the simulator, the learned-policy evaluation and the launcher build on it; it links
+//! no controller, no simulator and no libtorch.
+
+pub mod config;
+pub mod kinematics;
+pub mod proprio;
+pub mod settings;
