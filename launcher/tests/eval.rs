@@ -32,8 +32,7 @@ fn without_vca_ml_eval_beside_it_vca_eval_of_a_checkpoint_says_what_is_missing()
             "{stderr}"
         );
         assert!(
-            stderr
-                .contains("scripts/cargo-torch build --release -p vca-ml-eval --bin vca-ml-eval"),
+            stderr.contains("scripts/cargo-torch build --release -p vca-ml-eval --bin vca-ml-eval"),
             "the message says how to build it: {stderr}"
         );
     }

@@ -246,7 +246,10 @@ pub fn run(cfg: &PipelineConfig) -> Result<PipelineResult, PipelineError> {
         rows.extend(evaluate(&robot, &cfg.eval, "expert", None, cfg.progress)?);
     }
     for t in &trained {
-        let device = cfg.device.parse::<vca_ml_worker::device::DeviceRequest>().ok();
+        let device = cfg
+            .device
+            .parse::<vca_ml_worker::device::DeviceRequest>()
+            .ok();
         let device = device.and_then(|d| d.resolve().ok());
         let source = PolicySource::load(&t.checkpoint, device)?;
         rows.extend(evaluate(

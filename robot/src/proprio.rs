@@ -70,7 +70,9 @@ mod tests {
         assert_eq!(f[ARM_FEATURES], t1.x as f32);
         // Relative translation: arm 1's tool in arm 0's tool frame.
         let t0 = kin[0].forward(&q[..g]);
-        let rel = (t0.inverse() * kin[1].forward(&q[g + 1..g + 1 + n1])).translation.vector;
+        let rel = (t0.inverse() * kin[1].forward(&q[g + 1..g + 1 + n1]))
+            .translation
+            .vector;
         assert_eq!(f[2 * ARM_FEATURES], rel.x as f32);
     }
 }

@@ -182,9 +182,9 @@ use vca_rt_core::controller::MAX_AXES;
 
 impl Pipeline {
     fn new(ee: bool) -> Self {
-        use vca_rt_core::assemble;
         use vca_robot::config::RobotConfig;
         use vca_robot::kinematics::ArmKinematics;
+        use vca_rt_core::assemble;
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/robot.toml");
         let mut cfg = RobotConfig::load(&path).unwrap();
         if ee {

@@ -8,16 +8,16 @@ use vca_protocol::msg::ActionSpace;
 
 use crate::cartesian::{ArmAxes, CartesianError, CartesianGuard};
 use crate::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
-use vca_robot::config::RobotConfig;
 use crate::controller::{DIM_CAPACITY, Executor, MAX_AXES, Supervision};
-use vca_robot::kinematics::ArmKinematics;
 use crate::lifecycle::{Lifecycle, LifecycleConfig, LifecycleError};
+use crate::safety::arm_distance::ArmDistanceConfig;
 use crate::safety::contact::{ContactConfig, ContactDetector, ContactError};
 use crate::safety::watchdog::{SafetyWatchdogs, WatchdogError};
-use crate::safety::arm_distance::ArmDistanceConfig;
 use crate::safety::workspace::WorkspaceConfig;
 use crate::safety::{JointLimits, Limiter, LimitsError};
 use crate::task_space::TaskSpace;
+use vca_robot::config::RobotConfig;
+use vca_robot::kinematics::ArmKinematics;
 
 /// Why the controller's parts cannot be built from a (checked) config.
 #[derive(Debug, thiserror::Error)]

@@ -15,13 +15,13 @@
 //! evaluations). [`CartesianGuard::new`] validates the settings.
 
 use crate::controller::MAX_AXES;
-use vca_robot::kinematics::{ArmKinematics, MAX_JOINTS};
 use crate::safety::arm_distance::{
     ArmDistanceConfig, ArmDistanceError, ArmDistanceGuard, ArmDistanceVerdict,
 };
 use crate::safety::workspace::{
     WorkspaceConfig, WorkspaceError, WorkspaceLimiter, WorkspaceVerdict,
 };
+use vca_robot::kinematics::{ArmKinematics, MAX_JOINTS};
 
 /// Most arms.
 pub const MAX_ARMS: usize = 2;

@@ -15,9 +15,9 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use vca_hw_drivers::dynamixel::calibration::CalibrationError;
 use vca_hw_drivers::dynamixel::{DxlError, GelloArm, GelloCalibration};
 
-use vca_robot::config::RobotConfig;
 use crate::controller::MAX_AXES;
 use crate::teleop::{TeleopSample, TeleopSource};
+use vca_robot::config::RobotConfig;
 
 /// Most arms (the controller's two).
 const MAX_ARMS: usize = 2;

@@ -17,9 +17,9 @@ use vca_hw_drivers::canopen::{
 };
 use vca_protocol::msg::EStopSource;
 use vca_protocol::msg::{ActionChunk, ActionSpace, CommandKind, Header, RtState, Time};
+use vca_robot::config::Watchdogs;
 use vca_rt_core::cartesian::CartesianGuard;
 use vca_rt_core::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
-use vca_robot::config::Watchdogs;
 use vca_rt_core::controller::{self, Controller, MAX_AXES, Supervision};
 use vca_rt_core::lifecycle::{Lifecycle, LifecycleConfig};
 use vca_rt_core::safety::contact::{ContactConfig, ContactDetector};

@@ -17,10 +17,10 @@ use common::rig::Rig;
 
 use nalgebra::{Isometry3, Vector3};
 use vca_protocol::msg::{ActionChunk, ActionSpace, CommandKind, EStopSource, RtState};
-use vca_rt_core::assemble;
 use vca_robot::config::RobotConfig;
-use vca_rt_core::controller::MAX_AXES;
 use vca_robot::kinematics::{ArmKinematics, arm_features};
+use vca_rt_core::assemble;
+use vca_rt_core::controller::MAX_AXES;
 use vca_rt_core::lifecycle::ServoSource;
 use vca_rt_core::safety::arm_distance::{MAX_POINTS, chain_points};
 use vca_rt_core::teleop::ScriptedTeleop;

@@ -5,8 +5,8 @@
 mod common;
 
 use vca_protocol::msg::{CommandKind, EStopSource, RtState};
-use vca_rt_core::chunk::{ChunkExecutor, ExecutorConfig, InboxConfig, TemporalEnsembler};
 use vca_robot::config::Watchdogs;
+use vca_rt_core::chunk::{ChunkExecutor, ExecutorConfig, InboxConfig, TemporalEnsembler};
 use vca_rt_core::lifecycle::{
     DriveConditions, ExecutorConditions, Lifecycle, LifecycleConfig, SafetyConditions, ServoSource,
     TickInput, TickOutput,

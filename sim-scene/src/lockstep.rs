@@ -24,13 +24,13 @@
 //! cross-process tests cover them).
 
 use vca_protocol::msg::{ActionChunk, ActionSpace, Header, Prompt, PromptKind, Time};
+use vca_robot::config::RobotConfig;
+use vca_robot::kinematics::ArmKinematics;
+use vca_robot::proprio;
 use vca_rt_core::assemble::{self, AssembleError};
 use vca_rt_core::cartesian::{CartesianError, CartesianGuard};
 use vca_rt_core::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
-use vca_robot::config::RobotConfig;
 use vca_rt_core::controller::{Executor, MAX_AXES};
-use vca_robot::kinematics::ArmKinematics;
-use vca_robot::proprio;
 use vca_rt_core::safety::arm_distance::ArmDistanceConfig;
 use vca_rt_core::safety::limiter::Limiter;
 use vca_rt_core::safety::workspace::WorkspaceConfig;

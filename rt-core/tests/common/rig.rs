@@ -13,10 +13,10 @@ use std::time::{Duration, Instant};
 use vca_hw_drivers::can::{CanTransport, Clock, MonotonicClock, UdpEndpoint, UdpHub};
 use vca_hw_drivers::canopen::{BusMaster, NodeId};
 use vca_protocol::msg::{ActionChunk, CommandKind};
-use vca_rt_core::assemble;
 use vca_robot::config::RobotConfig;
-use vca_rt_core::controller::{self, BusEnds, Controller, Snapshot};
 use vca_robot::kinematics::ArmKinematics;
+use vca_rt_core::assemble;
+use vca_rt_core::controller::{self, BusEnds, Controller, Snapshot};
 use vca_rt_core::servo_loop::Cycle;
 use vca_sim_mock::{SimBus, SimDrive, SimDriveConfig};
 
