@@ -1,6 +1,6 @@
 //! Typed topics and their quality of service.
 //!
-//! Every topic of DESIGN.md has a constructor in [`topics`] that fixes its message type and QoS:
+//! Each topic of docs/design.md has a constructor in [`topics`] fixing its message type and QoS:
 //! - **control** (chunks, prompts, operator commands): reliable, `CongestionControl::Block`
 //!   (zenoh's default `Drop` would silently lose them under load), high priority, sent without
 //!   batching; subscribers queue every message in order.
@@ -104,7 +104,7 @@ impl<M: Message> Topic<M> {
     }
 }
 
-/// The topics of DESIGN.md, typed.
+/// The topics of docs/design.md, typed.
 pub mod topics {
     use super::*;
 

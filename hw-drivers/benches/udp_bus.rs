@@ -3,7 +3,7 @@
 //! topology) and point to point. 10,000 timed rounds after 500 warm-up rounds.
 //!
 //! Output: `name value unit` lines. Run with
-//! `CARGO_TARGET_DIR=/work/wt-can/target cargo bench -p vca-hw-drivers --bench udp_bus`.
+//! `cargo bench -p vca-hw-drivers --bench udp_bus`.
 
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};

@@ -295,7 +295,7 @@ fn bit_rate_model_and_measured_load() {
     assert!((bus.stats().load() - 0.5).abs() < 1e-9);
 }
 
-/// The DESIGN.md budget: per 4 ms servo cycle, SYNC + 7 RPDOs (controlword + target) + 14
+/// The docs/design.md budget: per 4 ms servo cycle, SYNC + 7 RPDOs (controlword + target) + 14
 /// TPDOs (statusword + position; velocity + torque) on one bus at 1 Mbit/s is about 60 % load.
 #[test]
 fn servo_cycle_load_matches_the_design_budget() {

@@ -60,7 +60,7 @@ pub struct BusLoadEstimate {
     pub load_percent: f64,
 }
 
-/// Payload bytes of the cyclic PDOs (DESIGN.md): RPDO1 controlword (2) + target position (4);
+/// Payload bytes of the cyclic PDOs (docs/design.md): RPDO1 controlword (2) + target position (4);
 /// TPDO1 statusword (2) + position actual (4); TPDO2 velocity actual (4) + torque actual (2).
 pub const CYCLIC_PDO_BYTES: [usize; 3] = [6, 6, 6];
 
@@ -826,7 +826,7 @@ mod tests {
         assert_eq!(c.action_dim(), 14);
         let load = c.bus_load("left").unwrap();
         assert_eq!(load.frames_per_cycle, 22);
-        // DESIGN.md: about 2,400 bits per cycle, about 60 % at 250 Hz on 1 Mbit/s.
+        // docs/design.md: about 2,400 bits per cycle, about 60 % at 250 Hz on 1 Mbit/s.
         assert!((2300..2500).contains(&load.bits_per_cycle), "{load:?}");
         assert!((57.0..63.0).contains(&load.load_percent), "{load:?}");
     }

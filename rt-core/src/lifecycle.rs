@@ -1,7 +1,7 @@
 //! rt-core's lifecycle: the state machine that decides, every servo tick, whether the drives are
 //! powered and where the servo command comes from.
 //!
-//! The states mean hardware conditions, as in ros2_control's hardware lifecycle (STYLE.md), and
+//! The states mean hardware conditions, as in ros2_control's hardware lifecycle, and
 //! are [`RtState`] of the protocol:
 //!
 //! | state       | drives                         | servo command source              |

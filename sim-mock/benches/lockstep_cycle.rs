@@ -5,7 +5,7 @@
 //! of simulating one 4 ms cycle of both arms.
 //!
 //! Output: `name value unit` lines. Run with
-//! `CARGO_TARGET_DIR=/work/wt-canopen/target cargo bench -p vca-sim-mock --bench lockstep_cycle`.
+//! `cargo bench -p vca-sim-mock --bench lockstep_cycle`.
 
 #[path = "../tests/common/mod.rs"]
 mod common;

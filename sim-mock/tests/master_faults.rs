@@ -485,7 +485,7 @@ fn a_configuration_that_overloads_the_bus_is_refused() {
     let load = ok.bus_load(7);
     assert!(
         load > 0.55 && load < 0.7,
-        "DESIGN.md: about 60 % at 250 Hz: {load}"
+        "docs/design.md: about 60 % at 250 Hz: {load}"
     );
     let slow = MasterConfig {
         bit_rate: BitRate::classic(500_000),

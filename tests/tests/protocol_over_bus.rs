@@ -1,5 +1,5 @@
 //! Every message type crosses the bus intact between two sessions linked over TCP on loopback,
-//! each on the topic DESIGN.md gives it.
+//! each on the topic docs/design.md gives it.
 
 use std::time::Duration;
 

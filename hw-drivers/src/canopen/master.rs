@@ -915,7 +915,7 @@ impl<T: CanTransport> BusMaster<T> {
     /// Asks for axis `axis` to be brought back to operation enabled: a fault is reset (rising
     /// edge of controlword bit 7) and the state machine driven up again by the following
     /// cycles, with the target held at the actual position until the drive is enabled. The
-    /// explicit operator decision DESIGN.md requires; never done automatically.
+    /// explicit operator decision docs/design.md requires; never done automatically.
     pub fn recover(&mut self, axis: usize) {
         if let Some(a) = self.axes.get_mut(axis) {
             a.goal = Goal::ResetAndEnable;
