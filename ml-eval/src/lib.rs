@@ -5,7 +5,7 @@
 //! [`source::PolicySource`] puts a
 //! VCA or vanilla ACT checkpoint behind vca-sim-scene's [`ChunkSource`] (the frames the
 //! lock-step simulation renders at the model's resolution, the ground-truth mask of the
-//! clicked instance, rt-core's proprio features), [`configs`] the small CPU configurations
+//! clicked instance, vca-robot's proprio features), [`configs`] the small CPU configurations
 //! for simulated episodes, and [`pipeline`] the whole learning pipeline (expert episodes as
 //! MCAP, training of both policies, evaluation, the paper's tables). `vca-ml-eval` drives it.
 //!

@@ -1,6 +1,6 @@
 //! # vca-ml-worker: the tracker and the policy on libtorch
 //!
-//! The only crate of VCA-rs that links libtorch (through `tch` 0.26, which needs libtorch
+//! Links libtorch, as only vca-ml-eval also does (through `tch` 0.26, which needs libtorch
 //! 2.13.0; `scripts/setup-python` provides it from PyPI and `scripts/cargo-torch` runs cargo
 //! with it). rt-core and everything it needs build without it.
 //!

@@ -1,8 +1,7 @@
-//! # vca-sim-mock: simulated drives, scene and cameras
+//! # vca-sim-mock: simulated drives
 //!
-//! Simulated CiA 402 drives on the virtual CAN bus (so rt-core runs exactly as on hardware), a
-//! tabletop scene with rendered cameras and ground-truth masks, a scripted expert and fault
-//! injection. Builds without libtorch.
+//! Simulated CiA 402 drives on the virtual CAN bus (so rt-core runs exactly as on hardware),
+//! their joint dynamics and fault injection. Builds without libtorch.
 //!
 //! # Where to start reading
 //!
@@ -13,7 +12,7 @@
 //! - [`lockstep`]: master and drives in one thread on simulated time, for fast tests.
 //! - The binary `vca-sim-drives` runs drives on the cross-process UDP bus.
 //!
-//! The scene, cameras and expert are still to come (simulation issue).
+//! The tabletop scene, its cameras and the scripted expert are in `vca-sim-scene` (sim-scene/).
 
 pub mod drives;
 pub mod dynamics;

@@ -29,7 +29,7 @@ const LINK_RADIUS: f64 = 0.035;
 /// Why an arm cannot be modelled.
 #[derive(Debug, thiserror::Error)]
 pub enum ArmError {
-    /// rt-core's kinematics refused the chain.
+    /// vca-robot's kinematics refused the chain.
     #[error(transparent)]
     Kinematics(#[from] KinematicsError),
     /// The config has no arm of this index.
@@ -49,7 +49,7 @@ struct ChainJoint {
 pub struct ArmModel {
     /// The arm's name in the config.
     pub name: String,
-    /// rt-core's kinematics of the arm (FK, IK).
+    /// vca-robot's kinematics of the arm (FK, IK).
     pub kinematics: ArmKinematics,
     /// Home pose: joint angles (rad) then gripper opening [0, 1].
     pub home: Vec<f64>,

@@ -1,7 +1,7 @@
 //! # vca-sim-scene: the simulated tabletop of VCA-rs
 //!
 //! A table with the two arms of the robot config (posed from joint positions through the URDF
-//! chain and rt-core's kinematics), the paper's tasks on it, cameras rendered on the CPU with
+//! chain and vca-robot's kinematics), the paper's tasks on it, cameras rendered on the CPU with
 //! ground-truth instance masks, kinematic grasping, and the scripted expert that stands in for
 //! the learned policy. Pure library code, no I/O, except the binary `vca-sim-scene` which puts
 //! it on the bus. Builds without libtorch.

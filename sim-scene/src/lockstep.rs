@@ -363,7 +363,7 @@ impl LockstepSim {
         self.rejected
     }
 
-    /// rt-core's proprio features of the measured positions (what vca-rt publishes as
+    /// vca-robot's proprio features of the measured positions (what vca-rt publishes as
     /// `Proprio.state`: per arm tool position m, 6-D rotation and gripper 0..1, then for two
     /// arms the relative pose; 29 values).
     pub fn proprio(&self) -> Vec<f32> {

@@ -1,4 +1,4 @@
-//! Scene unit tests: the arm chain against rt-core's kinematics, rendering and masks against
+//! Scene unit tests: the arm chain against vca-robot's kinematics, rendering and masks against
 //! the camera projection, the grasp and release rules, task generation and judging.
 
 use std::path::Path;

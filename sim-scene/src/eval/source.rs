@@ -28,7 +28,7 @@ pub struct Observation<'a> {
     pub scene: &'a Scene,
     /// Measured positions per arm (joints rad, gripper opening 0..1), scene layout.
     pub measured: &'a [f64],
-    /// rt-core's proprio features of the measured positions (per arm: tool position m, 6-D
+    /// vca-robot's proprio features of the measured positions (per arm: tool position m, 6-D
     /// rotation, gripper; then the relative pose for two arms: 29 values), as vca-rt publishes.
     pub proprio: &'a [f32],
     /// The views of [`ChunkSource::views`], in order, rendered now; empty in
