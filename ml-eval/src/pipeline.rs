@@ -251,7 +251,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<PipelineResult, PipelineError> {
             .parse::<vca_ml_worker::device::DeviceRequest>()
             .ok();
         let device = device.and_then(|d| d.resolve().ok());
-        let source = PolicySource::load(&t.checkpoint, device)?;
+        let source = PolicySource::load(&t.checkpoint, device, &robot)?;
         rows.extend(evaluate(
             &robot,
             &cfg.eval,

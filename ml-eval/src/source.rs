@@ -8,31 +8,42 @@ use tch::Device;
 use vca_sim_scene::eval::{ChunkSource, Observation, SourceError, View};
 
 use vca_ml_worker::policy::vca::VcaPolicy;
+use vca_robot::action_bounds::ActionBounds;
+use vca_robot::config::RobotConfig;
 use vca_ml_worker::policy::vca::observation::{Image, Mask, Observation as PolicyObservation};
 use vca_ml_worker::policy::vca::policy::VcaCheckpointError;
 
 /// A trained policy in the loop. Its cameras must be scene camera names (`head`,
 /// `wrist_left`, `wrist_right` in config/sim.toml); the masked views get the ground-truth mask
 /// of the clicked instance in that view (empty before a click); actions are the scene's joint
-/// positions (grippers clamped to 0..1).
+/// positions, clamped into the robot's [`ActionBounds`] as vca-ml clamps them (counted:
+/// [`PolicySource::clamped`]).
 #[derive(Debug)]
 pub struct PolicySource {
     policy: VcaPolicy,
     model_id: String,
+    bounds: ActionBounds,
+    clamped: u64,
 }
 
 impl PolicySource {
-    /// `policy`, called `model_id` in the chunks and reports.
-    pub fn new(policy: VcaPolicy, model_id: impl Into<String>) -> Self {
+    /// `policy`, called `model_id` in the chunks and reports, its actions kept in `bounds`.
+    pub fn new(policy: VcaPolicy, model_id: impl Into<String>, bounds: ActionBounds) -> Self {
         PolicySource {
             policy,
             model_id: model_id.into(),
+            bounds,
+            clamped: 0,
         }
     }
 
-    /// Loads the checkpoint directory `dir` (on `device`, else the config's device); the model
-    /// id is `<config name>:<directory name>`.
-    pub fn load(dir: &Path, device: Option<Device>) -> Result<Self, VcaCheckpointError> {
+    /// Loads the checkpoint directory `dir` (on `device`, else the config's device) for the
+    /// robot of `robot`; the model id is `<config name>:<directory name>`.
+    pub fn load(
+        dir: &Path,
+        device: Option<Device>,
+        robot: &RobotConfig,
+    ) -> Result<Self, VcaCheckpointError> {
         let policy = VcaPolicy::load(dir, device)?;
         let id = format!(
             "{}:{}",
@@ -41,7 +52,12 @@ impl PolicySource {
                 .map(|n| n.to_string_lossy().into_owned())
                 .unwrap_or_default()
         );
-        Ok(PolicySource::new(policy, id))
+        Ok(PolicySource::new(policy, id, ActionBounds::from_config(robot)))
+    }
+
+    /// Predicted action values moved into the robot's ranges so far.
+    pub fn clamped(&self) -> u64 {
+        self.clamped
     }
 
     /// The policy.
@@ -135,19 +151,7 @@ impl ChunkSource for PolicySource {
             .predict_chunk(&input)
             .map_err(|e| SourceError::Policy(e.to_string()))?;
         let mut actions = chunk.actions;
-        // Gripper openings (the last axis of each arm) stay in their range.
-        let mut first = 0;
-        let mut grippers = Vec::new();
-        for arm in &obs.scene.arms {
-            first += arm.joints();
-            grippers.push(first);
-            first += 1;
-        }
-        for row in actions.chunks_exact_mut(dim) {
-            for &g in &grippers {
-                row[g] = row[g].clamp(0.0, 1.0);
-            }
-        }
+        self.clamped += self.bounds.clamp(&mut actions) as u64;
         Ok(actions)
     }
 

@@ -4,11 +4,13 @@
 //! arms, joints and their drives, grippers, CAN buses, rates, the policy's action space,
 //! watchdogs, cameras, [`settings`] of the safety checks and teleoperation, all checked at
 //! start-up with the file and field named), the kinematics from its URDF ([`kinematics`]:
-//! forward and inverse, on fixed-size types), and the policy's [`proprio`] features.
+//! forward and inverse, on fixed-size types), the policy's [`proprio`] features, and the
+//! [`action_bounds`] every action value must keep.
 //!
 //! rt-core, the simulator, the learned-policy evaluation and the launcher build on it; it links
 //! no controller, no simulator and no libtorch.
 
+pub mod action_bounds;
 pub mod config;
 pub mod kinematics;
 pub mod proprio;

@@ -146,7 +146,7 @@ fn eval(cmd: &EvalCommand) -> Result<()> {
         (PolicyKind::Expert, _) => None,
         (_, None) => bail!("--policy {:?} needs --checkpoint DIR", cmd.policy),
         (kind, Some(dir)) => {
-            let s = PolicySource::load(dir, None)
+            let s = PolicySource::load(dir, None, &config)
                 .with_context(|| format!("loading the checkpoint {}", dir.display()))?;
             let masked = s.takes_target();
             if masked != (kind == PolicyKind::Vca) {

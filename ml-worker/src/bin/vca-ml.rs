@@ -17,6 +17,8 @@ use anyhow::Context;
 use clap::{Parser, ValueEnum};
 use vca_bus::{Bus, BusConfig, Mode, Queue, topics};
 use vca_ml_worker::service::config::MlConfig;
+use vca_robot::action_bounds::ActionBounds;
+use vca_robot::config::RobotConfig;
 use vca_ml_worker::service::fatal::Fault;
 use vca_ml_worker::service::frames::{Frame, FrameRing, to_rgb};
 use vca_ml_worker::service::health::{self, HealthInfo};
@@ -235,6 +237,7 @@ fn main() -> anyhow::Result<()> {
             targets: TargetSelector::new(config.ml.targets),
             chunks: bus.publisher(topics::chunk(&keys))?,
             rate_hz: config.policy_rate_hz,
+            bounds: action_bounds(&args.config),
             stats: stats.clone(),
             fault: args.inject_fault,
         };
@@ -326,6 +329,7 @@ fn main() -> anyhow::Result<()> {
         frames = ServiceStats::get(&stats.frames_received),
         dropped = ServiceStats::get(&stats.frames_dropped),
         chunks = ServiceStats::get(&stats.chunks_published),
+        actions_clamped = ServiceStats::get(&stats.actions_clamped),
         "stopped"
     );
     if failed {
@@ -333,4 +337,17 @@ fn main() -> anyhow::Result<()> {
         std::process::exit(EXIT_MODELS_FAILED);
     }
     Ok(())
+}
+
+/// The robot's action ranges from the config, when it is a complete robot config (arms with
+/// joints and their limits, the URDF); otherwise none, said once: rt-core still rejects a chunk
+/// with a value outside its ranges.
+fn action_bounds(config: &std::path::Path) -> Option<ActionBounds> {
+    match RobotConfig::load(config) {
+        Ok(robot) => Some(ActionBounds::from_config(&robot)),
+        Err(e) => {
+            tracing::warn!(error = %e, "no robot ranges to keep the chunks in: published as predicted");
+            None
+        }
+    }
 }

@@ -1,6 +1,9 @@
 //! The policy thread: wakes on each new Proprio (at most at the policy rate), pairs it with the
 //! newest frame of every policy camera and the newest mask of the selected class (an empty
-//! mask when none), and publishes one chunk per new Proprio.
+//! mask when none), and publishes one chunk per new Proprio. Predicted values outside the
+//! robot's ranges ([`ActionBounds`]: the joint limits, grippers in [0, 1]) are clamped into
+//! them and counted, so that rt-core, which rejects a chunk with any value outside, executes
+//! what the evaluation ran.
 //!
 //! Each step logs its inputs at debug level on the target [`INPUT_LOG_TARGET`]
 //! (`t_obs`, `class`, `mask_stamp_ns`: the stamp of the `Masks` the mask came from, 0 when the
@@ -21,6 +24,7 @@ use super::frames::{resize_image, resize_mask, to_rgb};
 use super::stats::ServiceStats;
 use super::targets::TargetSelector;
 use crate::policy::vca::{Image, Mask, Observation, VcaPolicy};
+use vca_robot::action_bounds::ActionBounds;
 
 /// `tracing` target of the per-step input log (debug level).
 pub const INPUT_LOG_TARGET: &str = "vca_ml::policy_input";
@@ -51,6 +55,9 @@ pub struct PolicyTask {
     pub chunks: Publisher<ActionChunk>,
     /// Steps per second at most, Hz; also the chunks' `policy_rate_hz`.
     pub rate_hz: f64,
+    /// The robot's action ranges (None: the config is not a complete robot config, and
+    /// chunks go out as predicted).
+    pub bounds: Option<ActionBounds>,
     /// Shared counters.
     pub stats: Arc<ServiceStats>,
     /// Injected failure (tests).
@@ -211,6 +218,17 @@ impl PolicyTask {
                 }
             };
             let inference_us = t0.elapsed().as_micros();
+            let mut actions = chunk.actions;
+            if let Some(b) = &self.bounds {
+                let moved = b.clamp(&mut actions);
+                if moved > 0 {
+                    if ServiceStats::get(&self.stats.actions_clamped) == 0 {
+                        tracing::warn!(t_obs = proprio.t_obs, moved,
+                            "predicted actions outside the robot's ranges: clamped (counted)");
+                    }
+                    ServiceStats::add(&self.stats.actions_clamped, moved as u64);
+                }
+            }
             let msg = ActionChunk {
                 header: Header::new(Time::now(), "robot"),
                 seq,
@@ -218,7 +236,7 @@ impl PolicyTask {
                 policy_rate_hz: self.rate_hz as f32,
                 length: u32::try_from(chunk.chunk_size).unwrap_or(u32::MAX),
                 dim: u32::try_from(chunk.action_dim).unwrap_or(u32::MAX),
-                actions: chunk.actions,
+                actions,
                 model_id: self.model_id.clone(),
                 inference_time_us: u32::try_from(inference_us).unwrap_or(u32::MAX),
                 // A learned policy flags no handover today: rt-core keeps the normal arm

@@ -18,6 +18,8 @@ pub struct ServiceStats {
     pub frames_dropped: AtomicU64,
     /// Chunks published.
     pub chunks_published: AtomicU64,
+    /// Predicted action values moved into the robot's ranges before publishing.
+    pub actions_clamped: AtomicU64,
     /// Model tasks running (set when started, cleared when a fatal error ends one).
     pub tracker_running: AtomicBool,
     /// See `tracker_running`.
@@ -36,6 +38,7 @@ impl Default for ServiceStats {
             frames_received: AtomicU64::new(0),
             frames_dropped: AtomicU64::new(0),
             chunks_published: AtomicU64::new(0),
+            actions_clamped: AtomicU64::new(0),
             tracker_running: AtomicBool::new(false),
             policy_running: AtomicBool::new(false),
             tracker: Mutex::new(LatencyWindow::new(LATENCY_WINDOW)),
