@@ -9,7 +9,7 @@ use libfuzzer_sys::fuzz_target;
 use vca_fuzz::config_dir;
 use vca_rt_core::assemble;
 use vca_rt_core::config::RobotConfig;
-use vca_rt_core::controller::MAX_AXES;
+use vca_rt_core::capacity::MAX_AXES;
 use vca_rt_core::kinematics::ArmKinematics;
 
 fuzz_target!(|data: &[u8]| {

@@ -17,7 +17,7 @@
 use vca_protocol::msg::{ActionChunk, ActionSpace, Header};
 use vca_rt_core::assemble;
 use vca_rt_core::config::RobotConfig;
-use vca_rt_core::controller::{CHUNK_CAPACITY, MAX_AXES};
+use vca_rt_core::capacity::{CHUNK_CAPACITY, MAX_AXES};
 
 /// One step of the stream.
 #[derive(Debug, Clone, PartialEq)]

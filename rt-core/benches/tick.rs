@@ -178,7 +178,7 @@ struct Pipeline {
     flip: bool,
 }
 
-use vca_rt_core::controller::MAX_AXES;
+use vca_rt_core::capacity::MAX_AXES;
 
 impl Pipeline {
     fn new(ee: bool) -> Self {

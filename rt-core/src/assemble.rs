@@ -6,10 +6,11 @@
 use vca_hw_drivers::canopen::{AxisKind, GripperScale, JointScale, MasterConfig, NodeId};
 use vca_protocol::msg::ActionSpace;
 
+use crate::capacity::{DIM_CAPACITY, MAX_AXES};
 use crate::cartesian::{ArmAxes, CartesianError, CartesianGuard};
 use crate::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
 use crate::config::RobotConfig;
-use crate::controller::{DIM_CAPACITY, Executor, MAX_AXES, Supervision};
+use crate::controller::{Executor, Supervision};
 use crate::kinematics::ArmKinematics;
 use crate::lifecycle::{Lifecycle, LifecycleConfig, LifecycleError};
 use crate::safety::contact::{ContactConfig, ContactDetector, ContactError};

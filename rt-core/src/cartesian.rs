@@ -14,7 +14,7 @@
 //! safe (no allocation, no locks, bounded: at most two workspace searches and two clearance
 //! evaluations). [`CartesianGuard::new`] validates the settings.
 
-use crate::controller::MAX_AXES;
+use crate::capacity::{MAX_ARMS, MAX_AXES};
 use crate::kinematics::{ArmKinematics, MAX_JOINTS};
 use crate::safety::arm_distance::{
     ArmDistanceConfig, ArmDistanceError, ArmDistanceGuard, ArmDistanceVerdict,
@@ -22,9 +22,6 @@ use crate::safety::arm_distance::{
 use crate::safety::workspace::{
     WorkspaceConfig, WorkspaceError, WorkspaceLimiter, WorkspaceVerdict,
 };
-
-/// Most arms.
-pub const MAX_ARMS: usize = 2;
 
 /// Where one arm's axes are in the controller's axis vector.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

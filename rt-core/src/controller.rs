@@ -58,6 +58,7 @@ use vca_hw_drivers::canopen::BusMaster;
 use vca_hw_drivers::canopen::cia402::Goal;
 use vca_protocol::msg::{ActionChunk, CommandKind, EStopSource, RejectionCounters, RtState};
 
+use crate::capacity::{CHUNK_CAPACITY, DIM_CAPACITY, MAX_AXES, MAX_BUSES, SLOTS};
 use crate::cartesian::CartesianGuard;
 use crate::chunk::{ChunkExecutor, TemporalEnsembler};
 use crate::lifecycle::{
@@ -70,17 +71,6 @@ use crate::servo_loop::Cycle;
 use crate::task_space::TaskSpace;
 use crate::teleop::{TeleopSample, TeleopSource};
 use vca_hw_drivers::canopen::MasterPhase;
-
-/// Most axes rt-core drives (two arms of up to 7 joints and a gripper each).
-pub const MAX_AXES: usize = 16;
-/// Longest chunk kept.
-pub const CHUNK_CAPACITY: usize = 128;
-/// Largest action dimension kept.
-pub const DIM_CAPACITY: usize = 32;
-/// Most CAN buses.
-pub const MAX_BUSES: usize = 4;
-/// Chunk slots (ACT with a chunk every policy tick keeps up to its chunk length).
-pub const SLOTS: usize = 128;
 
 /// The executor rt-core uses.
 pub type Executor = ChunkExecutor<TemporalEnsembler, CHUNK_CAPACITY, DIM_CAPACITY, SLOTS>;

@@ -16,6 +16,7 @@
 //!   powers, disables or quick-stops the drives), with the executor, the limiter and the
 //!   hand-off to the bus side; [`servo_loop`]: the loop (absolute deadlines, overruns counted, the grid kept), with [`rt`]
 //!   (mlockall, SCHED_FIFO, pinning) and [`loop_stats`] (lock-free period histogram).
+//! - [`capacity`]: the fixed sizes every servo-side array is built with (`MAX_AXES`, ...).
 //! - [`config`]: the robot config, checked at start-up (arms, drives, CAN buses and their load,
 //!   rates, watchdogs, cameras, the URDF); [`kinematics`]: forward and inverse kinematics on
 //!   fixed-size types and the 29-D proprio features.
@@ -28,6 +29,7 @@
 //!   arm-distance and contact checks of [`safety`] as its inputs.
 
 pub mod assemble;
+pub mod capacity;
 pub mod cartesian;
 pub mod chunk;
 pub mod config;

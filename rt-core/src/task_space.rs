@@ -16,8 +16,8 @@
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use crate::cartesian::{ArmAxes, CartesianError, MAX_ARMS};
-use crate::controller::{DIM_CAPACITY, MAX_AXES};
+use crate::capacity::{DIM_CAPACITY, MAX_ARMS, MAX_AXES};
+use crate::cartesian::{ArmAxes, CartesianError};
 use crate::kinematics::{ArmKinematics, IkSettings, arm_features, rotation_from_6d};
 
 /// Values per arm in the end-effector action space.

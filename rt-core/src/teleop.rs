@@ -16,7 +16,7 @@
 
 use std::time::Instant;
 
-use crate::controller::MAX_AXES;
+use crate::capacity::MAX_AXES;
 
 /// One reading of the master arms.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -15,12 +15,9 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use vca_hw_drivers::dynamixel::calibration::CalibrationError;
 use vca_hw_drivers::dynamixel::{DxlError, GelloArm, GelloCalibration};
 
+use crate::capacity::{MAX_ARMS, MAX_AXES};
 use crate::config::RobotConfig;
-use crate::controller::MAX_AXES;
 use crate::teleop::{TeleopSample, TeleopSource};
-
-/// Most arms (the controller's two).
-const MAX_ARMS: usize = 2;
 
 /// Master arms that cannot be used.
 #[derive(Debug, thiserror::Error)]

@@ -17,10 +17,11 @@ use vca_hw_drivers::canopen::{
 };
 use vca_protocol::msg::EStopSource;
 use vca_protocol::msg::{ActionChunk, ActionSpace, CommandKind, Header, RtState, Time};
+use vca_rt_core::capacity::MAX_AXES;
 use vca_rt_core::cartesian::CartesianGuard;
 use vca_rt_core::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
 use vca_rt_core::config::Watchdogs;
-use vca_rt_core::controller::{self, Controller, MAX_AXES, Supervision};
+use vca_rt_core::controller::{self, Controller, Supervision};
 use vca_rt_core::lifecycle::{Lifecycle, LifecycleConfig};
 use vca_rt_core::safety::contact::{ContactConfig, ContactDetector};
 use vca_rt_core::safety::watchdog::SafetyWatchdogs;

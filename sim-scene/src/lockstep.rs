@@ -25,10 +25,11 @@
 
 use vca_protocol::msg::{ActionChunk, ActionSpace, Header, Prompt, PromptKind, Time};
 use vca_rt_core::assemble::{self, AssembleError};
+use vca_rt_core::capacity::MAX_AXES;
 use vca_rt_core::cartesian::{CartesianError, CartesianGuard};
 use vca_rt_core::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
 use vca_rt_core::config::RobotConfig;
-use vca_rt_core::controller::{Executor, MAX_AXES};
+use vca_rt_core::controller::Executor;
 use vca_rt_core::kinematics::{ArmKinematics, arm_features, relative_features};
 use vca_rt_core::safety::limiter::Limiter;
 use vca_sim_mock::dynamics::{JointLimits, JointSim};
