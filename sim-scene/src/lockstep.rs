@@ -13,10 +13,11 @@
 //! path: a [`Prompt`] with a clicked head-camera pixel, resolved through the ground-truth id
 //! buffer of the head camera to the instance under it ([`LockstepSim::prompt`]).
 //!
-//! rt-core's checks of the command run on every servo tick as in its servo loop
-//! (`vca_rt_core::controller`): the Cartesian guard (the workspace, and the arms' distance with
-//! the handover minimum while a chunk flagged as a handover is executed), the joint limiter
-//! (position, velocity and acceleration limits of the config), then the guard again. A plan
+//! rt-core's checks of the command run on every servo tick through the chain its servo cycle
+//! uses ([`vca_rt_core::safety::chain`]): the Cartesian guard (the workspace, and the arms'
+//! distance with the handover minimum while a chunk flagged as a handover is executed), the
+//! joint limiter (position, velocity and acceleration limits of the config), then the guard
+//! again. A plan
 //! that the real rt-core would hold (arms too close, a joint past its limit) is held here too,
 //! and counted ([`LockstepSim::safety`]).
 //!
@@ -31,6 +32,7 @@ use vca_rt_core::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
 use vca_rt_core::config::RobotConfig;
 use vca_rt_core::controller::Executor;
 use vca_rt_core::kinematics::{ArmKinematics, arm_features, relative_features};
+use vca_rt_core::safety::chain::{self, Checks};
 use vca_rt_core::safety::limiter::Limiter;
 use vca_sim_mock::dynamics::{JointLimits, JointSim};
 
@@ -118,29 +120,25 @@ impl Safety {
         d[..self.dim].copy_from_slice(target);
         self.guard.set_handover(handover);
         self.counts.handover_ticks += u64::from(handover);
-        let o = self.guard.enforce(&self.command, &d);
-        let (mut ws, mut dist) = (o.workspace_held, o.distance_held);
-        let before = self.limiter.counters().interventions;
-        let limited = self
-            .limiter
-            .enforce(&self.command, &self.velocity, &o.command, dt);
-        self.counts.limiter_interventions +=
-            u64::from(self.limiter.counters().interventions > before);
-        let o = self.guard.enforce(&self.command, &limited);
-        ws |= o.workspace_held;
-        dist |= o.distance_held;
-        self.counts.workspace_holds += u64::from(ws);
-        self.counts.arm_distance_holds += u64::from(dist);
-        for ((v, l), c) in self
-            .velocity
-            .iter_mut()
-            .zip(&o.command)
-            .zip(&self.command)
-            .take(self.dim)
-        {
-            *v = (l - c) / dt;
-        }
-        self.command = o.command;
+        let o = chain::enforce(
+            &mut self.guard,
+            &mut self.limiter,
+            &self.command,
+            &self.velocity,
+            &d,
+            Checks::ALL,
+            dt,
+        );
+        self.counts.limiter_interventions += u64::from(o.limited);
+        self.counts.workspace_holds += u64::from(o.workspace_held);
+        self.counts.arm_distance_holds += u64::from(o.distance_held);
+        chain::advance(
+            &mut self.command,
+            &mut self.velocity,
+            &o.command,
+            self.dim,
+            dt,
+        );
         &self.command[..self.dim]
     }
 }

@@ -4,6 +4,8 @@
 //! verb, [`Limiter::enforce`]. Real-time safe.
 //! [`watchdog`]: deadline watchdogs on ns timestamps (drive feedback and heartbeat, ml-worker,
 //! operator, chunk age). Real-time safe.
+//! [`chain`]: the guard -> limiter -> guard chain every moving command goes through, one verb,
+//! [`chain::enforce`], shared by the servo cycle and the lock-step simulation. Real-time safe.
 //! [`arm_distance`]: the two arms as capsule chains kept a minimum clearance apart (handovers
 //! closer), one verb, [`arm_distance::ArmDistanceGuard::enforce`]. Real-time safe.
 //! [`workspace`]: a Cartesian box and the table plane for the tool and points along the arm,
@@ -15,6 +17,7 @@
 //! safe.
 
 pub mod arm_distance;
+pub mod chain;
 pub mod contact;
 pub mod limiter;
 pub mod settings;
