@@ -1,244 +1,52 @@
 //! The servo cycle rt-core runs on its real-time thread: one [`Controller::cycle`] per servo
-//! tick, over one CiA 402 [`BusMaster`] per arm.
+//! tick over one CiA 402 [`BusMaster`] per arm, under the [`Lifecycle`], which decides every
+//! tick whether the drives are powered and where the command comes from (chunks, teleoperation,
+//! a hold, the home trajectory, or the measured position).
 //!
-//! ```text
-//! watchdogs: last cycle's PDOs, drive heartbeats, operator heartbeat, ml-worker alive signal
-//! take operator commands (to the lifecycle) and chunks (to the executor unless the ml-worker
-//!   is lost: then the stored chunks finish and the arm holds)
-//! lifecycle.tick(drives, executor, safety, homing done) -> state, drives enabled, source
-//! command by source: FollowFeedback / QuickStop: the measured position (no limiter);
-//!   FollowChunks: the executor's target; Hold: the last command; HomeTrajectory: the home
-//!   pose; the last three through limiter.enforce(previous command, its velocity, desired)
-//! drive goals: operation enabled while the lifecycle enables the drives, CiA 402 quick stop
-//!   (controlword 0x02) in Fault and EStop, power stage off (disable voltage) otherwise
-//! write the command to the drives, SYNC, read the feedback until the cycle's deadline
-//! hand a snapshot to the bus side at every policy tick (Proprio, Action, status)
-//! ```
+//! Safety invariants the cycle keeps:
+//! - Every command that moves the arms goes through [`chain::enforce`]: the joint limiter
+//!   always, the Cartesian checks of [`CartesianGuard`] (workspace, table, arm distance) too
+//!   except on the home trajectory, whose end pose is checked at start-up. A limit that cannot
+//!   be kept any more is the lifecycle's `limit_unkeepable` (an e-stop).
+//! - With the drives off or quick-stopping the command tracks the measured position, so that
+//!   enabling again never jumps.
+//! - A lost ml-worker delivers no new chunk (the stored ones finish, then the arm holds); a
+//!   silent operator holds the arms.
+//! - The smaller handover distance applies only while a chunk flagged as a handover
+//!   ([`vca_protocol::msg::ActionChunk::handover`]) is executed, and only to the wrists and tools.
+//! - A gripper stalled at its force limit is not closed further.
+//! - The cycle allocates, frees and locks nothing (`tests/controller_no_alloc.rs`), and reads
+//!   time from one clock, the hand-off's ([`Handoff::now_ns`]).
 //!
-//! Every command that moves the arms (chunks, teleoperation, holds; not the home trajectory,
-//! whose end pose is checked at start-up) goes through the Cartesian checks of
-//! [`CartesianGuard`] twice: before the limiter (a command that would leave the workspace or
-//! bring the arms closer than the minimum is scaled back or held, and the limiter brakes to it
-//! smoothly) and after it (what the braking itself would do). Held commands are counted
-//! ([`Snapshot::workspace_holds`], [`Snapshot::arm_distance_holds`]); a limit that cannot be
-//! kept any more (an arm outside already, capsules intersecting) is the lifecycle's
-//! `limit_unkeepable`. **Handovers**: while chunks are followed, the arm-distance check uses the
-//! [`ActionChunk::handover`] flag of the chunk being executed ([`ChunkExecutor::handover`]):
-//! the smaller `safety.handover_min_arm_distance` then applies to the pairs of capsules that
-//! involve a wrist or tool segment, and only to them (every other pair keeps
-//! `safety.min_arm_distance`; the workspace, table, joint and force limits are unchanged). In
-//! every other source (hold, teleoperation, homing) the flag is off ([`Snapshot::handover_ticks`]
-//! counts the ticks it was on). A gripper whose measured torque reaches its force limit is not closed
-//! further. Contact detection runs on the torque feedback while the drives are powered.
-//!
-//! Action spaces: joint chunks are followed as they are; end-effector chunks
-//! ([`Controller::with_task_space`]) are ensembled in task space and turned into joint targets
-//! by the bounded IK of [`TaskSpace`]. Teleoperation ([`Controller::with_teleop`]) follows a
-//! [`TeleopSource`] instead of chunks, under the same checks.
-//!
-//! Recovery: `ClearFault` resets faulted drives and, once their fault is gone, clears the latch
-//! (one operator command). A drive whose heartbeat was lost is brought back by re-running its
-//! bus's CANopen start-up (NMT reset communication, configuration, start; non-blocking steps on
-//! this thread, while the arms are quick-stopped), and the latch clears once every drive
-//! communicates again; the operator then enables. A bus whose start-up re-run gave up (every
-//! attempt failed) is started again by the next `ClearFault`.
-//!
-//! Hand-off with the non-real-time bus side goes through bounded `std::sync::mpsc::sync_channel`s
-//! used with `try_send`/`try_recv` only (preallocated arrays, no locks taken while nobody waits,
-//! and the bus side never waits: it polls). Chunks arrive boxed and go back the same way to be
-//! freed on the bus side, so the servo thread neither allocates nor frees.
-
-use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender};
-use std::time::Instant;
+//! Where to read next: the phases of [`Controller::cycle`]; [`crate::lifecycle`] for states and
+//! command sources; [`crate::safety::chain`] for the checks; [`crate::handoff`] for the bus
+//! side; [`crate::assemble`] for how `vca-rt` builds a controller from its config.
 
 use vca_hw_drivers::can::{BusState, CanTransport};
 use vca_hw_drivers::canopen::BusMaster;
+use vca_hw_drivers::canopen::MasterPhase;
 use vca_hw_drivers::canopen::cia402::Goal;
-use vca_protocol::msg::{ActionChunk, CommandKind, EStopSource, RejectionCounters, RtState};
+use vca_protocol::msg::{CommandKind, EStopSource, RtState};
 
 use crate::capacity::{CHUNK_CAPACITY, DIM_CAPACITY, MAX_AXES, MAX_BUSES, SLOTS};
 use crate::cartesian::CartesianGuard;
 use crate::chunk::{ChunkExecutor, TemporalEnsembler};
+use crate::handoff::Handoff;
 use crate::lifecycle::{
     DriveConditions, ExecutorConditions, Lifecycle, SafetyConditions, ServoSource, TickInput,
+    TickOutput,
 };
 use crate::safety::Limiter;
+use crate::safety::chain::{self, Checks};
 use crate::safety::contact::ContactDetector;
-use crate::safety::watchdog::SafetyWatchdogs;
+use crate::safety::watchdog::{SafetyWatchdogs, WatchdogReport};
 use crate::servo_loop::Cycle;
+use crate::snapshot::ServoSnapshot;
 use crate::task_space::TaskSpace;
 use crate::teleop::{TeleopSample, TeleopSource};
-use vca_hw_drivers::canopen::MasterPhase;
 
 /// The executor rt-core uses.
 pub type Executor = ChunkExecutor<TemporalEnsembler, CHUNK_CAPACITY, DIM_CAPACITY, SLOTS>;
-
-/// What the servo thread hands the bus side at every policy tick. Plain data, `Copy`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Snapshot {
-    /// Servo tick.
-    pub servo_tick: u64,
-    /// Policy tick (`servo_tick / substeps`): the `t_obs` of the Proprio built from this.
-    pub policy_tick: u64,
-    /// Monotonic wake time of the tick, ns.
-    pub now_ns: u64,
-    /// Axes used (arm by arm: joints, then the gripper).
-    pub axes: usize,
-    /// Measured positions, rad (grippers: [0, 1]).
-    pub position: [f64; MAX_AXES],
-    /// Measured velocities, rad/s.
-    pub velocity: [f64; MAX_AXES],
-    /// Commands sent this tick, rad (grippers: [0, 1]).
-    pub command: [f64; MAX_AXES],
-    /// Last CiA 402 statusword of each axis.
-    pub statusword: [u16; MAX_AXES],
-    /// Each axis is in "operation enabled".
-    pub enabled: [bool; MAX_AXES],
-    /// Each axis reports a fault.
-    pub fault: [bool; MAX_AXES],
-    /// Measured torque, per mille of rated.
-    pub torque_permille: [i16; MAX_AXES],
-    /// Age of each axis's newest position feedback, ns.
-    pub feedback_age_ns: [u64; MAX_AXES],
-    /// Buses used.
-    pub buses: usize,
-    /// Per bus: cycles, feedback frames expected, received, lost (since start).
-    pub bus_feedback: [[u64; 4]; MAX_BUSES],
-    /// Per bus: the controller is bus-off.
-    pub bus_off: [bool; MAX_BUSES],
-    /// State.
-    pub state: RtState,
-    /// What latched the e-stop, if anything.
-    pub estop: EStopSource,
-    /// The operator's console was heard from within its watchdog timeout.
-    pub operator_present: bool,
-    /// The ml-worker was heard from within its watchdog timeout.
-    pub worker_alive: bool,
-    /// Where the servo command came from this tick.
-    pub source: ServoSource,
-    /// Operator commands the lifecycle refused so far.
-    pub commands_refused: u64,
-    /// Chunks rejected so far, by reason.
-    pub rejected: RejectionCounters,
-    /// Chunks accepted so far.
-    pub chunks_accepted: u64,
-    /// Latency of the newest accepted chunk, policy ticks.
-    pub chunk_latency_ticks: Option<u64>,
-    /// Age of the newest accepted chunk, policy ticks.
-    pub chunk_age_ticks: Option<u64>,
-    /// Transitions into starvation so far.
-    pub starvation_events: u64,
-    /// Commands the limiter changed so far.
-    pub limit_interventions: u64,
-    /// Feedback frames expected and received so far, all buses.
-    pub feedback_expected: u64,
-    /// Feedback frames received so far.
-    pub feedback_received: u64,
-    /// Ticks whose command was scaled back or held for the workspace or the table, so far.
-    pub workspace_holds: u64,
-    /// Ticks whose command was held for the minimum distance between the arms, so far.
-    pub arm_distance_holds: u64,
-    /// Ticks the arm-distance check ran with the handover minimum (a chunk flagged a
-    /// handover), so far.
-    pub handover_ticks: u64,
-    /// Ticks a gripper was kept from closing further at its force limit, so far.
-    pub gripper_force_holds: u64,
-    /// Following the teleoperation source instead of chunks.
-    pub teleop: bool,
-    /// Per bus: the CANopen start-up is being re-run (recovery of a lost drive).
-    pub restarting: [bool; MAX_BUSES],
-}
-
-/// The channels between the servo thread and the bus side.
-#[derive(Debug)]
-pub struct Handoff {
-    /// Chunks from the bus side.
-    pub chunks_in: Receiver<Box<ActionChunk>>,
-    /// Chunks back to the bus side, to be freed there.
-    pub chunks_back: SyncSender<Box<ActionChunk>>,
-    /// Operator commands from the bus side.
-    pub commands_in: Receiver<CommandKind>,
-    /// Snapshots to the bus side.
-    pub snapshots_out: SyncSender<Snapshot>,
-    /// The ml-worker's last sign of life, on the hand-off's clock.
-    pub worker: WorkerAlive,
-}
-
-/// A lock-free "ml-worker alive" signal: the bus side [`WorkerAlive::mark`]s every worker
-/// health report, the servo thread [`WorkerAlive::last_ns`] reads the time of the newest one.
-/// Both read one clock: ns since the hand-off was made (0: never marked).
-#[derive(Debug, Clone)]
-pub struct WorkerAlive {
-    epoch: Instant,
-    last: Arc<AtomicU64>,
-}
-
-impl WorkerAlive {
-    /// ns since the hand-off was made (at least 1). Real-time safe.
-    pub fn now_ns(&self) -> u64 {
-        u64::try_from(self.epoch.elapsed().as_nanos())
-            .unwrap_or(u64::MAX)
-            .max(1)
-    }
-
-    /// The ml-worker was heard from now.
-    pub fn mark(&self) {
-        self.last.store(self.now_ns(), Ordering::Release);
-    }
-
-    /// When the ml-worker was last heard from (`None`: never). Real-time safe.
-    pub fn last_ns(&self) -> Option<u64> {
-        match self.last.load(Ordering::Acquire) {
-            0 => None,
-            t => Some(t),
-        }
-    }
-}
-
-/// The bus side's ends of a [`Handoff`].
-#[derive(Debug)]
-pub struct BusEnds {
-    /// Send chunks here (`try_send`: when full, the chunk is dropped and counted there).
-    pub chunks: SyncSender<Box<ActionChunk>>,
-    /// Chunks coming back, to free.
-    pub chunks_back: Receiver<Box<ActionChunk>>,
-    /// Send operator commands here.
-    pub commands: SyncSender<CommandKind>,
-    /// Snapshots from the servo thread.
-    pub snapshots: Receiver<Snapshot>,
-    /// Mark every ml-worker health report here.
-    pub worker: WorkerAlive,
-}
-
-/// Both ends of the hand-off channels (allocated here, once).
-pub fn handoff() -> (Handoff, BusEnds) {
-    let (chunks, chunks_in) = std::sync::mpsc::sync_channel(16);
-    let (chunks_back, back_rx) = std::sync::mpsc::sync_channel(32);
-    let (commands, commands_in) = std::sync::mpsc::sync_channel(32);
-    let (snapshots_out, snapshots) = std::sync::mpsc::sync_channel(256);
-    let worker = WorkerAlive {
-        epoch: Instant::now(),
-        last: Arc::new(AtomicU64::new(0)),
-    };
-    (
-        Handoff {
-            chunks_in,
-            chunks_back,
-            commands_in,
-            snapshots_out,
-            worker: worker.clone(),
-        },
-        BusEnds {
-            chunks,
-            chunks_back: back_rx,
-            commands,
-            snapshots,
-            worker,
-        },
-    )
-}
 
 /// The safety and lifecycle parts of a [`Controller`], built at start-up.
 #[derive(Debug, Clone)]
@@ -461,6 +269,7 @@ impl<T: CanTransport> Controller<T> {
         &self.supervision.lifecycle
     }
 
+    /// Copies the masters' newest cyclic feedback into the controller's per-axis arrays.
     fn read_positions(&mut self) {
         let mut i = 0;
         for (b, m) in self.masters.iter().enumerate() {
@@ -485,6 +294,11 @@ impl<T: CanTransport> Controller<T> {
         }
     }
 
+    /// An operator command. `ClearFault` is the recovery: it resets faulted drives, re-runs
+    /// the CANopen start-up of a bus whose drive was lost (NMT reset communication,
+    /// configuration, start; non-blocking steps on this thread while the arms are
+    /// quick-stopped), and leaves the clear to the lifecycle once every drive communicates
+    /// again; the operator then enables.
     fn on_command(&mut self, c: CommandKind) {
         match c {
             CommandKind::FollowTeleop | CommandKind::FollowPolicy => {
@@ -586,6 +400,7 @@ impl<T: CanTransport> Controller<T> {
         }
     }
 
+    /// Every axis is at the home pose and at rest, commanded and measured.
     fn homing_done(&self) -> bool {
         let s = &self.supervision;
         (0..self.axes).all(|i| {
@@ -596,7 +411,8 @@ impl<T: CanTransport> Controller<T> {
         })
     }
 
-    fn snapshot(&self, tick: u64, now_ns: u64) -> Snapshot {
+    /// What the bus side gets at a policy tick (`now_ns`: the loop's wake time).
+    fn snapshot(&self, tick: u64, now_ns: u64) -> ServoSnapshot {
         let status = self.executor.status();
         let (mut expected, mut received) = (0, 0);
         let mut bus_feedback = [[0u64; 4]; MAX_BUSES];
@@ -619,7 +435,7 @@ impl<T: CanTransport> Controller<T> {
         }
         let counters = self.limiter.counters();
         let life = self.supervision.lifecycle.counters();
-        Snapshot {
+        ServoSnapshot {
             servo_tick: tick,
             policy_tick: tick / self.substeps,
             now_ns,
@@ -665,14 +481,25 @@ impl<T: CanTransport> Controller<T> {
     }
 }
 
-impl<T: CanTransport> Cycle for Controller<T> {
-    fn cycle(&mut self, tick: u64, now_ns: u64) -> bool {
-        let policy_tick = tick / self.substeps;
-        let axes = self.axes;
-        // The watchdogs' clock: the hand-off's (the ml-worker signal is stamped on it).
-        let now = self.handoff.worker.now_ns();
+/// This tick's target, from the executor or the teleoperation source.
+#[derive(Debug, Clone, Copy)]
+struct Plan {
+    /// The target, rad (grippers: opening); the current command where nothing covers the tick.
+    target: [f64; MAX_AXES],
+    /// The source had a target for this tick.
+    covers: bool,
+    /// The fastest axis's speed towards it from the previous target, rad/s (NaN counts as
+    /// motion; 0 when nothing covers the tick).
+    speed: f64,
+}
 
-        // Watchdogs: the last cycle's PDOs, the drives' heartbeats (the masters' consumers).
+/// The phases of one cycle, in the order [`Controller::cycle`] runs them.
+impl<T: CanTransport> Controller<T> {
+    /// Supervise: feeds the watchdogs (the drives' heartbeats as the masters' consumers saw
+    /// them, the ml-worker's stamp, the operator's commands, which also go to the lifecycle)
+    /// and checks them at `now` (ns, the hand-off's clock) against the last exchange's PDOs.
+    fn supervise(&mut self, now: u64) -> WatchdogReport {
+        let axes = self.axes;
         let mut i = 0;
         for m in &self.masters {
             for a in m.axes() {
@@ -697,9 +524,13 @@ impl<T: CanTransport> Cycle for Controller<T> {
         let report = self.supervision.watchdogs.tick(now, &self.pdo_received);
         self.operator_present = report.operator_present;
         self.worker_alive = report.worker_alive;
+        report
+    }
 
-        // Chunks (at most 16): taken while following, unless the ml-worker is lost (then the
-        // stored ones finish and the arm holds).
+    /// Takes the chunks that arrived (at most 16) into the executor while chunks are
+    /// followed, unless the ml-worker is lost (then the stored ones finish and the arm holds),
+    /// and hands every box back to be freed on the bus side.
+    fn take_chunks(&mut self, report: &WatchdogReport, policy_tick: u64) {
         let taking = !report.finish_then_hold
             && !self.teleop_mode
             && matches!(
@@ -711,20 +542,28 @@ impl<T: CanTransport> Cycle for Controller<T> {
                 // Rejections are counted by the executor.
                 let _ = self.executor.on_chunk(&chunk, policy_tick);
             }
-            // Back to the bus side to be freed there. Its queue holds twice the inbound one, so
-            // it is never full while the bus side drains it; if it were, the box would be freed
-            // here rather than leaked.
+            // Its queue holds twice the inbound one, so it is never full while the bus side
+            // drains it; if it were, the box would be freed here rather than leaked.
             let _ = self.handoff.chunks_back.try_send(chunk);
         }
+    }
 
-        // The executor's target and commanded speed.
+    /// Update targets: the teleoperation sample (no older than its maximum age at `now`, the
+    /// hand-off's clock) or the executor's target for servo tick `tick` (end-effector chunks
+    /// through the IK), and the speed it asks for.
+    fn update_targets(&mut self, tick: u64, now: u64) -> Plan {
+        let axes = self.axes;
         let mut target = self.command;
         let covers = if self.teleop_mode {
-            if let Some(s) = self.teleop.as_mut().and_then(|t| t.0.latest()) {
+            if let Some(s) = self.teleop.as_mut().and_then(|t| t.0.latest(now)) {
                 self.teleop_last = Some(s);
             }
             match self.teleop_last {
-                Some(s) if s.stamp.elapsed() <= self.teleop_max_age && s.axes >= axes => {
+                Some(s)
+                    if std::time::Duration::from_nanos(now.saturating_sub(s.stamp_ns))
+                        <= self.teleop_max_age
+                        && s.axes >= axes =>
+                {
                     target[..axes].copy_from_slice(&s.positions[..axes]);
                     true
                 }
@@ -758,19 +597,26 @@ impl<T: CanTransport> Cycle for Controller<T> {
         } else {
             self.last_target = self.command;
         }
+        Plan {
+            target,
+            covers,
+            speed,
+        }
+    }
 
-        // Contact detection on the torque feedback while the drives are powered.
+    /// Contact detection on the torque feedback, armed while the drives are powered.
+    fn detect_contact(&mut self) -> bool {
         let powered = matches!(
             self.state,
             RtState::Idle | RtState::Executing | RtState::Starved | RtState::Homing
         );
-        let contact = if powered {
+        if powered {
             if !self.contact_armed {
                 self.supervision.contact.rearm();
                 self.contact_armed = true;
             }
             let mut torque = [0.0; MAX_AXES];
-            for (t, &m) in torque.iter_mut().zip(&self.torque).take(axes) {
+            for (t, &m) in torque.iter_mut().zip(&self.torque).take(self.axes) {
                 *t = f64::from(m);
             }
             self.supervision
@@ -783,13 +629,19 @@ impl<T: CanTransport> Cycle for Controller<T> {
                 self.contact_armed = false;
             }
             false
-        };
+        }
+    }
 
+    /// Supervise, the lifecycle: one tick on the watchdogs' `report`, the `plan`'s coverage
+    /// and speed, contact and the last tick's limits; a pending `ClearFault` is judged here.
+    /// Leaving the chunk-following states clears the executor (no replay of an old plan).
+    fn step_lifecycle(&mut self, report: &WatchdogReport, plan: &Plan) -> TickOutput {
+        let contact = self.detect_contact();
         let input = TickInput {
             drives: self.drive_conditions(report.communicating, report.feedback_lost),
             executor: ExecutorConditions {
-                chunk_covers_tick: covers,
-                commanded_speed: speed,
+                chunk_covers_tick: plan.covers,
+                commanded_speed: plan.speed,
             },
             safety: SafetyConditions {
                 contact,
@@ -814,17 +666,22 @@ impl<T: CanTransport> Cycle for Controller<T> {
                 RtState::Idle | RtState::Executing | RtState::Starved
             )
         {
-            // Leaving the following states: no replay of the plan from before.
             self.executor.clear();
         }
         self.state = out.state;
         self.estop = out.estop_source;
         self.source = out.source;
+        out
+    }
 
-        // The command, by source.
+    /// Enforce limits: the command by the lifecycle's source (the plan's target, a hold, the
+    /// home pose) through [`chain::enforce`], or the measured position when the drives are off
+    /// or quick-stopping (no limiter: enabling again never jumps).
+    fn enforce_limits(&mut self, out: &TickOutput, target: &[f64; MAX_AXES]) {
+        let axes = self.axes;
         let desired = match out.source {
             ServoSource::FollowFeedback | ServoSource::QuickStop => None,
-            ServoSource::FollowChunks => Some(target),
+            ServoSource::FollowChunks => Some(*target),
             ServoSource::Hold => Some(self.command),
             ServoSource::HomeTrajectory => {
                 let mut h = self.command;
@@ -834,54 +691,40 @@ impl<T: CanTransport> Cycle for Controller<T> {
         };
         match desired {
             Some(mut d) => {
-                let checked = out.source != ServoSource::HomeTrajectory;
-                let (mut ws_held, mut dist_held, mut unkeepable) = (false, false, false);
-                if checked {
+                let checks = Checks {
+                    before: out.source == ServoSource::FollowChunks,
+                    after: out.source != ServoSource::HomeTrajectory,
+                };
+                if checks.after {
                     self.limit_grip(&mut d);
                 }
-                // The handover minimum only while a flagged chunk is being executed.
                 let handover = out.source == ServoSource::FollowChunks
                     && !self.teleop_mode
                     && self.executor.handover();
                 self.supervision.cartesian.set_handover(handover);
                 self.handover_ticks += u64::from(handover);
-                if out.source == ServoSource::FollowChunks {
-                    // Before the limiter: a command that would leave the workspace or bring
-                    // the arms too close becomes a hold the limiter brakes to smoothly.
-                    let o = self.supervision.cartesian.enforce(&self.command, &d);
-                    d = o.command;
-                    ws_held |= o.workspace_held;
-                    dist_held |= o.distance_held;
-                }
-                let mut limited =
-                    self.limiter
-                        .enforce(&self.command, &self.command_velocity, &d, self.dt);
-                if checked {
-                    // After it: the braking must not leave the workspace either.
-                    let o = self.supervision.cartesian.enforce(&self.command, &limited);
-                    limited = o.command;
-                    ws_held |= o.workspace_held;
-                    dist_held |= o.distance_held;
-                    unkeepable |= o.unkeepable;
-                }
-                self.workspace_holds += u64::from(ws_held);
-                self.arm_distance_holds += u64::from(dist_held);
-                self.limit_unkeepable = unkeepable;
-                for ((v, l), c) in self
-                    .command_velocity
-                    .iter_mut()
-                    .zip(&limited)
-                    .zip(&self.command)
-                    .take(axes)
-                {
-                    *v = (l - c) / self.dt;
-                }
-                self.command = limited;
+                let o = chain::enforce(
+                    &mut self.supervision.cartesian,
+                    &mut self.limiter,
+                    &self.command,
+                    &self.command_velocity,
+                    &d,
+                    checks,
+                    self.dt,
+                );
+                self.workspace_holds += u64::from(o.workspace_held);
+                self.arm_distance_holds += u64::from(o.distance_held);
+                self.limit_unkeepable = o.unkeepable;
+                chain::advance(
+                    &mut self.command,
+                    &mut self.command_velocity,
+                    &o.command,
+                    axes,
+                    self.dt,
+                );
             }
             None => {
                 self.limit_unkeepable = false;
-                // Drives off or quick-stopping: the command tracks the measured position, so
-                // that enabling again never jumps.
                 self.command[..axes].copy_from_slice(&self.position[..axes]);
                 self.command_velocity = [0.0; MAX_AXES];
             }
@@ -890,8 +733,12 @@ impl<T: CanTransport> Cycle for Controller<T> {
             // Chunks that resume blend in from the current command.
             self.sync_executor();
         }
+    }
 
-        // The drives' goal: quick stop in Fault and EStop, powered while the lifecycle says so.
+    /// Write: the drives' goal (CiA 402 quick stop in Fault and EStop, operation enabled
+    /// while the lifecycle powers the drives, disabled otherwise), then per bus the command
+    /// and SYNC, or the next non-blocking step of a bus whose start-up is being re-run.
+    fn write(&mut self, out: &TickOutput) {
         let goal = if out.source == ServoSource::QuickStop {
             Goal::QuickStop
         } else if out.drives_enabled {
@@ -905,12 +752,10 @@ impl<T: CanTransport> Cycle for Controller<T> {
             }
             self.goal = goal;
         }
-
         let mut first = 0;
         for (b, (m, &n)) in self.masters.iter_mut().zip(&self.axes_per_bus).enumerate() {
             let end = (first + n).min(MAX_AXES);
             if b < MAX_BUSES && self.restarting[b] > 0 {
-                // Re-running the bus's start-up (non-blocking steps): no cyclic exchange.
                 match m.step_startup() {
                     Ok(MasterPhase::Operational) => {
                         self.restarting[b] = 0;
@@ -931,31 +776,60 @@ impl<T: CanTransport> Cycle for Controller<T> {
             }
             first = end;
         }
+    }
+
+    /// Read feedback: each bus's TPDOs answering this cycle's SYNC, until 3/4 of the period
+    /// has passed (on the master's clock), into the per-axis arrays the next cycle supervises
+    /// and plans on. A restarting bus exchanges nothing: its PDOs count as missing.
+    fn read_feedback(&mut self) {
         let mut first = 0;
         for (b, (m, &n)) in self.masters.iter_mut().zip(&self.axes_per_bus).enumerate() {
+            let end = (first + n).min(MAX_AXES);
             if b < MAX_BUSES && self.restarting[b] > 0 {
-                for got in &mut self.pdo_received[first..(first + n).min(MAX_AXES)] {
+                for got in &mut self.pdo_received[first..end] {
                     *got = false;
                 }
-                first = (first + n).min(MAX_AXES);
+                first = end;
                 continue;
             }
-            // The master's own clock (its epoch differs from the loop's).
             let deadline = m.now_ns() + self.period_ns * 3 / 4;
             let complete = match m.read_feedback(deadline) {
                 Ok(r) => r.complete,
                 Err(_) => 0,
             };
-            for (k, got) in self.pdo_received[first..(first + n).min(MAX_AXES)]
-                .iter_mut()
-                .enumerate()
-            {
+            for (k, got) in self.pdo_received[first..end].iter_mut().enumerate() {
                 *got = complete & (1 << k) != 0;
             }
-            first = (first + n).min(MAX_AXES);
+            first = end;
         }
         self.read_positions();
+    }
+}
 
+impl<T: CanTransport> Cycle for Controller<T> {
+    /// One servo tick, woken at `now_ns` (the loop's time base, reported in the snapshot). The
+    /// cycle reads the hand-off's clock once and runs its phases in order:
+    ///
+    /// 1. [`supervise`](Self::supervise): watchdogs and operator commands, then the chunks
+    ///    that arrived;
+    /// 2. [`update_targets`](Self::update_targets): the executor's or teleoperation's target;
+    /// 3. [`step_lifecycle`](Self::step_lifecycle): state, drive power and command source;
+    /// 4. [`enforce_limits`](Self::enforce_limits): the command through the safety chain;
+    /// 5. [`write`](Self::write): goal, command and SYNC to the drives;
+    /// 6. [`read_feedback`](Self::read_feedback): the drives' answer to that SYNC, which the
+    ///    next cycle supervises and plans on (reading it last keeps the command one exchange
+    ///    behind the feedback, not two);
+    ///
+    /// and hands a snapshot to the bus side at every policy tick.
+    fn cycle(&mut self, tick: u64, now_ns: u64) -> bool {
+        let now = self.handoff.now_ns();
+        let report = self.supervise(now);
+        self.take_chunks(&report, tick / self.substeps);
+        let plan = self.update_targets(tick, now);
+        let out = self.step_lifecycle(&report, &plan);
+        self.enforce_limits(&out, &plan.target);
+        self.write(&out);
+        self.read_feedback();
         if tick % self.substeps == 0 {
             let _ = self
                 .handoff

@@ -13,9 +13,11 @@
 //! - [`controller`]: the servo cycle over the CAN masters under the [`lifecycle`] (fed every
 //!   tick with the drives' feedback, the executor's coverage and speed, contact detection and
 //!   the operator and ml-worker watchdogs; it follows the lifecycle's command source and
-//!   powers, disables or quick-stops the drives), with the executor, the limiter and the
-//!   hand-off to the bus side; [`servo_loop`]: the loop (absolute deadlines, overruns counted, the grid kept), with [`rt`]
-//!   (mlockall, SCHED_FIFO, pinning) and [`loop_stats`] (lock-free period histogram).
+//!   powers, disables or quick-stops the drives), with the executor and the safety chain
+//!   ([`safety::chain`]); [`handoff`]: the channels to the bus side and the cycle's clock, with
+//!   [`snapshot::ServoSnapshot`] what goes out; [`servo_loop`]: the loop (absolute deadlines,
+//!   overruns counted, the grid kept), with [`rt`] (mlockall, SCHED_FIFO, pinning) and
+//!   [`loop_stats`] (lock-free period histogram).
 //! - [`capacity`]: the fixed sizes every servo-side array is built with (`MAX_AXES`, ...).
 //! - [`config`]: the robot config, checked at start-up (arms, drives, CAN buses and their load,
 //!   rates, watchdogs, cameras, the URDF); [`kinematics`]: forward and inverse kinematics on
@@ -34,12 +36,14 @@ pub mod cartesian;
 pub mod chunk;
 pub mod config;
 pub mod controller;
+pub mod handoff;
 pub mod kinematics;
 pub mod lifecycle;
 pub mod loop_stats;
 pub mod rt;
 pub mod safety;
 pub mod servo_loop;
+pub mod snapshot;
 pub mod task_space;
 pub mod teleop;
 pub mod teleop_gello;

@@ -11,18 +11,21 @@
 //! Units: rad for joints, opening `[0, 1]` for grippers; axis order as the controller's (arm by
 //! arm, joints then gripper).
 //!
+//! Time: samples are stamped in ns on the controller's clock (the hand-off's), which the
+//! controller passes to [`TeleopSource::latest`]; a source reads no clock of its own to stamp
+//! with, so tests drive its time with the controller's.
+//!
 //! **Real-time safety**: [`TeleopSource::latest`] must not block or allocate (it runs on the
 //! servo thread); [`ScriptedTeleop::latest`] does neither.
-
-use std::time::Instant;
 
 use crate::capacity::MAX_AXES;
 
 /// One reading of the master arms.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TeleopSample {
-    /// When the master arms were read (CLOCK_MONOTONIC, as [`Instant`]).
-    pub stamp: Instant,
+    /// When the master arms were read, ns on the controller's clock (the `now_ns` given to
+    /// [`TeleopSource::latest`], less the reading's age).
+    pub stamp_ns: u64,
     /// Targets of the first `axes` axes: rad for joints, opening `[0, 1]` for grippers.
     pub positions: [f64; MAX_AXES],
     /// Axes given.
@@ -32,13 +35,13 @@ pub struct TeleopSample {
 /// A master-arm source, polled once per servo tick on the servo thread.
 pub trait TeleopSource: Send {
     /// The newest sample, if there is one newer than the last returned (non-blocking, no
-    /// allocation).
-    fn latest(&mut self) -> Option<TeleopSample>;
+    /// allocation); `now_ns` is now on the controller's clock, what the stamp is on.
+    fn latest(&mut self, now_ns: u64) -> Option<TeleopSample>;
 }
 
 /// Plays waypoints: each call to [`TeleopSource::latest`] returns the next point of the
-/// piecewise-linear path through them, `steps` calls per segment, stamped now; after the last
-/// waypoint it returns `None` (the master arm went quiet).
+/// piecewise-linear path through them, `steps` calls per segment, stamped `now_ns`; after the
+/// last waypoint it returns `None` (the master arm went quiet).
 #[derive(Debug, Clone)]
 pub struct ScriptedTeleop {
     waypoints: Vec<[f64; MAX_AXES]>,
@@ -61,7 +64,7 @@ impl ScriptedTeleop {
 }
 
 impl TeleopSource for ScriptedTeleop {
-    fn latest(&mut self) -> Option<TeleopSample> {
+    fn latest(&mut self, now_ns: u64) -> Option<TeleopSample> {
         let steps = u64::from(self.steps);
         let segment = (self.call / steps) as usize;
         let frac = (self.call % steps) as f64 / steps as f64;
@@ -80,7 +83,7 @@ impl TeleopSource for ScriptedTeleop {
         };
         self.call += 1;
         Some(TeleopSample {
-            stamp: Instant::now(),
+            stamp_ns: now_ns,
             positions,
             axes: self.axes,
         })
@@ -99,7 +102,7 @@ mod tests {
         b[0] = 2.0;
         b[1] = -1.0;
         let mut s = ScriptedTeleop::new(vec![a, b], 2, 4);
-        let got: Vec<[f64; 2]> = std::iter::from_fn(|| s.latest())
+        let got: Vec<[f64; 2]> = std::iter::from_fn(|| s.latest(7))
             .map(|x| [x.positions[0], x.positions[1]])
             .collect();
         assert_eq!(
@@ -112,7 +115,7 @@ mod tests {
                 [2.0, -1.0]
             ]
         );
-        assert!(s.latest().is_none());
-        assert!(ScriptedTeleop::new(vec![], 2, 1).latest().is_none());
+        assert!(s.latest(8).is_none());
+        assert!(ScriptedTeleop::new(vec![], 2, 1).latest(0).is_none());
     }
 }

@@ -5,12 +5,12 @@
 //! (no allocation, no wait on a serial port) into one [`TeleopSample`] in the controller's axis
 //! order (arm by arm: joints, rad, then the gripper opening in `[0, 1]`). The sample is stamped
 //! with the *oldest* of the arms' capture times (converted from the driver's wall-clock stamp to
-//! [`Instant`]), so the controller's `teleop.max_sample_age_ms` check holds the arms as soon as
-//! any master arm goes silent. A sample is returned only when at least one arm has a reading
+//! the controller's clock by its age), so the controller's `teleop.max_sample_age_ms` check
+//! holds the arms as soon as any master arm goes silent. A sample is returned only when at least one arm has a reading
 //! newer than the last one returned.
 
 use std::path::PathBuf;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{SystemTime, UNIX_EPOCH};
 
 use vca_hw_drivers::dynamixel::calibration::CalibrationError;
 use vca_hw_drivers::dynamixel::{DxlError, GelloArm, GelloCalibration};
@@ -138,16 +138,17 @@ impl GelloTeleop {
     }
 }
 
-/// `stamp_ns` (ns since the Unix epoch) as an [`Instant`]; `None` when it cannot be expressed
-/// (then the sample is not followed).
-fn to_instant(stamp_ns: u64, now: Instant, now_ns: u64) -> Option<Instant> {
-    now.checked_sub(Duration::from_nanos(now_ns.saturating_sub(stamp_ns)))
+/// `stamp_ns` (ns since the Unix epoch, read at `wall_now_ns`) on the controller's clock,
+/// which reads `now_ns`: as old there as it is on the wall clock (a stamp from the future counts
+/// as now). `None` when it would be before the clock's origin (then the sample is not
+/// followed).
+fn to_clock(stamp_ns: u64, now_ns: u64, wall_now_ns: u64) -> Option<u64> {
+    now_ns.checked_sub(wall_now_ns.saturating_sub(stamp_ns))
 }
 
 impl TeleopSource for GelloTeleop {
-    fn latest(&mut self) -> Option<TeleopSample> {
-        let now = Instant::now();
-        let now_ns = SystemTime::now()
+    fn latest(&mut self, now_ns: u64) -> Option<TeleopSample> {
+        let wall_now_ns = SystemTime::now()
             .duration_since(UNIX_EPOCH)
             .ok()
             .and_then(|d| u64::try_from(d.as_nanos()).ok())?;
@@ -174,7 +175,7 @@ impl TeleopSource for GelloTeleop {
         }
         self.last_seq = seqs;
         Some(TeleopSample {
-            stamp: to_instant(oldest, now, now_ns)?,
+            stamp_ns: to_clock(oldest, now_ns, wall_now_ns)?,
             positions,
             axes: self.axes.min(at),
         })
@@ -186,11 +187,13 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_wall_clock_stamp_becomes_an_instant_as_old() {
-        let now = Instant::now();
-        let t = to_instant(1_000_000_000, now, 1_050_000_000).unwrap();
-        assert_eq!(now - t, Duration::from_millis(50));
+    fn a_wall_clock_stamp_becomes_a_clock_stamp_as_old() {
+        let now = 7_000_000_000;
+        let t = to_clock(1_000_000_000, now, 1_050_000_000).unwrap();
+        assert_eq!(now - t, 50_000_000);
         // A stamp from the future (clock step) counts as now.
-        assert_eq!(to_instant(2_000_000_000, now, 1_000_000_000), Some(now));
+        assert_eq!(to_clock(2_000_000_000, now, 1_000_000_000), Some(now));
+        // Older than the clock: not followed.
+        assert_eq!(to_clock(0, 1_000, 1_000_000_000), None);
     }
 }

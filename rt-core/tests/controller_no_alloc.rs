@@ -22,6 +22,7 @@ use vca_rt_core::cartesian::CartesianGuard;
 use vca_rt_core::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
 use vca_rt_core::config::Watchdogs;
 use vca_rt_core::controller::{self, Controller, Supervision};
+use vca_rt_core::handoff;
 use vca_rt_core::lifecycle::{Lifecycle, LifecycleConfig};
 use vca_rt_core::safety::contact::{ContactConfig, ContactDetector};
 use vca_rt_core::safety::watchdog::SafetyWatchdogs;
@@ -85,7 +86,7 @@ fn the_servo_cycle_neither_allocates_nor_frees() {
         .collect();
     let ep: Box<dyn CanTransport + Send> =
         Box::new(UdpEndpoint::connect(any(), hub.local_addr()).unwrap());
-    let mut master = BusMaster::new(ep, clock, MasterConfig::default(), &axes).unwrap();
+    let mut master = BusMaster::new(ep, clock.clone(), MasterConfig::default(), &axes).unwrap();
     master.run_startup(Duration::from_secs(10)).unwrap();
     let start: Vec<f64> = master
         .axes()
@@ -104,7 +105,7 @@ fn the_servo_cycle_neither_allocates_nor_frees() {
         TemporalEnsembler::new(0.01),
         &start,
     );
-    let (handoff, ends) = controller::handoff();
+    let (handoff, ends) = handoff::handoff(clock.clone());
     // Home 0.1 rad from where joint 0 is: the start-up homing moves it there first.
     let mut home = [0.0; MAX_AXES];
     home[..7].copy_from_slice(&start);

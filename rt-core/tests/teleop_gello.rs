@@ -75,7 +75,7 @@ fn chain() -> PtyChain {
 }
 
 /// Largest |measured - master| over the 14 axes.
-fn tracking_error(s: &vca_rt_core::controller::Snapshot, master: &[[f64; 7]; 2]) -> f64 {
+fn tracking_error(s: &vca_rt_core::snapshot::ServoSnapshot, master: &[[f64; 7]; 2]) -> f64 {
     (0..14)
         .map(|i| (s.position[i] - master[i / 7][i % 7]).abs())
         .fold(0.0, f64::max)
@@ -266,6 +266,7 @@ fn vca_rt_stops_at_start_up_naming_a_missing_master_calibration() {
 
 #[test]
 fn gello_teleop_opened_from_the_config_gives_the_masters_pose_without_allocating() {
+    use vca_hw_drivers::can::Clock;
     use vca_rt_core::teleop::TeleopSource;
     let chains = [chain(), chain()];
     let mut master = [HOME, HOME];
@@ -287,10 +288,12 @@ fn gello_teleop_opened_from_the_config_gives_the_masters_pose_without_allocating
     );
     let cfg = RobotConfig::parse(&text, &dir.path().join("robot.toml")).unwrap();
     let mut source = GelloTeleop::open(&cfg).unwrap().unwrap();
+    // The controller's clock, which the samples are stamped on.
+    let clock = vca_hw_drivers::can::MonotonicClock::new();
     let deadline = std::time::Instant::now() + Duration::from_secs(10);
     let sample = loop {
         let before = vca_test_support::allocator_calls();
-        let s = source.latest();
+        let s = source.latest(clock.now_ns());
         assert_eq!(
             vca_test_support::allocator_calls(),
             before,
@@ -315,7 +318,7 @@ fn gello_teleop_opened_from_the_config_gives_the_masters_pose_without_allocating
             sample.positions[i]
         );
     }
-    assert!(sample.stamp.elapsed() < Duration::from_secs(5));
+    assert!(Duration::from_nanos(clock.now_ns() - sample.stamp_ns) < Duration::from_secs(5));
     // Silent masters: no new sample is returned.
     for c in &chains {
         let mut g = c.chain();
@@ -324,10 +327,10 @@ fn gello_teleop_opened_from_the_config_gives_the_masters_pose_without_allocating
         }
     }
     std::thread::sleep(Duration::from_millis(300));
-    let _ = source.latest();
+    let _ = source.latest(clock.now_ns());
     std::thread::sleep(Duration::from_millis(300));
     assert!(
-        source.latest().is_none(),
+        source.latest(clock.now_ns()).is_none(),
         "a sample with the masters silent"
     );
 }

@@ -19,10 +19,12 @@ use vca_protocol::msg::*;
 use vca_rt_core::assemble;
 use vca_rt_core::capacity::MAX_AXES;
 use vca_rt_core::config::RobotConfig;
-use vca_rt_core::controller::{self, Controller, Snapshot};
+use vca_rt_core::controller::Controller;
+use vca_rt_core::handoff;
 use vca_rt_core::kinematics::{ArmKinematics, arm_features, relative_features};
 use vca_rt_core::rt::RtRequest;
 use vca_rt_core::servo_loop;
+use vca_rt_core::snapshot::ServoSnapshot;
 use vca_rt_core::teleop_gello::GelloTeleop;
 
 #[derive(Debug, Parser)]
@@ -119,7 +121,7 @@ struct Publishing {
 }
 
 impl Publishing {
-    fn proprio(&self, s: &Snapshot) -> Proprio {
+    fn proprio(&self, s: &ServoSnapshot) -> Proprio {
         let mut state = Vec::with_capacity(29);
         let mut tools = Vec::new();
         let mut first = 0;
@@ -199,7 +201,8 @@ async fn main() -> Result<()> {
         "all drives started; disabled until an operator Enable"
     );
 
-    let (handoff, ends) = controller::handoff();
+    // The masters' clock (every `MonotonicClock` shares one origin).
+    let (handoff, ends) = handoff::handoff(Arc::new(MonotonicClock::new()));
     let period_ns = 1_000_000_000 / u64::from(cfg.rates.servo_hz);
     let supervision = assemble::supervision(&cfg, &kinematics)?;
     let task_space = assemble::task_space(&cfg, &kinematics)?;
@@ -316,7 +319,7 @@ async fn main() -> Result<()> {
     let stop = shutdown(args.duration_s);
     tokio::pin!(stop);
     let mut last_status = Instant::now() - Duration::from_secs(1);
-    let mut latest: Option<Snapshot> = None;
+    let mut latest: Option<ServoSnapshot> = None;
     let mut loop_window = servo.stats().snapshot();
     let mut ticker = tokio::time::interval(Duration::from_millis(2));
     loop {

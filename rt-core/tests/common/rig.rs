@@ -15,9 +15,11 @@ use vca_hw_drivers::canopen::{BusMaster, NodeId};
 use vca_protocol::msg::{ActionChunk, CommandKind};
 use vca_rt_core::assemble;
 use vca_rt_core::config::RobotConfig;
-use vca_rt_core::controller::{self, BusEnds, Controller, Snapshot};
+use vca_rt_core::controller::Controller;
+use vca_rt_core::handoff::{self, BusEnds};
 use vca_rt_core::kinematics::ArmKinematics;
 use vca_rt_core::servo_loop::Cycle;
+use vca_rt_core::snapshot::ServoSnapshot;
 use vca_sim_mock::{SimBus, SimDrive, SimDriveConfig};
 
 use super::sim_arm::any;
@@ -109,9 +111,9 @@ pub struct Rig {
     /// Each arm's kinematics.
     pub kin: Vec<ArmKinematics>,
     /// The newest snapshot.
-    pub last: Option<Snapshot>,
+    pub last: Option<ServoSnapshot>,
     /// Every snapshot so far.
-    pub snapshots: Vec<Snapshot>,
+    pub snapshots: Vec<ServoSnapshot>,
     /// Allocator calls made inside `cycle` so far (0 unless the test installs the counter).
     pub allocations: u64,
     /// Next servo tick.
@@ -171,7 +173,7 @@ impl Rig {
             .collect();
         let task_space = assemble::task_space(&cfg, &kin).unwrap();
         let initial = assemble::initial_command(task_space.as_ref(), &positions);
-        let (handoff, ends) = controller::handoff();
+        let (handoff, ends) = handoff::handoff(clock.clone());
         let mut ctl = Controller::new(
             masters,
             assemble::executor(&cfg, &initial),
@@ -241,7 +243,12 @@ impl Rig {
     }
 
     /// Cycles until a snapshot satisfies `pred` (panics naming `what` after `max` cycles).
-    pub fn until(&mut self, what: &str, max: u64, pred: impl Fn(&Snapshot) -> bool) -> Snapshot {
+    pub fn until(
+        &mut self,
+        what: &str,
+        max: u64,
+        pred: impl Fn(&ServoSnapshot) -> bool,
+    ) -> ServoSnapshot {
         for _ in 0..max {
             self.cycle();
             if let Some(s) = self.last.filter(|s| pred(s)) {
