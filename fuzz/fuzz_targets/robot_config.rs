@@ -9,7 +9,7 @@ use libfuzzer_sys::fuzz_target;
 use vca_fuzz::config_dir;
 use vca_rt_core::assemble;
 use vca_robot::config::RobotConfig;
-use vca_rt_core::controller::MAX_AXES;
+use vca_rt_core::capacity::MAX_AXES;
 use vca_robot::kinematics::ArmKinematics;
 
 fuzz_target!(|data: &[u8]| {

@@ -8,10 +8,10 @@ use tch::Device;
 use vca_sim_scene::eval::{ChunkSource, Observation, SourceError, View};
 
 use vca_ml_worker::policy::vca::VcaPolicy;
-use vca_robot::action_bounds::ActionBounds;
-use vca_robot::config::RobotConfig;
 use vca_ml_worker::policy::vca::observation::{Image, Mask, Observation as PolicyObservation};
 use vca_ml_worker::policy::vca::policy::VcaCheckpointError;
+use vca_robot::action_bounds::ActionBounds;
+use vca_robot::config::RobotConfig;
 
 /// A trained policy in the loop. Its cameras must be scene camera names (`head`,
 /// `wrist_left`, `wrist_right` in config/sim.toml); the masked views get the ground-truth mask
@@ -52,7 +52,11 @@ impl PolicySource {
                 .map(|n| n.to_string_lossy().into_owned())
                 .unwrap_or_default()
         );
-        Ok(PolicySource::new(policy, id, ActionBounds::from_config(robot)))
+        Ok(PolicySource::new(
+            policy,
+            id,
+            ActionBounds::from_config(robot),
+        ))
     }
 
     /// Predicted action values moved into the robot's ranges so far.

@@ -6,9 +6,10 @@
 use vca_hw_drivers::canopen::{AxisKind, GripperScale, JointScale, MasterConfig, NodeId};
 use vca_protocol::msg::ActionSpace;
 
+use crate::capacity::{DIM_CAPACITY, MAX_AXES};
 use crate::cartesian::{ArmAxes, CartesianError, CartesianGuard};
 use crate::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
-use crate::controller::{DIM_CAPACITY, Executor, MAX_AXES, Supervision};
+use crate::controller::{Executor, Supervision};
 use crate::lifecycle::{Lifecycle, LifecycleConfig, LifecycleError};
 use crate::safety::arm_distance::ArmDistanceConfig;
 use crate::safety::contact::{ContactConfig, ContactDetector, ContactError};

@@ -17,8 +17,6 @@ use anyhow::Context;
 use clap::{Parser, ValueEnum};
 use vca_bus::{Bus, BusConfig, Mode, Queue, topics};
 use vca_ml_worker::service::config::MlConfig;
-use vca_robot::action_bounds::ActionBounds;
-use vca_robot::config::RobotConfig;
 use vca_ml_worker::service::fatal::Fault;
 use vca_ml_worker::service::frames::{Frame, FrameRing, to_rgb};
 use vca_ml_worker::service::health::{self, HealthInfo};
@@ -28,6 +26,8 @@ use vca_ml_worker::service::stats::ServiceStats;
 use vca_ml_worker::service::targets::TargetSelector;
 use vca_ml_worker::service::tracker_task::TrackerTask;
 use vca_protocol::msg::WorkerRole;
+use vca_robot::action_bounds::ActionBounds;
+use vca_robot::config::RobotConfig;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Role {

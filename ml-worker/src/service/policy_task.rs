@@ -223,8 +223,11 @@ impl PolicyTask {
                 let moved = b.clamp(&mut actions);
                 if moved > 0 {
                     if ServiceStats::get(&self.stats.actions_clamped) == 0 {
-                        tracing::warn!(t_obs = proprio.t_obs, moved,
-                            "predicted actions outside the robot's ranges: clamped (counted)");
+                        tracing::warn!(
+                            t_obs = proprio.t_obs,
+                            moved,
+                            "predicted actions outside the robot's ranges: clamped (counted)"
+                        );
                     }
                     ServiceStats::add(&self.stats.actions_clamped, moved as u64);
                 }

@@ -20,9 +20,13 @@ use vca_robot::config::RobotConfig;
 use vca_robot::kinematics::ArmKinematics;
 use vca_robot::proprio;
 use vca_rt_core::assemble;
-use vca_rt_core::controller::{self, Controller, MAX_AXES, Snapshot};
+use vca_rt_core::capacity::MAX_AXES;
+use vca_rt_core::controller::Controller;
+use vca_rt_core::handoff;
+
 use vca_rt_core::rt::RtRequest;
 use vca_rt_core::servo_loop;
+use vca_rt_core::snapshot::ServoSnapshot;
 use vca_rt_core::teleop_gello::GelloTeleop;
 
 #[derive(Debug, Parser)]
@@ -118,7 +122,7 @@ struct Publishing {
 }
 
 impl Publishing {
-    fn proprio(&self, s: &Snapshot) -> Proprio {
+    fn proprio(&self, s: &ServoSnapshot) -> Proprio {
         let state = proprio::features(&self.kinematics, &s.position[..s.axes]);
         Proprio {
             header: Header::new(Time::now(), "robot"),
@@ -182,7 +186,8 @@ async fn main() -> Result<()> {
         "all drives started; disabled until an operator Enable"
     );
 
-    let (handoff, ends) = controller::handoff();
+    // The masters' clock (every `MonotonicClock` shares one origin).
+    let (handoff, ends) = handoff::handoff(Arc::new(MonotonicClock::new()));
     let period_ns = 1_000_000_000 / u64::from(cfg.rates.servo_hz);
     let supervision = assemble::supervision(&cfg, &kinematics)?;
     let task_space = assemble::task_space(&cfg, &kinematics)?;
@@ -298,7 +303,7 @@ async fn main() -> Result<()> {
     let stop = shutdown(args.duration_s);
     tokio::pin!(stop);
     let mut last_status = Instant::now() - Duration::from_secs(1);
-    let mut latest: Option<Snapshot> = None;
+    let mut latest: Option<ServoSnapshot> = None;
     let mut loop_window = servo.stats().snapshot();
     let mut ticker = tokio::time::interval(Duration::from_millis(2));
     loop {
