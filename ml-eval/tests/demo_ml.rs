@@ -10,9 +10,13 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use vca_ml_eval::PolicySource;
 use vca_ml_eval::configs::SimModel;
 use vca_ml_worker::policy::vca::{NormStats, VcaPolicy};
+use vca_robot::action_bounds::ActionBounds;
 use vca_robot::config::RobotConfig;
+use vca_sim_scene::lockstep::LockstepSim;
+use vca_sim_scene::task::{TaskKind, TaskSpec, Variant};
 use vca_test_support::figure;
 
 /// `target/<profile>/` of this test binary (where `vca` and its siblings are built).
@@ -40,8 +44,10 @@ fn demo_binaries() -> PathBuf {
 }
 
 /// A checkpoint of the simulation's small VCA whose actions are the robot's home pose (to
-/// within 1e-4 rad: the action statistics' mean is home, their spread tiny).
-fn home_checkpoint(dir: &Path, config: &Path) {
+/// within 1e-4 rad: the action statistics' mean is home, their spread tiny), except the
+/// grippers, predicted at `gripper` (outside [0, 1] makes the worker clamp them, as an
+/// undertrained policy's grippers at 1.008-1.05 once needed).
+fn home_checkpoint(dir: &Path, config: &Path, gripper: f32) {
     tch::manual_seed(5);
     let model = SimModel::default();
     let mut c = model.config(true).unwrap();
@@ -52,15 +58,19 @@ fn home_checkpoint(dir: &Path, config: &Path) {
         model.action_dim as usize,
     );
     let robot = RobotConfig::load(config).unwrap();
-    let home: Vec<f32> = robot
+    let mut home: Vec<f32> = robot
         .arms
         .iter()
         .flat_map(|a| a.home.iter().map(|&q| q as f32))
         .collect();
     assert_eq!(home.len(), model.action_dim as usize);
-    // Inside the limits by more than the network's spread: the grippers' home is fully open
-    // (1.0, the limit).
-    stats.action.mean = home.iter().map(|&q| q.min(0.99)).collect();
+    let mut g = 0;
+    for arm in &robot.arms {
+        g += arm.joint.len();
+        home[g] = gripper;
+        g += 1;
+    }
+    stats.action.mean = home;
     stats.action.std = vec![1e-5; model.action_dim as usize];
     VcaPolicy::new(c, stats).unwrap().save(dir).unwrap();
 }
@@ -71,7 +81,9 @@ fn the_demo_runs_the_ml_worker_with_a_trained_policy_checkpoint() {
     let dir = tempfile::tempdir().unwrap();
     let config = vca_test_support::sim_config::sim_config(dir.path());
     let ckpt = dir.path().join("vca");
-    home_checkpoint(&ckpt, &config);
+    // The grippers predicted past their open limit (1.0): rt-core would reject every chunk as
+    // out of range; the worker clamps them into the robot's ranges.
+    home_checkpoint(&ckpt, &config, 1.02);
     let out = Command::new(vca)
         .arg("demo")
         .arg("--config")
@@ -113,4 +125,43 @@ fn the_demo_runs_the_ml_worker_with_a_trained_policy_checkpoint() {
     // The worker's chunks reached rt-core and were executed; none was rejected.
     assert!(figure(&stdout, "demo_chunks_accepted ") >= 10.0, "{stdout}");
     assert_eq!(figure(&stdout, "demo_chunks_rejected "), 0.0, "{stdout}");
+}
+
+/// The same checkpoint in the lock-step evaluation: its chunks go through rt-core's own chunk
+/// inbox built from the robot config, so a policy whose grippers leave [0, 1] is rejected there
+/// as vca-rt rejects it, unless the policy's outputs are kept in the robot's ranges, which
+/// PolicySource does with the same ActionBounds as vca-ml.
+#[test]
+fn the_eval_accepts_what_rt_core_accepts() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = vca_test_support::sim_config::sim_config(dir.path());
+    let robot = RobotConfig::load(&config).unwrap();
+    let ckpt = dir.path().join("vca");
+    home_checkpoint(&ckpt, &config, 1.02);
+    let run = |bounds: ActionBounds| {
+        let spec = TaskSpec {
+            kind: TaskKind::BlockSorting,
+            variant: Variant::Basic,
+            seed: 1,
+        };
+        let mut sim = LockstepSim::new(&robot, &spec).unwrap();
+        let policy = VcaPolicy::load(&ckpt, Some(tch::Device::Cpu)).unwrap();
+        sim.set_source(Box::new(PolicySource::new(policy, "home", bounds)))
+            .unwrap();
+        let target = vca_sim_scene::task::choose_target(&sim.scene, 1);
+        let (x, y) = sim.render_head().click_point(target).unwrap();
+        sim.click(x, y).unwrap();
+        sim.run_for(1.0);
+        sim.rejected_chunks()
+    };
+    // Kept in the robot's ranges: every chunk accepted.
+    assert_eq!(run(ActionBounds::from_config(&robot)), 0);
+    // Grippers allowed to 1.1: the lock-step's inbox (rt-core's) rejects every chunk.
+    let mut loose = ActionBounds::from_config(&robot);
+    for (u, l) in loose.upper.iter_mut().zip(&loose.lower) {
+        if *l == 0.0 {
+            *u = 1.1;
+        }
+    }
+    assert!(run(loose) >= 10, "out-of-range chunks must be rejected");
 }

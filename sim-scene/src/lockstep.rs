@@ -30,7 +30,6 @@ use vca_robot::proprio;
 use vca_rt_core::assemble::{self, AssembleError};
 use vca_rt_core::capacity::MAX_AXES;
 use vca_rt_core::cartesian::{CartesianError, CartesianGuard};
-use vca_rt_core::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
 use vca_rt_core::controller::Executor;
 use vca_rt_core::safety::arm_distance::ArmDistanceConfig;
 use vca_rt_core::safety::chain::{self, Checks};
@@ -62,6 +61,9 @@ pub enum LockstepError {
     /// More axes than rt-core's servo loop takes.
     #[error("{0} axes; rt-core takes at most {MAX_AXES}")]
     Axes(usize),
+    /// The simulation follows joint-position chunks only.
+    #[error("policy.action_space = {0:?}: the lock-step simulation follows joint_positions only")]
+    ActionSpace(ActionSpace),
 }
 
 /// What rt-core's checks did to the commands, counted over servo ticks since the start.
@@ -184,18 +186,13 @@ impl LockstepSim {
         task::populate(&mut scene, spec);
         let expert = Expert::new(ExpertConfig::default(), spec.kind, &scene);
         let dim = scene.dim();
-        let executor = Box::new(Executor::new(
-            ExecutorConfig::new(
-                InboxConfig::new(
-                    dim,
-                    ActionSpace::JointPositions,
-                    f64::from(config.rates.policy_hz),
-                ),
-                config.substeps(),
-            ),
-            TemporalEnsembler::new(config.policy.ensembling_coefficient),
-            scene.positions(),
-        ));
+        if config.policy.action_space != ActionSpace::JointPositions || config.action_dim() != dim {
+            return Err(LockstepError::ActionSpace(config.policy.action_space));
+        }
+        // rt-core's own executor from the same config: the chunk inbox rejects what vca-rt
+        // rejects (joint and gripper ranges, chunk age, shape), so a policy is judged on what
+        // the deployed controller would execute.
+        let executor = Box::new(assemble::executor(config, scene.positions()));
         let mut joints = Vec::with_capacity(dim);
         for (a, arm) in config.arms.iter().enumerate() {
             let p = scene.arm_slice(scene.positions(), a).to_vec();
