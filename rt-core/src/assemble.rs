@@ -17,6 +17,7 @@ use crate::safety::watchdog::{SafetyWatchdogs, WatchdogError};
 use crate::safety::workspace::WorkspaceConfig;
 use crate::safety::{JointLimits, Limiter, LimitsError};
 use crate::task_space::TaskSpace;
+use vca_robot::action_bounds::ActionBounds;
 use vca_robot::config::RobotConfig;
 use vca_robot::kinematics::ArmKinematics;
 
@@ -153,29 +154,12 @@ pub fn executor(cfg: &RobotConfig, initial: &[f64]) -> Executor {
     );
     inbox.max_age_ticks =
         u64::from(cfg.watchdogs.chunk_max_age_ms) * u64::from(cfg.rates.policy_hz) / 1000;
-    let mut i = 0;
-    for arm in &cfg.arms {
-        if cfg.policy.action_space == ActionSpace::EndEffectorPose {
-            // Tool position inside the workspace box, 6-D rotation columns of unit vectors.
-            for k in 0..3 {
-                inbox.lower[i + k] = cfg.safety.workspace_min[k] as f32;
-                inbox.upper[i + k] = cfg.safety.workspace_max[k] as f32;
-            }
-            for k in 3..9 {
-                inbox.lower[i + k] = -1.0;
-                inbox.upper[i + k] = 1.0;
-            }
-            i += 9;
-        } else {
-            for j in &arm.joint {
-                inbox.lower[i] = j.position_min as f32;
-                inbox.upper[i] = j.position_max as f32;
-                i += 1;
-            }
-        }
-        inbox.lower[i] = 0.0;
-        inbox.upper[i] = 1.0;
-        i += 1;
+    // The robot's one rule for action ranges (vca-ml and the lock-step eval keep to the same).
+    let bounds = ActionBounds::from_config(cfg);
+    let limits = bounds.lower.iter().zip(&bounds.upper);
+    for ((l, u), (&lo, &hi)) in inbox.lower.iter_mut().zip(&mut inbox.upper).zip(limits) {
+        *l = lo as f32;
+        *u = hi as f32;
     }
     let exec = ExecutorConfig::new(inbox, cfg.substeps());
     Executor::new(
