@@ -7,10 +7,10 @@
 
 use libfuzzer_sys::fuzz_target;
 use vca_fuzz::config_dir;
-use vca_rt_core::assemble;
 use vca_robot::config::RobotConfig;
-use vca_rt_core::capacity::MAX_AXES;
 use vca_robot::kinematics::ArmKinematics;
+use vca_rt_core::assemble;
+use vca_rt_core::capacity::MAX_AXES;
 
 fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else {

@@ -15,8 +15,8 @@
 //!   was, every acceptance adds one to `accepted`.
 
 use vca_protocol::msg::{ActionChunk, ActionSpace, Header};
-use vca_rt_core::assemble;
 use vca_robot::config::RobotConfig;
+use vca_rt_core::assemble;
 use vca_rt_core::capacity::{CHUNK_CAPACITY, MAX_AXES};
 
 /// One step of the stream.
