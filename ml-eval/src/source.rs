@@ -155,7 +155,12 @@ impl ChunkSource for PolicySource {
             .predict_chunk(&input)
             .map_err(|e| SourceError::Policy(e.to_string()))?;
         let mut actions = chunk.actions;
-        self.clamped += self.bounds.clamp(&mut actions) as u64;
+        let moved = self.bounds.clamp(&mut actions) as u64;
+        if moved > 0 && self.clamped == 0 {
+            tracing::warn!(model = %self.model_id, moved,
+                "predicted actions outside the robot's ranges: clamped (counted)");
+        }
+        self.clamped += moved;
         Ok(actions)
     }
 
