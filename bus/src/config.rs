@@ -107,6 +107,27 @@ pub struct BusConfig {
 }
 
 impl BusConfig {
+    /// Makes this process join a running system instead of owning the config's endpoints: it
+    /// connects to the config's listen endpoints (where rt-core, which owns them, listens) and
+    /// listens on an ephemeral loopback port itself, so that the processes that joined before
+    /// learn of it (zenoh's gossip) and link to it directly. What every process but rt-core
+    /// does on one machine: the CLIs, vca-sim-scene, vca-record.
+    pub fn join_running(&mut self) {
+        self.zenoh.connect = std::mem::take(&mut self.zenoh.listen);
+        self.zenoh.listen = vec!["tcp/127.0.0.1:0".into()];
+    }
+
+    /// Replaces the config's endpoints with `connect` and `listen` where they are given
+    /// (command-line overrides: `--connect`, `--listen`); an empty list keeps the config's.
+    pub fn override_endpoints(&mut self, connect: &[String], listen: &[String]) {
+        if !connect.is_empty() {
+            self.zenoh.connect = connect.to_vec();
+        }
+        if !listen.is_empty() {
+            self.zenoh.listen = listen.to_vec();
+        }
+    }
+
     /// Reads and checks the config file at `path`.
     pub fn load(path: &Path) -> Result<BusConfig, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {

@@ -26,5 +26,7 @@ pub mod topic;
 pub use config::{BusConfig, Mode, ZenohSection};
 pub use error::{BusError, ConfigError};
 pub use security::{AccessSection, Identity, TlsSection};
-pub use session::{Bus, CameraSubscriber, Publisher, Received, RejectCounts, Subscriber};
+pub use session::{
+    Bus, CameraSubscriber, Publisher, Received, RejectCounts, Subscriber, log_rejected,
+};
 pub use topic::{Qos, Queue, Topic, topics};

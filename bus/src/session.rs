@@ -5,6 +5,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
+use vca_protocol::msg::RejectionCounters;
 use vca_protocol::{
     CameraFrame, DecodeError, DecodeLimits, Keys, Message, RejectReason, encode, version,
 };
@@ -209,6 +210,15 @@ impl<M: Message> Publisher<M> {
     }
 }
 
+/// Logs the `total`-th rejected message of a subscriber as a warning: the first ten, then every
+/// thousandth (a flood of bad messages is counted in full, not logged in full).
+pub fn log_rejected(key: &str, error: &DecodeError, total: u64) {
+    if total <= 10 || total % 1000 == 0 {
+        tracing::warn!(key, %error, reason = %error.reason(), rejected = total,
+            "message rejected (counted) and skipped");
+    }
+}
+
 /// Rejected messages of one subscriber, by reason (monotonic).
 #[derive(Debug, Default)]
 pub struct RejectCounts([AtomicU64; RejectReason::ALL.len()]);
@@ -234,6 +244,16 @@ impl RejectCounts {
     /// Messages rejected for any reason.
     pub fn total(&self) -> u64 {
         self.0.iter().map(|c| c.load(Ordering::Relaxed)).sum()
+    }
+
+    /// Adds these decode-level rejections of a chunk subscriber to rt-core's chunk counters
+    /// (which count what the inbox refuses): a payload of another type counts as `malformed`.
+    pub fn add_to(&self, c: &mut RejectionCounters) {
+        c.malformed += self.get(RejectReason::Malformed) + self.get(RejectReason::WrongType);
+        c.unknown_version += self.get(RejectReason::UnknownVersion);
+        c.non_finite += self.get(RejectReason::NonFinite);
+        c.wrong_dimension += self.get(RejectReason::WrongDimension);
+        c.out_of_range += self.get(RejectReason::OutOfRange);
     }
 }
 
@@ -333,10 +353,25 @@ pub struct Subscriber<M> {
 }
 
 impl<M: Message> Subscriber<M> {
-    /// The next message (waits).
+    /// The next message (waits); a rejected one is returned as [`BusError::Rejected`].
     pub async fn recv(&self) -> Result<Received<M>, BusError> {
         let sample = self.raw.recv().await?;
         self.raw.open(&sample, decode_typed::<M>)
+    }
+
+    /// The next valid message (waits). Rejected messages (undecodable, another version or
+    /// type, a field out of range, a non-finite value, too long) are counted in
+    /// [`Subscriber::rejected`], logged ([`log_rejected`]) and skipped, so that a subscriber
+    /// loop survives whatever the network sends; the error is only [`BusError::Closed`].
+    pub async fn next(&self) -> Result<Received<M>, BusError> {
+        loop {
+            match self.recv().await {
+                Err(BusError::Rejected { key, error }) => {
+                    log_rejected(&key, &error, self.rejected().total());
+                }
+                other => return other,
+            }
+        }
     }
 
     /// The next message if one is queued.
@@ -359,6 +394,11 @@ impl<M: Message> Subscriber<M> {
     pub fn rejected(&self) -> &RejectCounts {
         &self.raw.rejected
     }
+
+    /// The rejection counters, shared: readable after the subscriber moved into a task.
+    pub fn rejected_shared(&self) -> Arc<RejectCounts> {
+        self.raw.rejected.clone()
+    }
 }
 
 /// Receives camera frames (raw or compressed), newest only.
@@ -368,10 +408,23 @@ pub struct CameraSubscriber {
 }
 
 impl CameraSubscriber {
-    /// The next frame (waits).
+    /// The next frame (waits); a rejected one is returned as [`BusError::Rejected`].
     pub async fn recv(&self) -> Result<Received<CameraFrame>, BusError> {
         let sample = self.raw.recv().await?;
         self.raw.open(&sample, CameraFrame::decode)
+    }
+
+    /// The next valid frame (waits); rejected ones are counted, logged and skipped as
+    /// [`Subscriber::next`] does.
+    pub async fn next(&self) -> Result<Received<CameraFrame>, BusError> {
+        loop {
+            match self.recv().await {
+                Err(BusError::Rejected { key, error }) => {
+                    log_rejected(&key, &error, self.rejected().total());
+                }
+                other => return other,
+            }
+        }
     }
 
     /// The newest frame if one arrived since the last call.

@@ -38,7 +38,7 @@ pub fn spawn_listeners(
         tasks.push(tokio::spawn(async move {
             loop {
                 let r = tokio::select! {
-                    r = sub.recv() => r,
+                    r = sub.next() => r,
                     _ = stop.changed() => return,
                 };
                 let frame = match r {
@@ -116,7 +116,7 @@ fn forward<M: vca_protocol::Message>(
     tokio::spawn(async move {
         loop {
             let r = tokio::select! {
-                r = sub.recv() => r,
+                r = sub.next() => r,
                 _ = stop.changed() => return,
             };
             match r {

@@ -19,9 +19,8 @@
 //! scripted motion). Session files (the derived configs, simulated calibrations) go to
 //! `<out>/.session/`.
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -32,7 +31,8 @@ use toml::{Table, Value};
 use vca_bus::topics;
 use vca_protocol::msg::*;
 
-use super::{Process, sibling, sim_drives};
+use super::sim_drives;
+use crate::process::{self, Output, Process, sibling};
 use crate::sim_masters::{Motion, SimMasters, scripted_pose};
 
 /// `vca collect`: record demonstrations by teleoperation.
@@ -213,39 +213,25 @@ fn session_configs(
     })
 }
 
-/// Spawns `cmd` as `name`, its stderr forwarded; when `ready_marker` is given, waits (up to
-/// `wait`) for a line of its stderr containing it.
+/// Starts `cmd` as `name`, its stderr forwarded; when `ready_marker` is given, waits (up to
+/// `wait`) for a line of its stderr containing it, and goes on with a warning without one.
 fn spawn(
     name: &'static str,
-    mut cmd: Command,
+    cmd: Command,
     ready_marker: Option<&str>,
     wait: Duration,
 ) -> Result<Process> {
-    let mut child = cmd
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .with_context(|| format!("starting {name}"))?;
-    let stderr = child.stderr.take().expect("piped");
-    let (tx, rx) = std::sync::mpsc::channel();
-    let marker = ready_marker.map(str::to_owned);
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            eprintln!("[{name}] {line}");
-            if marker.as_deref().is_some_and(|m| line.contains(m)) {
-                let _ = tx.send(());
-            }
-        }
-    });
-    let p = Process { name, child };
-    if ready_marker.is_some() && rx.recv_timeout(wait).is_err() {
+    let started = process::start(name, cmd, Output::Stderr, wait, |l| {
+        ready_marker.is_some_and(|m| l.contains(m))
+    })?;
+    if ready_marker.is_some() && started.ready.is_none() {
         tracing::warn!(
             process = name,
             "no ready line within {} s; going on",
             wait.as_secs()
         );
     }
-    Ok(p)
+    Ok(started.process)
 }
 
 /// `udp:` CAN buses of the config: (name, hub address).
@@ -362,6 +348,9 @@ pub(crate) async fn run(a: CollectArgs) -> Result<()> {
     processes.push(spawn("vca-rt", rt, None, Duration::ZERO)?);
     let mut rec = Command::new(sibling("vca-record")?);
     rec.arg("--config").arg(&cfgs.peer).arg("--out").arg(&out);
+    for e in &cfgs.rt_endpoints {
+        rec.arg("--connect").arg(e);
+    }
     processes.push(spawn(
         "vca-record",
         rec,
@@ -398,7 +387,7 @@ pub(crate) async fn run(a: CollectArgs) -> Result<()> {
     let up = Instant::now();
     loop {
         exited(&mut processes)?;
-        if tokio::time::timeout(Duration::from_secs(1), proprio.recv())
+        if tokio::time::timeout(Duration::from_secs(1), proprio.next())
             .await
             .is_ok_and(|r| r.is_ok())
         {
@@ -434,7 +423,7 @@ pub(crate) async fn run(a: CollectArgs) -> Result<()> {
     let mut last_state = None;
     let following = loop {
         exited(&mut processes)?;
-        if let Ok(s) = tokio::time::timeout(Duration::from_secs(1), status.recv()).await {
+        if let Ok(s) = tokio::time::timeout(Duration::from_secs(1), status.next()).await {
             let s = s?.msg;
             if last_state != Some((s.state, s.teleop)) {
                 tracing::info!(state = ?s.state, teleop = s.teleop, "rt-core");
@@ -463,7 +452,7 @@ pub(crate) async fn run(a: CollectArgs) -> Result<()> {
         let health = bus.subscriber(topics::worker_health(&k))?;
         loop {
             exited(&mut processes)?;
-            if tokio::time::timeout(Duration::from_secs(1), health.recv())
+            if tokio::time::timeout(Duration::from_secs(1), health.next())
                 .await
                 .is_ok_and(|r| r.is_ok())
             {

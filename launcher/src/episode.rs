@@ -131,8 +131,7 @@ fn command(args: &EpisodeArgs) -> Result<OperatorCommand> {
 /// ephemeral loopback port too, so the processes that joined before link to this one).
 pub(crate) async fn join(config: &Path) -> Result<Bus> {
     let mut bus_cfg = BusConfig::load(config)?;
-    bus_cfg.zenoh.connect = std::mem::take(&mut bus_cfg.zenoh.listen);
-    bus_cfg.zenoh.listen = vec!["tcp/127.0.0.1:0".into()];
+    bus_cfg.join_running();
     Ok(Bus::open(&bus_cfg).await?)
 }
 

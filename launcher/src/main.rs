@@ -18,9 +18,8 @@
 
 mod eval;
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -32,7 +31,10 @@ use vca_protocol::msg::*;
 
 mod collect;
 mod episode;
+mod process;
 mod sim_masters;
+
+use process::{Process, sibling};
 
 #[derive(Debug, Parser)]
 #[command(version, about = "Bring VCA-rs up on one machine")]
@@ -186,63 +188,11 @@ struct MlArgs {
     random_tracker: Option<String>,
 }
 
-/// A child process killed when the demo ends, however it ends.
-struct Process {
-    name: &'static str,
-    child: Child,
-}
-
-impl Drop for Process {
-    fn drop(&mut self) {
-        // SIGTERM first so the process can shut down cleanly, then make sure.
-        let _ = Command::new("kill")
-            .arg(self.child.id().to_string())
-            .status();
-        let deadline = Instant::now() + Duration::from_secs(3);
-        while Instant::now() < deadline {
-            if let Ok(Some(_)) = self.child.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        tracing::warn!(process = self.name, "did not stop; killing it");
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-/// A sibling binary of this one (same target folder).
-fn sibling(name: &str) -> Result<PathBuf> {
-    let exe = std::env::current_exe()?;
-    let path = exe.with_file_name(name);
-    if !path.exists() {
-        bail!(
-            "{} is missing next to {}: build it first (scripts/demo does)",
-            name,
-            exe.display()
-        );
-    }
-    Ok(path)
-}
-
 fn sim_drives(hub: &str, bus: &str) -> Result<Process> {
-    let mut child = Command::new(sibling("vca-sim-drives")?)
-        .args(["--listen", hub, "--nodes", "1-7", "--bus", bus])
-        .stdout(Stdio::piped())
-        .spawn()
-        .context("starting vca-sim-drives")?;
-    let mut lines = BufReader::new(child.stdout.take().expect("piped")).lines();
-    let p = Process {
-        name: "vca-sim-drives",
-        child,
-    };
-    loop {
-        match lines.next() {
-            Some(Ok(l)) if l == "ready" => break,
-            Some(Ok(_)) => continue,
-            _ => bail!("vca-sim-drives for bus {bus} ended before it was ready"),
-        }
-    }
+    let mut cmd = Command::new(sibling("vca-sim-drives")?);
+    cmd.args(["--listen", hub, "--nodes", "1-7", "--bus", bus]);
+    let (p, _) = process::start_ready("vca-sim-drives", cmd, Duration::from_secs(60))
+        .with_context(|| format!("the drives of bus {bus}"))?;
     Ok(p)
 }
 
@@ -329,35 +279,11 @@ fn sim_scene(a: &DemoArgs) -> Result<(Process, std::sync::mpsc::Receiver<String>
     if a.policy == PolicyArg::Ml {
         cmd.arg("--scene-only");
     }
-    let mut child = cmd
-        .arg("--config")
+    cmd.arg("--config")
         .arg(&a.config)
         .args(["--task", &a.task, "--variant", &a.variant])
-        .args(["--seed", &a.seed.to_string(), "--fps", &a.fps.to_string()])
-        .stdout(Stdio::piped())
-        .spawn()
-        .context("starting vca-sim-scene")?;
-    let mut lines = BufReader::new(child.stdout.take().expect("piped")).lines();
-    let p = Process {
-        name: "vca-sim-scene",
-        child,
-    };
-    loop {
-        match lines.next() {
-            Some(Ok(l)) if l == "ready" => break,
-            Some(Ok(_)) => continue,
-            _ => bail!("vca-sim-scene ended before it was ready"),
-        }
-    }
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        for line in lines.map_while(Result::ok) {
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    Ok((p, rx))
+        .args(["--seed", &a.seed.to_string(), "--fps", &a.fps.to_string()]);
+    process::start_ready("vca-sim-scene", cmd, Duration::from_secs(120))
 }
 
 /// Starts the console as a client of rt-core's endpoint (`connect`), serving at `bind`, and
@@ -375,27 +301,20 @@ fn console(
     }
     // Listen too, on an ephemeral loopback port, so the processes that join rt-core link to it
     // directly (zenoh's gossip): its prompts reach vca-sim-scene without going through rt-core.
-    let mut child = cmd
-        .args(["--listen", "tcp/127.0.0.1:0"])
-        .stdout(Stdio::piped())
-        .spawn()
-        .with_context(|| format!("starting the console {}", path.display()))?;
-    let mut lines = BufReader::new(child.stdout.take().expect("piped")).lines();
-    let mut url = None;
-    for line in lines.by_ref().take(50).map_while(Result::ok) {
-        if let Some(i) = line.find("http://") {
-            url = Some(line[i..].split_whitespace().next().unwrap_or("").to_owned());
-            break;
-        }
-    }
-    std::thread::spawn(move || for _ in lines.map_while(Result::ok) {});
-    Ok((
-        Process {
-            name: "console",
-            child,
-        },
-        url,
-    ))
+    cmd.args(["--listen", "tcp/127.0.0.1:0"]);
+    let started = process::start(
+        "console",
+        cmd,
+        process::Output::Stdout,
+        Duration::from_secs(30),
+        |l| l.contains("http://"),
+    )
+    .with_context(|| format!("the console {}", path.display()))?;
+    let url = started.ready.as_deref().and_then(|l| {
+        let i = l.find("http://")?;
+        Some(l[i..].split_whitespace().next().unwrap_or("").to_owned())
+    });
+    Ok((started.process, url))
 }
 
 /// Starts the ml-worker `vca-ml` (tracker and policy) as a peer of rt-core's endpoints.
@@ -424,7 +343,7 @@ fn ml_worker(a: &DemoArgs, rt_endpoints: &[String]) -> Result<Process> {
     }
     Ok(Process {
         name: "vca-ml",
-        child: cmd.spawn().context("starting vca-ml")?,
+        child: process::spawn_tied(&mut cmd).context("starting vca-ml")?,
     })
 }
 
@@ -444,7 +363,7 @@ async fn demo(a: DemoArgs) -> Result<()> {
     tracing::info!("starting vca-rt");
     processes.push(Process {
         name: "vca-rt",
-        child: rt.spawn().context("starting vca-rt")?,
+        child: process::spawn_tied(&mut rt).context("starting vca-rt")?,
     });
     let expert = a.policy == PolicyArg::Expert;
     let ml = a.policy == PolicyArg::Ml;
@@ -473,11 +392,8 @@ async fn demo(a: DemoArgs) -> Result<()> {
 
     // Join the session as a client of rt-core's listen endpoints.
     let mut bus_cfg = BusConfig::load(config)?;
-    bus_cfg.zenoh.connect = std::mem::take(&mut bus_cfg.zenoh.listen);
-    // Listen too (an ephemeral loopback port), so the other processes that join rt-core learn
-    // of this one (zenoh's gossip) and link to it directly: prompts go from here to
-    // vca-sim-scene, not through rt-core.
-    bus_cfg.zenoh.listen = vec!["tcp/127.0.0.1:0".into()];
+    // Prompts go from here to vca-sim-scene directly, not through rt-core.
+    bus_cfg.join_running();
     let bus = Bus::open(&bus_cfg).await?;
     let k = bus.keys().clone();
     let proprio = bus.subscriber(topics::proprio(&k))?;
@@ -491,7 +407,7 @@ async fn demo(a: DemoArgs) -> Result<()> {
         .then(|| bus.subscriber(topics::worker_health(&k)))
         .transpose()?;
 
-    tokio::time::timeout(Duration::from_secs(30), proprio.recv())
+    tokio::time::timeout(Duration::from_secs(30), proprio.next())
         .await
         .context("rt-core did not come up within 30 s (drives not started?)")??;
     // rt-core starts Disabled. Without a console, play its part: heartbeats (without them
@@ -548,7 +464,7 @@ async fn demo(a: DemoArgs) -> Result<()> {
         },
         async {
             loop {
-                let s = status.recv().await?.msg;
+                let s = status.next().await?.msg;
                 if s.state == RtState::Idle {
                     return Ok::<_, vca_bus::BusError>(());
                 }
@@ -564,7 +480,7 @@ async fn demo(a: DemoArgs) -> Result<()> {
         // The worker's first health report names its models (loading them can take minutes).
         let report = tokio::time::timeout(Duration::from_secs(240), async {
             loop {
-                let h = worker_health.recv().await?.msg;
+                let h = worker_health.next().await?.msg;
                 if !h.policy_model_id.is_empty() {
                     return Ok::<_, vca_bus::BusError>(h);
                 }
@@ -605,7 +521,7 @@ async fn demo(a: DemoArgs) -> Result<()> {
     }
     // The newest Proprio: at the home pose.
     while let Ok(Some(_)) = proprio.try_recv() {}
-    let first = proprio.recv().await?.msg;
+    let first = proprio.next().await?.msg;
     tracing::info!(axes = first.joint_positions.len(), "rt-core is up");
     if let Some((x, y)) = a.click {
         if !prompts
@@ -630,6 +546,8 @@ async fn demo(a: DemoArgs) -> Result<()> {
     let mut plan: Vec<(u64, Vec<f32>)> = Vec::new(); // (t_obs, actions) of the chunks sent
     let (len, policy_hz) = (50u32, 50.0);
     let mut interrupted = std::pin::pin!(tokio::signal::ctrl_c());
+    let mut terminated = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .context("installing the SIGTERM handler")?;
     loop {
         if a.duration.is_some_and(|d| start.elapsed() >= d) {
             break;
@@ -732,6 +650,10 @@ async fn demo(a: DemoArgs) -> Result<()> {
                 tracing::info!("interrupted; stopping the processes");
                 break;
             }
+            _ = terminated.recv() => {
+                tracing::info!("SIGTERM; stopping the processes");
+                break;
+            }
         }
     }
     let s = last_status.context("no RtStatus received")?;
@@ -795,11 +717,8 @@ async fn send_prompt(config: &Path, prompt: Prompt) -> Result<()> {
         bail!("class must be 0..{}", MAX_CLASSES - 1);
     }
     let mut bus_cfg = BusConfig::load(config)?;
-    bus_cfg.zenoh.connect = std::mem::take(&mut bus_cfg.zenoh.listen);
-    // Listen too (an ephemeral loopback port), so the other processes that join rt-core learn
-    // of this one (zenoh's gossip) and link to it directly: prompts go from here to
-    // vca-sim-scene, not through rt-core.
-    bus_cfg.zenoh.listen = vec!["tcp/127.0.0.1:0".into()];
+    // Prompts go from here to vca-sim-scene directly, not through rt-core.
+    bus_cfg.join_running();
     let bus = Bus::open(&bus_cfg).await?;
     let k = bus.keys().clone();
     let prompts = bus.publisher(topics::prompt(&k))?;

@@ -2,7 +2,7 @@
 //! network (small CNN trunks, D = 64, 2 encoder layers) on the simulation's cameras at a low
 //! resolution, rt-core's 29 proprio features and the robot's joint-position actions.
 
-use vca_ml_worker::policy::vca::{CameraConfig, VcaConfig, VcaConfigError};
+use vca_ml_worker::policy::vca::{CameraConfig, EncoderKind, VcaConfig, VcaConfigError};
 
 /// What the simulated robot's model sees and does.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -17,11 +17,13 @@ pub struct SimModel {
     pub action_dim: i64,
     /// Actions per chunk.
     pub chunk_size: i64,
+    /// The image and mask trunks.
+    pub trunk: EncoderKind,
 }
 
 impl Default for SimModel {
     /// head, wrist_left, wrist_right at 64x48; 29 proprio; 14 actions; chunks of 25 (0.5 s at
-    /// 50 Hz).
+    /// 50 Hz); the stride-8 small trunk (8x6 tokens per view).
     fn default() -> Self {
         SimModel {
             cameras: vec!["head".into(), "wrist_left".into(), "wrist_right".into()],
@@ -29,6 +31,7 @@ impl Default for SimModel {
             proprio_dim: 29,
             action_dim: 14,
             chunk_size: 25,
+            trunk: EncoderKind::SmallCnn8,
         }
     }
 }
@@ -62,6 +65,10 @@ impl SimModel {
         c.proprio_dim = self.proprio_dim;
         c.action_dim = self.action_dim;
         c.chunk_size = self.chunk_size;
+        c.image_encoder = self.trunk;
+        c.mask_encoder = self.trunk;
+        // The scene's demonstrations record the expert's handover flag: learn it.
+        c.handover_head = true;
         c.validate()?;
         Ok(c)
     }

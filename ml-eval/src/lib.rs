@@ -7,12 +7,15 @@
 //! lock-step simulation renders at the model's resolution, the ground-truth mask of the
 //! clicked instance, vca-robot's proprio features), [`configs`] the small CPU configurations
 //! for simulated episodes, and [`pipeline`] the whole learning pipeline (expert episodes as
-//! MCAP, training of both policies, evaluation, the paper's tables). `vca-ml-eval` drives it.
+//! MCAP, training of both policies, evaluation, the paper's tables), [`memorise`] the
+//! memorisation check of the data path. `vca-ml-eval` drives them.
 //!
 //! [`ChunkSource`]: vca_sim_scene::eval::ChunkSource
 
 pub mod configs;
+pub mod memorise;
 pub mod pipeline;
 pub mod source;
+pub mod trace;
 
 pub use source::PolicySource;

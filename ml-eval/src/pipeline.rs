@@ -124,7 +124,7 @@ pub enum PipelineError {
     Io(PathBuf, std::io::Error),
 }
 
-fn bar(len: usize, what: &str, progress: bool) -> ProgressBar {
+pub(crate) fn bar(len: usize, what: &str, progress: bool) -> ProgressBar {
     if !progress {
         return ProgressBar::hidden();
     }
@@ -146,38 +146,68 @@ fn train(
     masked: bool,
     out: &Path,
 ) -> Result<Trained, PipelineError> {
-    let mut config = cfg.model.config(masked)?;
-    config.device = cfg.device.clone();
-    let episodes = EpisodeDataset::open(dir, &config, &EpisodeOptions::default())?;
-    let bytes = episodes.len() as u64 * sample_bytes(&config);
-    let preloaded;
-    let data: &dyn Dataset = if bytes <= cfg.preload_max_bytes {
-        let b = bar(episodes.len(), "preload", cfg.progress);
-        b.set_message(format!("{} MB", bytes / 1_000_000));
-        preloaded = VecDataset::preload(&episodes, &mut |_| b.inc(1)).map_err(TrainError::from)?;
-        b.finish_and_clear();
-        tracing::info!(
-            samples = preloaded.len(),
-            mbytes = bytes / 1_000_000,
-            "episodes read into memory"
-        );
-        &preloaded
-    } else {
-        &episodes
+    let job = TrainJob {
+        model: &cfg.model,
+        train: &cfg.train,
+        device: &cfg.device,
+        preload_max_bytes: cfg.preload_max_bytes,
+        progress: cfg.progress,
     };
-    let mut trainer = Trainer::new(config, cfg.train.clone(), data)?;
-    let train_samples = trainer.split().0.len();
-    let started = Instant::now();
-    let state = trainer.run(data, Some(out), cfg.progress)?;
-    Ok(Trained {
-        label: if masked { "VCA" } else { "ACT" }.into(),
-        checkpoint: out.to_owned(),
-        steps: state.step,
-        batch_size: cfg.train.batch_size,
-        train_samples,
-        wall_s: started.elapsed().as_secs_f64(),
-        final_loss: state.history.last().map_or(f64::NAN, |l| l.loss),
-    })
+    job.run(dir, masked, out)
+}
+
+/// How a policy is trained on a folder of episodes.
+#[derive(Debug, Clone, Copy)]
+pub struct TrainJob<'a> {
+    /// The models' cameras, resolution, dimensions and chunk size.
+    pub model: &'a SimModel,
+    /// Steps, batch size, learning rates, seed.
+    pub train: &'a TrainConfig,
+    /// `cpu`, `cuda`, `auto`.
+    pub device: &'a str,
+    /// Episodes of at most this many sample bytes are read into memory first (0: never).
+    pub preload_max_bytes: u64,
+    /// Progress bars on stderr.
+    pub progress: bool,
+}
+
+impl TrainJob<'_> {
+    /// Trains `masked` (VCA) or vanilla ACT on the episodes of `dir`, checkpoints into `out`.
+    pub fn run(&self, dir: &Path, masked: bool, out: &Path) -> Result<Trained, PipelineError> {
+        let mut config = self.model.config(masked)?;
+        config.device = self.device.to_owned();
+        let episodes = EpisodeDataset::open(dir, &config, &EpisodeOptions::default())?;
+        let bytes = episodes.len() as u64 * sample_bytes(&config);
+        let preloaded;
+        let data: &dyn Dataset = if bytes <= self.preload_max_bytes {
+            let b = bar(episodes.len(), "preload", self.progress);
+            b.set_message(format!("{} MB", bytes / 1_000_000));
+            preloaded =
+                VecDataset::preload(&episodes, &mut |_| b.inc(1)).map_err(TrainError::from)?;
+            b.finish_and_clear();
+            tracing::info!(
+                samples = preloaded.len(),
+                mbytes = bytes / 1_000_000,
+                "episodes read into memory"
+            );
+            &preloaded
+        } else {
+            &episodes
+        };
+        let mut trainer = Trainer::new(config, self.train.clone(), data)?;
+        let train_samples = trainer.split().0.len();
+        let started = Instant::now();
+        let state = trainer.run(data, Some(out), self.progress)?;
+        Ok(Trained {
+            label: if masked { "VCA" } else { "ACT" }.into(),
+            checkpoint: out.to_owned(),
+            steps: state.step,
+            batch_size: self.train.batch_size,
+            train_samples,
+            wall_s: started.elapsed().as_secs_f64(),
+            final_loss: state.history.last().map_or(f64::NAN, |l| l.loss),
+        })
+    }
 }
 
 /// Evaluates one policy (None: the expert) with a progress bar.
@@ -222,6 +252,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<PipelineResult, PipelineError> {
         frame_every: cfg.frame_every,
         time_limit_s: cfg.collect_time_limit_s,
         dir: dir.clone(),
+        fixed_scene: None,
     };
     let started = Instant::now();
     let b = bar(cfg.episodes, "collect", cfg.progress);

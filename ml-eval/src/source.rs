@@ -7,9 +7,9 @@ use std::path::Path;
 use tch::Device;
 use vca_sim_scene::eval::{ChunkSource, Observation, SourceError, View};
 
-use vca_ml_worker::policy::vca::VcaPolicy;
 use vca_ml_worker::policy::vca::observation::{Image, Mask, Observation as PolicyObservation};
 use vca_ml_worker::policy::vca::policy::VcaCheckpointError;
+use vca_ml_worker::policy::vca::{VcaConfig, VcaPolicy};
 use vca_robot::action_bounds::ActionBounds;
 use vca_robot::config::RobotConfig;
 
@@ -24,6 +24,8 @@ pub struct PolicySource {
     model_id: String,
     bounds: ActionBounds,
     clamped: u64,
+    /// The last chunk's handover flag.
+    handover: bool,
 }
 
 impl PolicySource {
@@ -34,6 +36,7 @@ impl PolicySource {
             model_id: model_id.into(),
             bounds,
             clamped: 0,
+            handover: false,
         }
     }
 
@@ -106,54 +109,12 @@ impl ChunkSource for PolicySource {
     fn update(&mut self, _obs: &Observation<'_>) {}
 
     fn chunk(&mut self, obs: &Observation<'_>) -> Result<Vec<f32>, SourceError> {
-        let config = self.policy.config();
-        if obs.frames.len() != config.cameras.len() {
-            return Err(SourceError::Policy(format!(
-                "{} frames rendered, the model has {} cameras",
-                obs.frames.len(),
-                config.cameras.len()
-            )));
-        }
-        let dim = obs.measured.len();
-        if config.action_dim as usize != dim {
-            return Err(SourceError::Policy(format!(
-                "the model's actions have {} values, the robot has {dim} axes",
-                config.action_dim
-            )));
-        }
-        let mut images = BTreeMap::new();
-        let mut masks = BTreeMap::new();
-        for (cam, frame) in config.cameras.iter().zip(obs.frames) {
-            let (h, w) = (frame.height as usize, frame.width as usize);
-            images.insert(
-                cam.name.clone(),
-                Image {
-                    height: h,
-                    width: w,
-                    data: frame.rgb.clone(),
-                },
-            );
-            if cam.masked {
-                let mask = match obs.target {
-                    Some(id) => Mask {
-                        height: h,
-                        width: w,
-                        data: frame.mask_of(id),
-                    },
-                    None => Mask::empty(h, w),
-                };
-                masks.insert(cam.name.clone(), mask);
-            }
-        }
-        let input = PolicyObservation {
-            images,
-            masks,
-            proprio: obs.proprio.to_vec(),
-        };
+        let input = policy_observation(self.policy.config(), obs)?;
         let chunk = self
             .policy
             .predict_chunk(&input)
             .map_err(|e| SourceError::Policy(e.to_string()))?;
+        self.handover = chunk.handover();
         let mut actions = chunk.actions;
         let moved = self.bounds.clamp(&mut actions) as u64;
         if moved > 0 && self.clamped == 0 {
@@ -167,4 +128,63 @@ impl ChunkSource for PolicySource {
     fn is_idle(&self) -> Option<bool> {
         None
     }
+
+    /// The handover head's flag of the last chunk (see [`PredictedChunk::handover`]).
+    ///
+    /// [`PredictedChunk::handover`]: vca_ml_worker::policy::vca::PredictedChunk::handover
+    fn handover(&self, _t_obs: u64) -> bool {
+        self.handover
+    }
+}
+
+/// What a policy of `config` is fed at `obs`: each camera's rendered frame, for a masked camera
+/// the ground-truth mask of the clicked instance (empty before a click), and the proprio
+/// features. Errors when the frames or the robot's axes do not fit the model.
+pub fn policy_observation(
+    config: &VcaConfig,
+    obs: &Observation<'_>,
+) -> Result<PolicyObservation, SourceError> {
+    if obs.frames.len() != config.cameras.len() {
+        return Err(SourceError::Policy(format!(
+            "{} frames rendered, the model has {} cameras",
+            obs.frames.len(),
+            config.cameras.len()
+        )));
+    }
+    let dim = obs.measured.len();
+    if config.action_dim as usize != dim {
+        return Err(SourceError::Policy(format!(
+            "the model's actions have {} values, the robot has {dim} axes",
+            config.action_dim
+        )));
+    }
+    let mut images = BTreeMap::new();
+    let mut masks = BTreeMap::new();
+    for (cam, frame) in config.cameras.iter().zip(obs.frames) {
+        let (h, w) = (frame.height as usize, frame.width as usize);
+        images.insert(
+            cam.name.clone(),
+            Image {
+                height: h,
+                width: w,
+                data: frame.rgb.clone(),
+            },
+        );
+        if cam.masked {
+            let mask = match obs.target {
+                Some(id) => Mask {
+                    height: h,
+                    width: w,
+                    data: frame.mask_of(id),
+                },
+                None => Mask::empty(h, w),
+            };
+            masks.insert(cam.name.clone(), mask);
+        }
+    }
+    Ok(PolicyObservation {
+        images,
+        masks,
+        proprio: obs.proprio.to_vec(),
+    })
 }

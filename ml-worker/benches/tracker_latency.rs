@@ -25,7 +25,7 @@ use std::time::Instant;
 
 use tch::{Device, Kind, Tensor};
 use vca_ml_worker::device::DeviceRequest;
-use vca_ml_worker::tracker::{EfficientTam, Prompt, Tracker, TrackerConfig};
+use vca_ml_worker::tracker::{EfficientTam, Tracker, TrackerConfig, TrackerPrompt};
 
 const CONFIG: &str = "efficienttam_ti_512x512";
 const SAM21: &str = "sam2.1_hiera_t";
@@ -173,7 +173,7 @@ fn ours_with(
     t.track(&frame(s, 0, device)).unwrap();
     for c in 0..classes {
         let x = s as f32 * (0.2 + 0.15 * c as f32);
-        t.prompt(c, &Prompt::Points(vec![(x, s as f32 * 0.4, true)]))
+        t.prompt(c, &TrackerPrompt::Points(vec![(x, s as f32 * 0.4, true)]))
             .unwrap();
     }
     let mut times = Vec::new();

@@ -16,7 +16,7 @@ use std::time::Instant;
 
 use tch::{Device, Kind, Tensor, nn};
 use vca_ml_worker::device::DeviceRequest;
-use vca_ml_worker::tracker::{EfficientTam, Prompt, Tracker, TrackerConfig};
+use vca_ml_worker::tracker::{EfficientTam, Tracker, TrackerConfig, TrackerPrompt};
 
 fn arg(name: &str) -> Option<String> {
     let args: Vec<String> = std::env::args().collect();
@@ -93,7 +93,10 @@ fn run(
     for k in 0..4 {
         let x = side as f32 * (0.2 + 0.2 * k as f32);
         tracker
-            .prompt(k, &Prompt::Points(vec![(x, side as f32 * 0.5, true)]))
+            .prompt(
+                k,
+                &TrackerPrompt::Points(vec![(x, side as f32 * 0.5, true)]),
+            )
             .unwrap();
     }
     let last = *checkpoints.iter().max().unwrap();

@@ -73,6 +73,7 @@ fn act_like(h: i64, w: i64, device: &str) -> VcaConfig {
         kl_weight: 10.0,
         device: device.into(),
         precision: Precision::F32,
+        handover_head: false,
     }
 }
 
@@ -111,6 +112,7 @@ fn bench_train(root: &Path, device: &str, n: usize, rounds: usize, threads: usiz
                 proprio: (0..14).map(|_| rng.random_range(-1.0..1.0)).collect(),
                 actions: (0..k * 14).map(|_| rng.random_range(-1.0..1.0)).collect(),
                 action_is_pad: (0..k).map(|j| j >= k - 10).collect(),
+                action_handover: vec![false; k],
                 idle: false,
                 episode: i,
             })

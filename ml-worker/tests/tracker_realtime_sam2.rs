@@ -32,7 +32,7 @@ use std::time::Instant;
 
 use tch::{Device, Kind, Tensor};
 use tracker_common::{tracker_python, workspace_root};
-use vca_ml_worker::tracker::{EfficientTam, Prompt, Tracker, TrackerConfig};
+use vca_ml_worker::tracker::{EfficientTam, Tracker, TrackerConfig, TrackerPrompt};
 
 const HARNESS: &str = "python/crosscheck/realtime_sam2_compare.py";
 
@@ -172,11 +172,11 @@ fn realtime_sam2_stream() {
         let start = Instant::now();
         let mut out = tracker.track(&frames.get(t)).unwrap();
         if t == c0 {
-            let p = Prompt::Points(vec![(clicks[0], clicks[1], true)]);
+            let p = TrackerPrompt::Points(vec![(clicks[0], clicks[1], true)]);
             out = tracker.prompt(0, &p).unwrap();
         }
         if t == m {
-            let p = Prompt::Points(vec![(clicks[2], clicks[3], true)]);
+            let p = TrackerPrompt::Points(vec![(clicks[2], clicks[3], true)]);
             out = tracker.prompt(1, &p).unwrap();
         }
         if t == r {

@@ -19,7 +19,7 @@ use std::sync::OnceLock;
 use tch::{Device, Kind, Tensor, nn};
 use tracker_common::{assert_close, oracle_script, read};
 use vca_ml_worker::tracker::image_encoder::ImageEncoder;
-use vca_ml_worker::tracker::{EfficientTam, Prompt, Tracker, TrackerConfig};
+use vca_ml_worker::tracker::{EfficientTam, Tracker, TrackerConfig, TrackerPrompt};
 
 const NAME: &str = "sam2.1_hiera_t";
 
@@ -178,7 +178,7 @@ fn stream_matches_official_video_predictor() {
         let mut out = tracker.track(&frames.get(i)).unwrap();
         if i == 0 {
             out = tracker
-                .prompt(0, &Prompt::Points(vec![(cx, cy, true)]))
+                .prompt(0, &TrackerPrompt::Points(vec![(cx, cy, true)]))
                 .unwrap();
         }
         let ours = out.mask_logits.get(0);

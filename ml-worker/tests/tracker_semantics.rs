@@ -5,7 +5,7 @@
 //! any size; typed errors.
 
 use tch::{Device, Kind, Tensor, nn};
-use vca_ml_worker::tracker::{EfficientTam, Prompt, Tracker, TrackerConfig, TrackerError};
+use vca_ml_worker::tracker::{EfficientTam, Tracker, TrackerConfig, TrackerError, TrackerPrompt};
 
 fn model() -> EfficientTam {
     tch::manual_seed(7);
@@ -29,8 +29,8 @@ fn frame(h: i64, w: i64, t: i64) -> Tensor {
     Tensor::stack(&[r, g, b], 2).to_kind(Kind::Uint8)
 }
 
-fn click(x: f32, y: f32) -> Prompt {
-    Prompt::Points(vec![(x, y, true)])
+fn click(x: f32, y: f32) -> TrackerPrompt {
+    TrackerPrompt::Points(vec![(x, y, true)])
 }
 
 fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
@@ -49,7 +49,7 @@ fn prompt_mid_stream_changes_only_that_class() {
     let after = t
         .prompt(
             1,
-            &Prompt::Box {
+            &TrackerPrompt::Box {
                 x0: 70.0,
                 y0: 20.0,
                 x1: 110.0,
@@ -212,13 +212,13 @@ fn typed_errors() {
         }
     );
     assert_eq!(
-        t.prompt(0, &Prompt::Points(vec![])).unwrap_err(),
+        t.prompt(0, &TrackerPrompt::Points(vec![])).unwrap_err(),
         TrackerError::EmptyPoints
     );
     assert!(matches!(
         t.prompt(
             0,
-            &Prompt::Box {
+            &TrackerPrompt::Box {
                 x0: 10.0,
                 y0: 10.0,
                 x1: 5.0,
@@ -309,7 +309,7 @@ fn a_prompt_replaces_the_earlier_prompt_of_its_class() {
     let accumulated = both
         .prompt(
             0,
-            &Prompt::Points(vec![(38.0, 64.0, true), (90.0, 30.0, true)]),
+            &TrackerPrompt::Points(vec![(38.0, 64.0, true), (90.0, 30.0, true)]),
         )
         .unwrap();
     assert_ne!(

@@ -17,7 +17,7 @@ mod tracker_common;
 
 use tch::{Device, Kind};
 use tracker_common::{assert_close, oracle, read};
-use vca_ml_worker::tracker::{EfficientTam, Prompt, Tracker, TrackerConfig};
+use vca_ml_worker::tracker::{EfficientTam, Tracker, TrackerConfig, TrackerPrompt};
 
 #[test]
 fn stream_matches_official_video_predictor() {
@@ -46,7 +46,7 @@ fn stream_matches_official_video_predictor() {
         let mut out = tracker.track(&frames.get(i)).unwrap();
         if i == 0 {
             out = tracker
-                .prompt(0, &Prompt::Points(vec![(cx, cy, true)]))
+                .prompt(0, &TrackerPrompt::Points(vec![(cx, cy, true)]))
                 .unwrap();
         }
         let ours = out.mask_logits.get(0);

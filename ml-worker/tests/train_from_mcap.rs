@@ -193,6 +193,7 @@ fn record(dir: &Path, episodes: usize, size: u32) -> Vec<PathBuf> {
                 action_space: ActionSpace::JointPositions,
                 source: ActionSource::Teleop,
                 values: action(ep, i, size),
+                handover: false,
             };
             feed(&mut rec, &keys, commanded.into(), t + 1000);
         }

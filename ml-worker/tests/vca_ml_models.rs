@@ -10,7 +10,7 @@ use tch::{Device, Tensor, nn};
 use vca_ml_worker::policy::vca::{NormStats, VcaConfig, VcaPolicy};
 use vca_ml_worker::service::config::MlConfig;
 use vca_ml_worker::service::models::{self, ModelError, blank_observation};
-use vca_ml_worker::tracker::{EfficientTam, Prompt, Tracker, TrackerConfig};
+use vca_ml_worker::tracker::{EfficientTam, Tracker, TrackerConfig, TrackerPrompt};
 
 /// A random tiny tracker saved key for key, and its outputs on two frames (track, then a point
 /// prompt on the second).
@@ -33,7 +33,7 @@ fn frame(k: u8) -> Tensor {
 fn run_tracker(mut t: Tracker) -> (Vec<f32>, Vec<f32>) {
     t.track(&frame(0)).unwrap();
     let out = t
-        .prompt(1, &Prompt::Points(vec![(32.0, 24.0, true)]))
+        .prompt(1, &TrackerPrompt::Points(vec![(32.0, 24.0, true)]))
         .unwrap();
     let next = t.track(&frame(1)).unwrap();
     let logits = Vec::<f32>::try_from(next.mask_logits.flatten(0, -1)).unwrap();

@@ -74,16 +74,18 @@ pub enum ValidationError {
         got: usize,
     },
     /// A value outside its documented range.
-    #[error("{field} = {value} is outside [{min}, {max}]")]
+    #[error("{field} = {value} is outside {}", Bounds { min: *.min, max: *.max, min_exclusive: *.min_exclusive })]
     OutOfRange {
         /// Field path.
         field: &'static str,
         /// Value found.
         value: f64,
-        /// Smallest allowed value.
+        /// Smallest allowed value (excluded itself when `min_exclusive`).
         min: f64,
         /// Largest allowed value.
         max: f64,
+        /// Whether `min` itself is outside (a rate that must be positive: `(0, max]`).
+        min_exclusive: bool,
     },
     /// Any other broken invariant.
     #[error("{field}: {reason}")]
@@ -93,6 +95,20 @@ pub enum ValidationError {
         /// What is wrong.
         reason: &'static str,
     },
+}
+
+/// `[min, max]` or `(min, max]`, as a range error prints it.
+struct Bounds {
+    min: f64,
+    max: f64,
+    min_exclusive: bool,
+}
+
+impl fmt::Display for Bounds {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let open = if self.min_exclusive { '(' } else { '[' };
+        write!(f, "{open}{}, {}]", self.min, self.max)
+    }
 }
 
 impl ValidationError {

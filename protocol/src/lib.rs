@@ -14,14 +14,17 @@
 //! - [`Message::DEF`]: the `.msg` text and type name (`vca_msgs/msg/ActionChunk`);
 //!   [`MsgDef::ros2msg_schema`] gives the MCAP/Foxglove schema.
 //! - [`version`]: the protocol version that travels beside every payload.
-//! - [`Keys`]: the key expression of every topic; [`rle`]: the mask encoding.
+//! - [`Keys`]: the key expression of every topic; [`rle`]: the mask encoding; `jpeg` (feature
+//!   `jpeg`): the one JPEG decoder.
 //!
 //! The zenoh layer is the sibling crate `vca-bus`, so this crate stays light enough for any
-//! process (serde, thiserror, serde_bytes only).
+//! process (serde, thiserror, serde_bytes; zune-jpeg with the `jpeg` feature).
 
 pub mod any;
 pub mod cdr;
 pub mod error;
+#[cfg(feature = "jpeg")]
+pub mod jpeg;
 pub mod keys;
 mod message;
 pub mod msg;

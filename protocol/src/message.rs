@@ -189,15 +189,40 @@ pub(crate) mod check {
         min: f64,
         max: f64,
     ) -> Result<(), ValidationError> {
+        bounded(field, value, min, max, false)
+    }
+
+    /// `value` finite and inside `(0, max]` (a rate or a period).
+    pub(crate) fn positive(
+        field: &'static str,
+        value: f64,
+        max: f64,
+    ) -> Result<(), ValidationError> {
+        bounded(field, value, 0.0, max, true)
+    }
+
+    fn bounded(
+        field: &'static str,
+        value: f64,
+        min: f64,
+        max: f64,
+        min_exclusive: bool,
+    ) -> Result<(), ValidationError> {
         if !value.is_finite() {
             return Err(ValidationError::NonFinite { field, index: 0 });
         }
-        if value < min || value > max {
+        let below = if min_exclusive {
+            value <= min
+        } else {
+            value < min
+        };
+        if below || value > max {
             return Err(ValidationError::OutOfRange {
                 field,
                 value,
                 min,
                 max,
+                min_exclusive,
             });
         }
         Ok(())

@@ -98,6 +98,7 @@ pub fn all() -> Vec<AnyMessage> {
             action_space: ActionSpace::JointPositions,
             source: ActionSource::Teleop,
             values: (0..14).map(|i| i as f32 * 0.125 - 0.5).collect(),
+            handover: false,
         }
         .into(),
         action_chunk(4, 14).into(),

@@ -15,7 +15,10 @@ use crate::error::DecodeError;
 /// - 1: the first set of messages.
 /// - 2: `ActionChunk.handover` (`bool`, appended after `inference_time_us`): the policy flags
 ///   a handover between the arms (additive: every other field keeps its place and meaning).
-pub const PROTOCOL_VERSION: u16 = 2;
+/// - 3: `Action.handover` (`bool`, appended after `values`): the handover flag of the executed
+///   chunk, recorded so that policies learn it (additive as well; a version-2 `Action` is the
+///   same bytes without the last one, see [`crate::msg::Action::decode_v2`]).
+pub const PROTOCOL_VERSION: u16 = 3;
 
 /// Key of the protocol version in MCAP channel metadata (value: the decimal version).
 pub const MCAP_METADATA_KEY: &str = "vca_protocol_version";
@@ -59,7 +62,7 @@ mod tests {
     #[test]
     fn tags() {
         let t = tag("vca_msgs/msg/Prompt");
-        assert_eq!(&t[..4], b"vc\x02\x00");
+        assert_eq!(&t[..4], b"vc\x03\x00");
         assert_eq!(check_tag(&t), Ok("vca_msgs/msg/Prompt"));
         assert_eq!(check_tag(b""), Err(DecodeError::MissingVersion));
         assert_eq!(check_tag(b"vc\x01"), Err(DecodeError::MissingVersion));
@@ -68,11 +71,11 @@ mod tests {
             Err(DecodeError::MissingVersion)
         );
         assert_eq!(
-            check_tag(b"vc\x02\x00\xff"),
+            check_tag(b"vc\x03\x00\xff"),
             Err(DecodeError::MissingVersion)
         );
         assert_eq!(
-            check_tag(&[b"vc\x02\x00".as_slice(), &[b'a'; 200]].concat()),
+            check_tag(&[b"vc\x03\x00".as_slice(), &[b'a'; 200]].concat()),
             Err(DecodeError::MissingVersion)
         );
         // A version-1 sender (before ActionChunk.handover) is told apart, not misread.

@@ -111,6 +111,7 @@ fn main() {
                 action_space: ActionSpace::JointPositions,
                 source: ActionSource::Teleop,
                 values: vec![k as f32 * 1e-3; 14],
+                handover: false,
             }
             .into(),
         );

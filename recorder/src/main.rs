@@ -31,6 +31,14 @@ struct Args {
     /// Longest time in ms a message waits in memory before its chunk is written.
     #[arg(long, default_value_t = 1000)]
     flush_ms: u64,
+    /// Connect to these zenoh endpoints (repeatable), e.g. `tcp/10.0.0.2:7447` (the rt-core
+    /// machine). Default: join the running system as the CLIs do (connect to the config's
+    /// listen endpoints, which rt-core owns, and listen on an ephemeral loopback port).
+    #[arg(long, value_name = "ENDPOINT")]
+    connect: Vec<String>,
+    /// Listen on these zenoh endpoints (repeatable) instead of an ephemeral loopback port.
+    #[arg(long, value_name = "ENDPOINT")]
+    listen: Vec<String>,
 }
 
 #[tokio::main]
@@ -44,7 +52,10 @@ async fn main() -> anyhow::Result<()> {
     }
     let config_bytes = std::fs::read(&args.config)
         .with_context(|| format!("reading {}", args.config.display()))?;
-    let bus_config = BusConfig::load(&args.config)?;
+    let mut bus_config = BusConfig::load(&args.config)?;
+    // The recorder never owns the config's endpoints: rt-core listens there.
+    bus_config.join_running();
+    bus_config.override_endpoints(&args.connect, &args.listen);
     let robot = bus_config.keys.robot().to_owned();
     let mut recorder = Recorder::new(RecorderConfig {
         dir: args.out.clone(),

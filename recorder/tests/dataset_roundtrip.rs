@@ -173,6 +173,7 @@ fn record(dir: &Path) -> (PathBuf, Vec<Option<Vec<u8>>>) {
                 action_space: ActionSpace::JointPositions,
                 source: ActionSource::Teleop,
                 values: action(i),
+                handover: false,
             }
             .into(),
             t + 1000,

@@ -138,6 +138,8 @@ pub struct Controller<T: CanTransport> {
     workspace_holds: u64,
     arm_distance_holds: u64,
     handover_ticks: u64,
+    /// The arm-distance check ran with the handover minimum at the last tick.
+    handover: bool,
     gripper_force_holds: u64,
     /// Ticks left for a pending `ClearFault` (0: none pending).
     clear_pending: u32,
@@ -198,6 +200,7 @@ impl<T: CanTransport> Controller<T> {
             workspace_holds: 0,
             arm_distance_holds: 0,
             handover_ticks: 0,
+            handover: false,
             gripper_force_holds: 0,
             clear_pending: 0,
             restarting: [0; MAX_BUSES],
@@ -468,6 +471,7 @@ impl<T: CanTransport> Controller<T> {
             workspace_holds: self.workspace_holds,
             arm_distance_holds: self.arm_distance_holds,
             handover_ticks: self.handover_ticks,
+            handover: self.handover,
             gripper_force_holds: self.gripper_force_holds,
             teleop: self.teleop_mode,
             restarting: {
@@ -703,6 +707,7 @@ impl<T: CanTransport> Controller<T> {
                     && self.executor.handover();
                 self.supervision.cartesian.set_handover(handover);
                 self.handover_ticks += u64::from(handover);
+                self.handover = handover;
                 let o = chain::enforce(
                     &mut self.supervision.cartesian,
                     &mut self.limiter,
@@ -725,6 +730,7 @@ impl<T: CanTransport> Controller<T> {
             }
             None => {
                 self.limit_unkeepable = false;
+                self.handover = false;
                 self.command[..axes].copy_from_slice(&self.position[..axes]);
                 self.command_velocity = [0.0; MAX_AXES];
             }

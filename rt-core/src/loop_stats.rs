@@ -3,8 +3,8 @@
 //! at construction), the largest period, and the overrun count.
 //!
 //! [`LoopStats::record`] is real-time safe (a few relaxed atomic adds, no allocation).
-//! [`LoopStats::snapshot`] and [`Snapshot::summary`] are not (they copy the histogram); the
-//! reader takes a snapshot now and then and [`Snapshot::since`] gives the window between two.
+//! [`LoopStats::snapshot`] and [`LoopSnapshot::summary`] are not (they copy the histogram); the
+//! reader takes a snapshot now and then and [`LoopSnapshot::since`] gives the window between two.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -22,7 +22,7 @@ pub struct LoopStats {
 
 /// A copy of the counters at one moment.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Snapshot {
+pub struct LoopSnapshot {
     buckets: Vec<u64>,
     /// Largest period since start, ns.
     pub max_ns: u64,
@@ -44,7 +44,7 @@ pub struct Summary {
     /// 99.9th percentile, µs.
     pub p999_us: f64,
     /// Largest bucket with a count, µs (for the exact maximum since start see
-    /// [`Snapshot::max_ns`]).
+    /// [`LoopSnapshot::max_ns`]).
     pub max_us: f64,
 }
 
@@ -75,8 +75,8 @@ impl LoopStats {
     }
 
     /// Copies the counters (allocates; not for the servo thread).
-    pub fn snapshot(&self) -> Snapshot {
-        Snapshot {
+    pub fn snapshot(&self) -> LoopSnapshot {
+        LoopSnapshot {
             buckets: self
                 .buckets
                 .iter()
@@ -89,11 +89,11 @@ impl LoopStats {
     }
 }
 
-impl Snapshot {
+impl LoopSnapshot {
     /// The periods recorded between `earlier` and this snapshot (its `max_ns` stays the maximum
     /// since start).
-    pub fn since(&self, earlier: &Snapshot) -> Snapshot {
-        Snapshot {
+    pub fn since(&self, earlier: &LoopSnapshot) -> LoopSnapshot {
+        LoopSnapshot {
             buckets: self
                 .buckets
                 .iter()

@@ -76,6 +76,9 @@ pub struct ServoSnapshot {
     /// Ticks the arm-distance check ran with the handover minimum (a chunk flagged a
     /// handover), so far.
     pub handover_ticks: u64,
+    /// Whether it ran with the handover minimum at this tick (what the commanded `Action`
+    /// records as `handover`).
+    pub handover: bool,
     /// Ticks a gripper was kept from closing further at its force limit, so far.
     pub gripper_force_holds: u64,
     /// Following the teleoperation source instead of chunks.

@@ -23,7 +23,7 @@ use vca_hw_drivers::canopen::pdo::{COB_ID_INVALID, MapEntry};
 use vca_hw_drivers::canopen::sdo::{Request, Response};
 use vca_hw_drivers::canopen::{AbortCode, Emcy, NodeId, ObjectAddr, cob, obj};
 
-use crate::dynamics::{JointLimits, JointSim};
+use crate::dynamics::{JointSim, MotionLimits};
 use crate::faults::{DriveFaults, error_register_for};
 use crate::od::{Access, ObjectDictionary};
 
@@ -36,7 +36,7 @@ pub struct SimDriveConfig {
     /// Node id.
     pub node: NodeId,
     /// Limits of the joint (counts/s, counts/s^2).
-    pub limits: JointLimits,
+    pub limits: MotionLimits,
     /// Power-on position, counts.
     pub initial_position: f64,
     /// Encoder resolution, counts per reported step (>= 1).
@@ -62,7 +62,7 @@ impl SimDriveConfig {
         let counts_per_rad = 4096.0 * 100.0 / std::f64::consts::TAU;
         Self {
             node,
-            limits: JointLimits {
+            limits: MotionLimits {
                 max_velocity: 2.0 * counts_per_rad,
                 max_acceleration: 20.0 * counts_per_rad,
             },
@@ -83,7 +83,7 @@ impl SimDriveConfig {
     /// A gripper drive: 0..=10,000 counts of jaw travel, quicker but shorter than a joint.
     pub fn gripper(node: NodeId) -> Self {
         Self {
-            limits: JointLimits {
+            limits: MotionLimits {
                 max_velocity: 40_000.0,
                 max_acceleration: 400_000.0,
             },

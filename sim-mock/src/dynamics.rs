@@ -11,7 +11,7 @@
 
 /// Limits of a joint, in drive counts.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct JointLimits {
+pub struct MotionLimits {
     /// Largest speed, counts/s (> 0).
     pub max_velocity: f64,
     /// Largest acceleration and deceleration, counts/s^2 (> 0).
@@ -36,7 +36,7 @@ pub struct JointSim {
     /// Final target of the current interpolation, counts.
     pub target: f64,
     /// Limits.
-    pub limits: JointLimits,
+    pub limits: MotionLimits,
     /// Encoder resolution: reported positions are multiples of this many counts (>= 1).
     pub quantum: f64,
     /// Largest |velocity| ever used, counts/s.
@@ -47,7 +47,7 @@ pub struct JointSim {
 
 impl JointSim {
     /// A joint at rest at `position`.
-    pub fn new(position: f64, limits: JointLimits, quantum: f64) -> Self {
+    pub fn new(position: f64, limits: MotionLimits, quantum: f64) -> Self {
         Self {
             position,
             velocity: 0.0,
@@ -120,7 +120,7 @@ mod tests {
 
     #[test]
     fn reaches_a_far_setpoint_within_limits() {
-        let limits = JointLimits {
+        let limits = MotionLimits {
             max_velocity: 10_000.0,
             max_acceleration: 50_000.0,
         };
@@ -139,7 +139,7 @@ mod tests {
 
     #[test]
     fn follows_a_ramp_with_one_period_of_lag() {
-        let limits = JointLimits {
+        let limits = MotionLimits {
             max_velocity: 10_000.0,
             max_acceleration: 50_000.0,
         };

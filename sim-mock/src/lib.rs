@@ -21,6 +21,6 @@ pub mod lockstep;
 pub mod od;
 
 pub use drives::{SimBus, SimDrive, SimDriveConfig, SimNmt};
-pub use dynamics::{JointLimits, JointSim};
+pub use dynamics::{JointSim, MotionLimits};
 pub use faults::DriveFaults;
 pub use lockstep::Lockstep;

@@ -35,7 +35,7 @@ use vca_rt_core::safety::arm_distance::ArmDistanceConfig;
 use vca_rt_core::safety::chain::{self, Checks};
 use vca_rt_core::safety::limiter::Limiter;
 use vca_rt_core::safety::workspace::WorkspaceConfig;
-use vca_sim_mock::dynamics::{JointLimits, JointSim};
+use vca_sim_mock::dynamics::{JointSim, MotionLimits};
 
 use crate::eval::source::{ChunkSource, Observation, SourceError, View};
 use crate::expert::{Expert, ExpertConfig, ExpertError};
@@ -77,6 +77,9 @@ pub struct SafetyCounts {
     pub limiter_interventions: u64,
     /// Ticks the arm-distance check ran with the handover minimum.
     pub handover_ticks: u64,
+    /// Of those, ticks at which no gripper held an object: flagged outside any handover (a
+    /// learned flag relaxing the margin for nothing).
+    pub handover_ticks_unheld: u64,
 }
 
 /// rt-core's servo-side checks of the command (see the [module docs](self)).
@@ -176,6 +179,8 @@ pub struct LockstepSim {
     /// The command when the last prompt or reset arrived (motion detection).
     prompt_command: Vec<f64>,
     last_command: Vec<f64>,
+    /// The executing chunk's handover flag at the last servo tick.
+    last_handover: bool,
     moved: bool,
 }
 
@@ -199,7 +204,7 @@ impl LockstepSim {
             for (j, jc) in arm.joint.iter().enumerate() {
                 joints.push(JointSim::new(
                     p[j],
-                    JointLimits {
+                    MotionLimits {
                         max_velocity: jc.velocity_max,
                         max_acceleration: jc.acceleration_max,
                     },
@@ -208,7 +213,7 @@ impl LockstepSim {
             }
             joints.push(JointSim::new(
                 p[arm.joint.len()],
-                JointLimits {
+                MotionLimits {
                     max_velocity: arm.gripper.velocity_max,
                     max_acceleration: GRIPPER_ACCELERATION,
                 },
@@ -233,6 +238,7 @@ impl LockstepSim {
             policy_hz: f64::from(config.rates.policy_hz),
             rejected: 0,
             last_command: scene.positions().to_vec(),
+            last_handover: false,
             prompt_command: scene.positions().to_vec(),
             scene,
             expert,
@@ -323,6 +329,12 @@ impl LockstepSim {
     /// the commanded Action.
     pub fn commanded(&self) -> &[f64] {
         &self.last_command
+    }
+
+    /// Whether the last servo tick ran the arm-distance check with the handover minimum (the
+    /// executing chunk's flag), what vca-rt records as `Action.handover`.
+    pub fn handover(&self) -> bool {
+        self.last_handover
     }
 
     /// Runs servo ticks up to the start of the next policy tick.
@@ -519,6 +531,16 @@ impl LockstepSim {
             None => self.executor.held().to_vec(),
         };
         let handover = self.executor.handover();
+        self.last_handover = handover;
+        if handover
+            && !self
+                .scene
+                .objects
+                .iter()
+                .any(|o| matches!(o.place, crate::scene::Place::Held(_)))
+        {
+            self.safety.counts.handover_ticks_unheld += 1;
+        }
         let target = self
             .safety
             .enforce(&desired, handover, self.servo_dt)

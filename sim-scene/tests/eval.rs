@@ -255,6 +255,7 @@ fn expert_episodes_read_back_as_a_training_dataset() {
         frame_every: 2,
         time_limit_s: 40.0,
         dir: dir.path().join("episodes"),
+        fixed_scene: None,
     };
     let recorded = collect::collect(&cfg, &cc, &mut |_| {}).unwrap();
     assert_eq!(recorded.len(), 1);

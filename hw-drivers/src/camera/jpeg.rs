@@ -30,15 +30,6 @@ pub fn encode_rgb(
 
 /// Decodes a JPEG (an MJPEG frame) to rgb8; returns (width, height, pixels).
 pub fn decode_rgb(jpeg: &[u8]) -> Result<(u32, u32, Vec<u8>), CameraError> {
-    use zune_jpeg::zune_core::colorspace::ColorSpace;
-    use zune_jpeg::zune_core::options::DecoderOptions;
-    let options = DecoderOptions::default().jpeg_set_out_colorspace(ColorSpace::RGB);
-    let mut decoder = zune_jpeg::JpegDecoder::new_with_options(jpeg, options);
-    let rgb = decoder
-        .decode()
-        .map_err(|e| CameraError::Jpeg(format!("{e:?}")))?;
-    let (w, h) = decoder
-        .dimensions()
-        .ok_or_else(|| CameraError::Jpeg("no dimensions after decoding".into()))?;
-    Ok((w as u32, h as u32, rgb))
+    let img = vca_protocol::jpeg::decode_rgb8(jpeg).map_err(|e| CameraError::Jpeg(e.0))?;
+    Ok((img.width as u32, img.height as u32, img.data))
 }

@@ -8,7 +8,9 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use vca_ml_eval::PolicySource;
 use vca_ml_eval::configs::SimModel;
+use vca_ml_eval::memorise::{self, MemoriseConfig};
 use vca_ml_eval::pipeline::{self, PipelineConfig};
+use vca_ml_worker::policy::vca::EncoderKind;
 use vca_ml_worker::train::TrainConfig;
 use vca_robot::config::RobotConfig;
 use vca_sim_scene::eval::cli::{EvalArgs, EvalCommand, PolicyKind};
@@ -38,6 +40,42 @@ enum Cmd {
     /// The learning pipeline: record expert episodes as MCAP, train VCA and vanilla ACT on
     /// them, evaluate both (and the expert) on unseen scenes, print the paper-style table.
     Pipeline(PipelineArgs),
+    /// The memorisation check of the data path: demonstrations of one fixed scene and target,
+    /// VCA trained on them, evaluated on that scene with idle lengths it was not shown.
+    Memorise(MemoriseArgs),
+    /// One trial traced tick by tick, the scripted expert beside a checkpoint on the same
+    /// scene, idle length and click: `expert.csv`, `policy.csv` (commanded and measured
+    /// positions per policy tick) and the scene's events, to see where a policy leaves the
+    /// demonstrated path.
+    Trace(TraceArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct TraceArgs {
+    /// Robot config of the simulated robot.
+    #[arg(long, default_value = "config/sim.toml")]
+    config: PathBuf,
+    /// The checkpoint (VCA or vanilla ACT).
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// Output folder.
+    #[arg(long, short)]
+    out: PathBuf,
+    /// Task.
+    #[arg(long, default_value = "block-sorting")]
+    task: String,
+    /// The scene (and target).
+    #[arg(long, default_value_t = 0)]
+    scene_seed: u64,
+    /// Policy ticks before the click.
+    #[arg(long, default_value_t = 50)]
+    idle_ticks: u64,
+    /// Policy ticks after the click.
+    #[arg(long, default_value_t = 1500)]
+    ticks: u64,
+    /// Policy ticks between the policy's chunks.
+    #[arg(long, default_value_t = 2)]
+    query_every: u64,
 }
 
 #[derive(Debug, clap::Args)]
@@ -57,47 +95,14 @@ struct PipelineArgs {
     /// Seed of the first episode's scene.
     #[arg(long, default_value_t = 0)]
     collect_seed: u64,
-    /// Policy ticks (50 Hz) between recorded camera frames.
-    #[arg(long, default_value_t = 2)]
+    /// Policy ticks (50 Hz) between recorded camera frames. 1: every training sample has the
+    /// frame of its own tick, as the evaluation renders a fresh frame for every chunk (with 2,
+    /// every other sample pairs its proprio with the previous tick's frame).
+    #[arg(long, default_value_t = 1)]
     frame_every: u64,
-    /// Camera resolution of the recording and the models, WxH.
-    #[arg(long, default_value = "64x48", value_parser = parse_size)]
-    resolution: (u32, u32),
-    /// Cameras of the models (scene names), the first one masked for VCA.
-    #[arg(
-        long,
-        default_value = "head,wrist_left,wrist_right",
-        value_delimiter = ','
-    )]
-    cameras: Vec<String>,
-    /// Actions per chunk.
-    #[arg(long, default_value_t = 25)]
-    chunk_size: i64,
-    /// Training steps of each policy (the paper: 200000 at batch 128, GPU work).
-    #[arg(long, default_value_t = 2000)]
-    steps: usize,
-    /// Samples per step.
-    #[arg(long, default_value_t = 16)]
-    batch_size: usize,
-    /// Learning rate.
-    #[arg(long, default_value_t = 1e-4)]
-    lr: f64,
-    /// Learning rate of the image and mask trunks (the small CNN trunks train from scratch,
-    /// so the same as --lr by default here).
-    #[arg(long, default_value_t = 1e-4)]
-    backbone_lr: f64,
-    /// Fraction of the episodes held out for validation.
-    #[arg(long, default_value_t = 0.1)]
-    val_fraction: f64,
-    /// Training seed.
-    #[arg(long, default_value_t = 0)]
-    train_seed: u64,
-    /// Device: cpu, cuda, auto.
-    #[arg(long, default_value = "cpu")]
-    device: String,
-    /// libtorch intra-op threads (0: libtorch's default).
-    #[arg(long, default_value_t = 0)]
-    threads: i32,
+    /// The models and their training.
+    #[command(flatten)]
+    train: TrainArgs,
     /// Evaluation conditions (variants of the task, or all).
     #[arg(long, default_value = "basic")]
     condition: String,
@@ -124,6 +129,128 @@ struct PipelineArgs {
     /// No progress bars.
     #[arg(long)]
     quiet: bool,
+}
+
+/// The models and their training (the same for VCA and vanilla ACT).
+#[derive(Debug, Clone, clap::Args)]
+struct TrainArgs {
+    /// Camera resolution of the recording and the models, WxH.
+    #[arg(long, default_value = "64x48", value_parser = parse_size)]
+    resolution: (u32, u32),
+    /// Cameras of the models (scene names), the first one masked for VCA.
+    #[arg(
+        long,
+        default_value = "head,wrist_left,wrist_right",
+        value_delimiter = ','
+    )]
+    cameras: Vec<String>,
+    /// Actions per chunk.
+    #[arg(long, default_value_t = 25)]
+    chunk_size: i64,
+    /// The image and mask trunks: small-cnn8 (stride 8: 8x6 tokens per view at 64x48) or
+    /// small-cnn (stride 4: four times the tokens, about 5x the step time).
+    #[arg(long, default_value = "small-cnn8", value_parser = parse_trunk)]
+    trunk: EncoderKind,
+    /// Training steps of each policy (the paper: 200000 at batch 128, GPU work).
+    #[arg(long, default_value_t = 2000)]
+    steps: usize,
+    /// Samples per step.
+    #[arg(long, default_value_t = 16)]
+    batch_size: usize,
+    /// Learning rate.
+    #[arg(long, default_value_t = 1e-4)]
+    lr: f64,
+    /// Learning rate of the image and mask trunks (the small CNN trunks train from scratch,
+    /// so the same as --lr by default here).
+    #[arg(long, default_value_t = 1e-4)]
+    backbone_lr: f64,
+    /// Fraction of the episodes held out for validation.
+    #[arg(long, default_value_t = 0.1)]
+    val_fraction: f64,
+    /// Training seed.
+    #[arg(long, default_value_t = 0)]
+    train_seed: u64,
+    /// Device: cpu, cuda, auto.
+    #[arg(long, default_value = "cpu")]
+    device: String,
+    /// libtorch intra-op threads (0: libtorch's default).
+    #[arg(long, default_value_t = 0)]
+    threads: i32,
+}
+
+impl TrainArgs {
+    fn model(&self) -> SimModel {
+        SimModel {
+            cameras: self.cameras.clone(),
+            resolution: self.resolution,
+            chunk_size: self.chunk_size,
+            trunk: self.trunk,
+            ..SimModel::default()
+        }
+    }
+
+    fn train(&self) -> TrainConfig {
+        TrainConfig {
+            steps: self.steps,
+            batch_size: self.batch_size,
+            lr: self.lr,
+            backbone_lr: self.backbone_lr,
+            seed: self.train_seed,
+            val_fraction: self.val_fraction,
+            val_every: (self.steps / 4).max(1),
+            checkpoint_every: self.steps.max(1),
+            ..TrainConfig::default()
+        }
+    }
+}
+
+#[derive(Debug, clap::Args)]
+struct MemoriseArgs {
+    /// Robot config of the simulated robot.
+    #[arg(long, default_value = "config/sim.toml")]
+    config: PathBuf,
+    /// Output folder (episodes/, vca/, report.json, table.txt); episodes already there are
+    /// reused.
+    #[arg(long, short)]
+    out: PathBuf,
+    /// Task.
+    #[arg(long, default_value = "block-sorting")]
+    task: String,
+    /// The one scene (and target) of every demonstration and trial.
+    #[arg(long, default_value_t = 0)]
+    scene_seed: u64,
+    /// Demonstrations, their idle segments spread over 0.5..2 s.
+    #[arg(long, default_value_t = 20)]
+    demos: usize,
+    /// Policy ticks (50 Hz) between recorded camera frames.
+    #[arg(long, default_value_t = 1)]
+    frame_every: u64,
+    /// The model and its training.
+    #[command(flatten)]
+    train: TrainArgs,
+    /// Trials, each with an idle length no demonstration had.
+    #[arg(long, default_value_t = 10)]
+    trials: usize,
+    /// Simulated seconds per trial after the click.
+    #[arg(long, default_value_t = 60.0)]
+    time_limit_s: f64,
+    /// Policy ticks between chunks.
+    #[arg(long, default_value_t = 2)]
+    query_every: u64,
+    /// Exit with an error when fewer trials succeed (the check's bar: 9 of 10).
+    #[arg(long)]
+    min_success: Option<usize>,
+    /// No progress bars.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn parse_trunk(s: &str) -> Result<EncoderKind, String> {
+    match s {
+        "small-cnn" => Ok(EncoderKind::SmallCnn),
+        "small-cnn8" => Ok(EncoderKind::SmallCnn8),
+        other => Err(format!("{other:?}: expected small-cnn8 or small-cnn")),
+    }
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -203,8 +330,8 @@ fn print_timings(report: &Report) {
 }
 
 fn run_pipeline(a: &PipelineArgs) -> Result<()> {
-    if a.threads > 0 {
-        tch::set_num_threads(a.threads);
+    if a.train.threads > 0 {
+        tch::set_num_threads(a.train.threads);
     }
     let kind = TaskKind::parse(&a.task).with_context(|| format!("unknown task {}", a.task))?;
     let cfg = PipelineConfig {
@@ -218,24 +345,9 @@ fn run_pipeline(a: &PipelineArgs) -> Result<()> {
         collect_seed: a.collect_seed,
         frame_every: a.frame_every,
         collect_time_limit_s: 60.0,
-        model: SimModel {
-            cameras: a.cameras.clone(),
-            resolution: a.resolution,
-            chunk_size: a.chunk_size,
-            ..SimModel::default()
-        },
-        train: TrainConfig {
-            steps: a.steps,
-            batch_size: a.batch_size,
-            lr: a.lr,
-            backbone_lr: a.backbone_lr,
-            seed: a.train_seed,
-            val_fraction: a.val_fraction,
-            val_every: (a.steps / 4).max(1),
-            checkpoint_every: a.steps.max(1),
-            ..TrainConfig::default()
-        },
-        device: a.device.clone(),
+        model: a.train.model(),
+        train: a.train.train(),
+        device: a.train.device.clone(),
         eval: EvalPlan {
             conditions: Condition::parse_list(kind, &a.condition)?,
             trials: a.trials,
@@ -254,11 +366,11 @@ fn run_pipeline(a: &PipelineArgs) -> Result<()> {
         "pipeline: {} expert episodes ({} {}x{}), {} steps x batch {} per policy, {} trials per \
          condition; masks: {GROUND_TRUTH_MASKS}",
         a.episodes,
-        a.cameras.join("+"),
-        a.resolution.0,
-        a.resolution.1,
-        a.steps,
-        a.batch_size,
+        a.train.cameras.join("+"),
+        a.train.resolution.0,
+        a.train.resolution.1,
+        a.train.steps,
+        a.train.batch_size,
         a.trials
     );
     let r = pipeline::run(&cfg)?;
@@ -289,12 +401,152 @@ fn run_pipeline(a: &PipelineArgs) -> Result<()> {
             t.label.to_lowercase(),
             1e3 * t.wall_s / t.steps.max(1) as f64,
             t.batch_size,
-            a.device
+            a.train.device
         );
     }
     print!("{}", r.report.table());
     print_timings(&r.report);
     println!("report: {}", a.out.join("report.json").display());
+    Ok(())
+}
+
+fn run_memorise(a: &MemoriseArgs) -> Result<()> {
+    if a.train.threads > 0 {
+        tch::set_num_threads(a.train.threads);
+    }
+    let kind = TaskKind::parse(&a.task).with_context(|| format!("unknown task {}", a.task))?;
+    let mut train = a.train.train();
+    // One scene: every demonstration is training data.
+    train.val_fraction = 0.0;
+    let cfg = MemoriseConfig {
+        robot_config: a.config.clone(),
+        out: a.out.clone(),
+        condition: Condition {
+            kind,
+            variant: vca_sim_scene::Variant::Basic,
+        },
+        scene_seed: a.scene_seed,
+        demos: a.demos,
+        frame_every: a.frame_every,
+        model: a.train.model(),
+        train,
+        device: a.train.device.clone(),
+        trials: a.trials,
+        time_limit_s: a.time_limit_s,
+        query_every: a.query_every,
+        progress: !a.quiet,
+    };
+    println!(
+        "memorise: scene {} ({}), {} demonstrations, {} steps x batch {}, {} trials with unseen \
+         idle lengths; masks: {GROUND_TRUTH_MASKS}",
+        a.scene_seed,
+        cfg.condition.name(),
+        a.demos,
+        a.train.steps,
+        a.train.batch_size,
+        a.trials
+    );
+    let r = memorise::run(&cfg)?;
+    if r.recorded_now {
+        let ok = r
+            .episodes
+            .iter()
+            .filter(|e| e.outcome == vca_sim_scene::Outcome::Success)
+            .count();
+        println!(
+            "collected {} demonstrations ({ok} successful; idle ticks {:?}) in {:.1} s",
+            r.episodes.len(),
+            r.episodes.iter().map(|e| e.idle_ticks).collect::<Vec<_>>(),
+            r.collect_wall_s
+        );
+    }
+    println!(
+        "expert on scene {}: {} (target {}, {} handovers, {:.1} s)",
+        a.scene_seed,
+        r.expert.outcome.name(),
+        r.expert.target,
+        r.expert.handovers,
+        r.expert.sim_s
+    );
+    let t = &r.trained;
+    println!(
+        "trained {} {} steps x batch {} on {} samples: {:.1} s, final loss {:.4} -> {}",
+        t.label,
+        t.steps,
+        t.batch_size,
+        t.train_samples,
+        t.wall_s,
+        t.final_loss,
+        t.checkpoint.display()
+    );
+    println!(
+        "train_step_vca {:.1} ms (batch {}, {})",
+        1e3 * t.wall_s / t.steps.max(1) as f64,
+        t.batch_size,
+        a.train.device
+    );
+    for (idle, trial) in r.trial_idle_ticks.iter().zip(&r.report.trial_results) {
+        println!(
+            "trial idle {idle} ticks: {} (first grasped {:?}, target {}, handovers {}, rejected \
+             chunks {}, handover-flagged servo ticks {} of which {} with nothing held)",
+            trial.outcome.name(),
+            trial.first_grasped,
+            trial.target,
+            trial.handovers,
+            trial.rejected_chunks,
+            trial.handover_ticks,
+            trial.handover_ticks_unheld
+        );
+    }
+    println!(
+        "memorise_success {} of {} trials",
+        r.report.success, r.report.trials
+    );
+    println!("report: {}", a.out.join("report.json").display());
+    if let Some(min) = a.min_success
+        && r.report.success < min
+    {
+        bail!(
+            "{} of {} trials succeeded, fewer than --min-success {min}",
+            r.report.success,
+            r.report.trials
+        );
+    }
+    Ok(())
+}
+
+fn run_trace(a: &TraceArgs) -> Result<()> {
+    let kind = TaskKind::parse(&a.task).with_context(|| format!("unknown task {}", a.task))?;
+    let condition = Condition {
+        kind,
+        variant: vca_sim_scene::Variant::Basic,
+    };
+    let robot =
+        RobotConfig::load(&a.config).with_context(|| format!("loading {}", a.config.display()))?;
+    let policy = PolicySource::load(&a.checkpoint, None, &robot)
+        .with_context(|| format!("loading the checkpoint {}", a.checkpoint.display()))?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    for (name, source) in [
+        ("expert", None),
+        ("policy", Some(Box::new(policy) as Box<dyn ChunkSource>)),
+    ] {
+        let t = vca_ml_eval::trace::trace(
+            &robot,
+            condition,
+            a.scene_seed,
+            a.idle_ticks,
+            a.ticks,
+            source,
+            a.query_every,
+        )?;
+        let file = a.out.join(format!("{name}.csv"));
+        std::fs::write(&file, t.to_csv()).with_context(|| format!("writing {}", file.display()))?;
+        println!("{name}: {} (target {})", t.outcome.name(), t.target);
+        for (tick, e) in &t.events {
+            println!("{name} tick {tick}: {e}");
+        }
+    }
+    println!("traces: {}", a.out.display());
     Ok(())
 }
 
@@ -308,5 +560,7 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Cmd::Eval(cmd) => eval(&cmd),
         Cmd::Pipeline(a) => run_pipeline(&a),
+        Cmd::Memorise(a) => run_memorise(&a),
+        Cmd::Trace(a) => run_trace(&a),
     }
 }

@@ -99,12 +99,7 @@ fn main() -> anyhow::Result<()> {
     vca_bus::logging::init();
     let args = Args::parse();
     let mut bus_config = BusConfig::load(&args.config)?;
-    if !args.connect.is_empty() {
-        bus_config.zenoh.connect = args.connect.clone();
-    }
-    if !args.listen.is_empty() {
-        bus_config.zenoh.listen = args.listen.clone();
-    }
+    bus_config.override_endpoints(&args.connect, &args.listen);
     if args.client {
         bus_config.zenoh.mode = Mode::Client;
     }
@@ -277,7 +272,7 @@ fn main() -> anyhow::Result<()> {
                 return std::future::pending().await;
             };
             loop {
-                match sub.recv().await {
+                match sub.next().await {
                     Ok(r) => {
                         ServiceStats::add(&stats2.frames_received, 1);
                         match to_rgb(&r.msg) {
@@ -289,7 +284,6 @@ fn main() -> anyhow::Result<()> {
                             Err(e) => stats2.set_error(format!("frame: {e}")),
                         }
                     }
-                    Err(vca_bus::BusError::Rejected { .. }) => {}
                     Err(e) => return anyhow::Result::<()>::Err(e.into()),
                 }
             }

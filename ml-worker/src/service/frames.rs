@@ -88,17 +88,11 @@ pub fn to_rgb(frame: &CameraFrame) -> Result<Image, FrameError> {
                 format: c.format.clone(),
                 message,
             };
-            let options = zune_jpeg::zune_core::options::DecoderOptions::default()
-                .jpeg_set_out_colorspace(zune_jpeg::zune_core::colorspace::ColorSpace::RGB);
-            let mut decoder = zune_jpeg::JpegDecoder::new_with_options(&c.data, options);
-            let data = decoder.decode().map_err(|e| jpeg_error(e.to_string()))?;
-            let (w, h) = decoder
-                .dimensions()
-                .ok_or_else(|| jpeg_error("no dimensions".into()))?;
+            let img = vca_protocol::jpeg::decode_rgb8(&c.data).map_err(|e| jpeg_error(e.0))?;
             Ok(Image {
-                height: h,
-                width: w,
-                data,
+                height: img.height,
+                width: img.width,
+                data: img.data,
             })
         }
     }

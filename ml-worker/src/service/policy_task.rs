@@ -70,7 +70,9 @@ fn drain<M: vca_protocol::Message>(sub: &Subscriber<M>) -> Vec<M> {
     loop {
         match sub.try_recv() {
             Ok(Some(r)) => out.push(r.msg),
-            Err(BusError::Rejected { .. }) => continue,
+            Err(BusError::Rejected { key, error }) => {
+                vca_bus::log_rejected(&key, &error, sub.rejected().total());
+            }
             Ok(None) | Err(_) => return out,
         }
     }
@@ -154,7 +156,11 @@ impl PolicyTask {
             // Wake on the Proprio itself (no tick to wait for once it is there).
             let proprio = match self.proprio.recv_timeout(WAIT) {
                 Ok(Some(r)) => Some(r.msg),
-                Ok(None) | Err(BusError::Rejected { .. }) => None,
+                Ok(None) => None,
+                Err(BusError::Rejected { key, error }) => {
+                    vca_bus::log_rejected(&key, &error, self.proprio.rejected().total());
+                    None
+                }
                 Err(_) => return,
             };
             let arrived = Instant::now();
@@ -218,6 +224,7 @@ impl PolicyTask {
                 }
             };
             let inference_us = t0.elapsed().as_micros();
+            let handover = chunk.handover();
             let mut actions = chunk.actions;
             if let Some(b) = &self.bounds {
                 let moved = b.clamp(&mut actions);
@@ -242,9 +249,10 @@ impl PolicyTask {
                 actions,
                 model_id: self.model_id.clone(),
                 inference_time_us: u32::try_from(inference_us).unwrap_or(u32::MAX),
-                // A learned policy flags no handover today: rt-core keeps the normal arm
-                // distance (docs/sim.md, "Handovers through rt-core").
-                handover: false,
+                // The policy's handover head on its first action (no head: never), so a
+                // learned handover passes rt-core's arm-distance check with the handover
+                // minimum (docs/sim.md, "Handovers through rt-core").
+                handover,
                 ..Default::default()
             };
             match self.chunks.put_blocking(&msg) {

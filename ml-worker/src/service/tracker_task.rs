@@ -14,17 +14,17 @@ use vca_protocol::rle;
 use super::fatal::{Fault, guarded, maybe_inject};
 use super::frames::{Frame, FrameRing, image_tensor};
 use super::stats::ServiceStats;
-use crate::tracker::{FrameOutput, Prompt, Tracker, TrackerError};
+use crate::tracker::{FrameOutput, Tracker, TrackerError, TrackerPrompt};
 
 /// The tracker's prompt form of a bus prompt; `None` for a reset.
-pub fn to_tracker_prompt(p: &PromptMsg) -> Option<Prompt> {
+pub fn to_tracker_prompt(p: &PromptMsg) -> Option<TrackerPrompt> {
     match p.kind {
         PromptKind::Reset => None,
         PromptKind::Box => {
             let [x0, y0, x1, y1] = p.box_xyxy;
-            Some(Prompt::Box { x0, y0, x1, y1 })
+            Some(TrackerPrompt::Box { x0, y0, x1, y1 })
         }
-        _ => Some(Prompt::Points(
+        _ => Some(TrackerPrompt::Points(
             p.points.iter().map(|q| (q.x, q.y, q.positive)).collect(),
         )),
     }
@@ -116,7 +116,9 @@ impl TrackerTask {
                 match self.prompts.try_recv() {
                     Ok(Some(r)) => pending.push_back(r.msg),
                     Ok(None) => break,
-                    Err(vca_bus::BusError::Rejected { .. }) => continue,
+                    Err(vca_bus::BusError::Rejected { key, error }) => {
+                        vca_bus::log_rejected(&key, &error, self.prompts.rejected().total());
+                    }
                     Err(_) => return,
                 }
             }

@@ -9,8 +9,7 @@ use tch::nn::{self, Module};
 use tch::{Kind, Tensor};
 
 use super::config::HieraConfig;
-use super::image_encoder::{window_partition, window_unpartition};
-use super::layers::{Activation, Mlp, layer_norm, sdpa};
+use super::layers::{Activation, Mlp, layer_norm, sdpa, window_partition, window_unpartition};
 use super::position::sine_2d;
 
 /// `MultiScaleAttention`: joint `qkv` projection to the output width, optional 2x2 max

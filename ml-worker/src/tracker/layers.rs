@@ -188,3 +188,43 @@ impl Attention {
         self.out_proj.forward(&recombine_heads(&sdpa(&q, &k, &v)))
     }
 }
+
+/// `B x H x W x C` to windows `B*nW x ws x ws x C`, zero-padding H and W up to multiples of
+/// `ws`; also returns the padded size.
+pub(crate) fn window_partition(x: &Tensor, ws: i64) -> (Tensor, (i64, i64)) {
+    let (b, h, w, c) = x.size4().expect("B x H x W x C");
+    let pad_h = (ws - h % ws) % ws;
+    let pad_w = (ws - w % ws) % ws;
+    let x = if pad_h > 0 || pad_w > 0 {
+        x.constant_pad_nd([0, 0, 0, pad_w, 0, pad_h])
+    } else {
+        x.shallow_clone()
+    };
+    let (hp, wp) = (h + pad_h, w + pad_w);
+    let windows = x
+        .view([b, hp / ws, ws, wp / ws, ws, c])
+        .permute([0, 1, 3, 2, 4, 5])
+        .contiguous()
+        .view([-1, ws, ws, c]);
+    (windows, (hp, wp))
+}
+
+/// Windows `B*nW x ws x ws x C` of a padded `hp x wp` map back to `B x h x w x C`.
+pub(crate) fn window_unpartition(
+    windows: &Tensor,
+    ws: i64,
+    (hp, wp): (i64, i64),
+    (h, w): (i64, i64),
+) -> Tensor {
+    let b = windows.size()[0] / (hp * wp / ws / ws);
+    let x = windows
+        .view([b, hp / ws, wp / ws, ws, ws, -1])
+        .permute([0, 1, 3, 2, 4, 5])
+        .contiguous()
+        .view([b, hp, wp, -1]);
+    if hp > h || wp > w {
+        x.slice(1, 0, h, 1).slice(2, 0, w, 1).contiguous()
+    } else {
+        x
+    }
+}

@@ -25,4 +25,4 @@ pub mod stream;
 
 pub use config::{CrossAttention, HieraConfig, TrackerConfig};
 pub use model::{EfficientTam, Sam2};
-pub use stream::{FrameOutput, Prompt, Tracker, TrackerError};
+pub use stream::{FrameOutput, Tracker, TrackerError, TrackerPrompt};

@@ -19,7 +19,7 @@ use super::prompt_encoder::label;
 /// A prompt for one class, in frame pixel coordinates (x to the right, y down, pixel centres at
 /// integer + 0.5 as SAM counts them).
 #[derive(Debug, Clone, PartialEq)]
-pub enum Prompt {
+pub enum TrackerPrompt {
     /// Clicks: `(x, y, positive)`; at least one.
     Points(Vec<(f32, f32, bool)>),
     /// A box `(x0, y0)`-`(x1, y1)` with `x1 >= x0` and `y1 >= y0`.
@@ -203,7 +203,11 @@ impl Tracker {
 
     /// Regenerates class `class` on the current (last tracked) frame from `prompt`, overwrites
     /// only that class's memory, then restarts every class's memory bank at the current frame.
-    pub fn prompt(&mut self, class: usize, prompt: &Prompt) -> Result<FrameOutput, TrackerError> {
+    pub fn prompt(
+        &mut self,
+        class: usize,
+        prompt: &TrackerPrompt,
+    ) -> Result<FrameOutput, TrackerError> {
         self.check_class(class)?;
         let cur = self.current.as_ref().ok_or(TrackerError::NoFrame)?;
         let (coords, labels) = prompt_points(prompt, cur, self.model.config().image_size)?;
@@ -498,7 +502,7 @@ fn check_frame(frame: &Tensor) -> Result<(i64, i64), TrackerError> {
 /// A prompt in frame pixels to points in model-input pixels (scaled by `S / W` and `S / H`) and
 /// labels (a box becomes its two corners, labels 2 and 3).
 fn prompt_points(
-    prompt: &Prompt,
+    prompt: &TrackerPrompt,
     cur: &Current,
     s: i64,
 ) -> Result<(Vec<f32>, Vec<i64>), TrackerError> {
@@ -512,7 +516,7 @@ fn prompt_points(
         }
     };
     match prompt {
-        Prompt::Points(points) => {
+        TrackerPrompt::Points(points) => {
             if points.is_empty() {
                 return Err(TrackerError::EmptyPoints);
             }
@@ -529,7 +533,7 @@ fn prompt_points(
             }
             Ok((coords, labels))
         }
-        &Prompt::Box { x0, y0, x1, y1 } => {
+        &TrackerPrompt::Box { x0, y0, x1, y1 } => {
             for v in [x0, y0, x1, y1] {
                 finite(v)?;
             }

@@ -17,6 +17,9 @@ pub struct Sample {
     pub actions: Vec<f32>,
     /// K flags: `true` where the episode had ended and the action is padding.
     pub action_is_pad: Vec<bool>,
+    /// K flags: the action belongs to a handover between the arms (the recorded
+    /// `Action.handover`); all `false` where a source has no such label.
+    pub action_handover: Vec<bool>,
     /// The system waited for a prompt at this tick (no object selected yet).
     pub idle: bool,
     /// The episode the sample comes from (train/validation splits are by episode).
@@ -129,7 +132,7 @@ pub fn sample_bytes(config: &VcaConfig) -> u64 {
     let masks: u64 = config.masked_cameras().map(pixels).sum();
     let k = config.chunk_size as u64;
     let floats = config.proprio_dim as u64 + k * config.action_dim as u64;
-    images + masks + 4 * floats + k + std::mem::size_of::<Sample>() as u64
+    images + masks + 4 * floats + 2 * k + std::mem::size_of::<Sample>() as u64
 }
 
 /// Checks that `s` fits `config` (counts, sizes, buffer lengths, finite values).
@@ -178,8 +181,10 @@ pub fn check_sample(config: &VcaConfig, index: usize, s: &Sample) -> Result<(), 
         ));
     }
     let (k, a) = (config.chunk_size as usize, config.action_dim as usize);
-    if s.actions.len() != k * a || s.action_is_pad.len() != k {
-        return bad(format!("actions must be {k}x{a} with {k} padding flags"));
+    if s.actions.len() != k * a || s.action_is_pad.len() != k || s.action_handover.len() != k {
+        return bad(format!(
+            "actions must be {k}x{a} with {k} padding and {k} handover flags"
+        ));
     }
     if !s.proprio.iter().chain(&s.actions).all(|v| v.is_finite()) {
         return bad("non-finite proprio or action".into());
@@ -227,7 +232,8 @@ mod tests {
         let buffers = s.images.iter().map(|i| i.data.len()).sum::<usize>()
             + s.masks.iter().map(|m| m.data.len()).sum::<usize>()
             + 4 * (s.proprio.len() + s.actions.len())
-            + s.action_is_pad.len();
+            + s.action_is_pad.len()
+            + s.action_handover.len();
         assert!(sample_bytes(&config) >= buffers as u64);
     }
 

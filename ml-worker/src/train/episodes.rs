@@ -263,6 +263,7 @@ impl Dataset for EpisodeDataset {
             proprio: s.proprio,
             actions: s.actions,
             action_is_pad: s.action_is_pad,
+            action_handover: s.action_handover,
             idle: s.idle,
             episode: s.episode as usize,
         })

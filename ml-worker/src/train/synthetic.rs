@@ -166,6 +166,7 @@ impl MaskTask {
                         .collect(),
                     proprio: self.proprio(&mut rng, config.proprio_dim as usize),
                     actions,
+                    action_handover: vec![false; action_is_pad.len()],
                     action_is_pad,
                     idle,
                     episode,

@@ -21,7 +21,7 @@ use super::optim::AdamW;
 use crate::device::DeviceRequest;
 use crate::policy::act::model::load_state_dict;
 use crate::policy::vca::config::{VcaConfig, VcaConfigError};
-use crate::policy::vca::model::{Vca, VcaInputs, trunk_prefixes};
+use crate::policy::vca::model::{ModelInputs, Vca, trunk_prefixes};
 use crate::policy::vca::normalize::{MeanStdAccumulator, NormStats};
 use crate::policy::vca::policy::{
     CONFIG_FILE, STATS_FILE, VcaCheckpointError, VcaPolicy, WEIGHTS_FILE, check_stats, read_json,
@@ -69,6 +69,14 @@ pub struct TrainConfig {
     pub pretrained_image_backbone: Option<PathBuf>,
     /// torchvision ResNet weights for the mask trunks (conv1 summed over RGB to one channel).
     pub pretrained_mask_backbone: Option<PathBuf>,
+    /// Weight of the handover head's loss (binary cross-entropy against the recorded
+    /// `Action.handover` flags) beside the L1; used when the model has the head.
+    #[serde(default = "default_handover_weight")]
+    pub handover_weight: f64,
+}
+
+fn default_handover_weight() -> f64 {
+    1.0
 }
 
 impl Default for TrainConfig {
@@ -88,6 +96,7 @@ impl Default for TrainConfig {
             checkpoint_every: 10_000,
             pretrained_image_backbone: None,
             pretrained_mask_backbone: None,
+            handover_weight: default_handover_weight(),
         }
     }
 }
@@ -105,6 +114,9 @@ pub struct StepLosses {
     pub kl: f64,
     /// Global gradient norm before clipping.
     pub grad_norm: f64,
+    /// The handover head's masked binary cross-entropy (0 without the head).
+    #[serde(default)]
+    pub handover: f64,
 }
 
 /// What a training checkpoint adds to a model checkpoint.
@@ -153,10 +165,10 @@ pub enum TrainError {
 
 /// A batch as tensors.
 struct Batch {
-    images: Vec<Tensor>,
-    masks: Vec<Tensor>,
-    proprio: Tensor,
+    inputs: ModelInputs,
     actions: Tensor,
+    /// (B, K) 0/1: the recorded handover flag of every action.
+    handover: Tensor,
     is_pad: Tensor,
 }
 
@@ -332,15 +344,31 @@ impl Trainer {
             .iter()
             .flat_map(|s| s.action_is_pad.iter().copied())
             .collect();
+        let handover: Vec<f32> = samples
+            .iter()
+            .flat_map(|s| s.action_handover.iter().map(|&h| f32::from(u8::from(h))))
+            .collect();
         Ok(Batch {
-            images,
-            masks,
-            proprio: self.stats.proprio(&proprio, d),
+            inputs: ModelInputs {
+                images,
+                masks,
+                proprio: self.stats.proprio(&proprio, d),
+            },
             actions: self.stats.actions(&actions, self.config.chunk_size, d),
+            handover: Tensor::from_slice(&handover)
+                .view([samples.len() as i64, self.config.chunk_size])
+                .to_device(d),
             is_pad: Tensor::from_slice(&pad)
                 .view([samples.len() as i64, self.config.chunk_size])
                 .to_device(d),
         })
+    }
+
+    /// The network's inputs for samples `idx` of `data`, exactly as a training batch builds
+    /// them (images and proprio normalised with the trainer's statistics, binary masks), for
+    /// comparing with what inference feeds the network ([`VcaPolicy::inputs`]).
+    pub fn inputs(&self, data: &dyn Dataset, idx: &[usize]) -> Result<ModelInputs, TrainError> {
+        Ok(self.batch(data, idx)?.inputs)
     }
 
     /// Masked L1 between `pred` and the batch's actions, (scalar).
@@ -359,17 +387,27 @@ impl Trainer {
             .collect();
         let b = self.batch(data, &idx)?;
         tch::manual_seed((mix >> 1) as i64);
-        let inputs = VcaInputs {
-            images: b.images.iter().collect(),
-            masks: b.masks.iter().collect(),
-            proprio: &b.proprio,
-        };
+        let inputs = b.inputs.as_inputs();
         let out = self.model.forward_train(&inputs, &b.actions, &b.is_pad);
         let l1 = Self::l1(&out.actions, &b);
         let kl = ((&out.log_sigma_x2 + 1.0 - out.mu.square() - out.log_sigma_x2.exp()) * -0.5)
             .sum_dim_intlist(-1, false, Kind::Float)
             .mean(Kind::Float);
-        let loss = &l1 + &kl * self.config.kl_weight;
+        let base = &l1 + &kl * self.config.kl_weight;
+        let handover = out.handover_logits.as_ref().map(|logits| {
+            let real = b.is_pad.logical_not().to_kind(Kind::Float);
+            let bce = logits.binary_cross_entropy_with_logits::<Tensor>(
+                &b.handover,
+                None,
+                None,
+                tch::Reduction::None,
+            );
+            (bce * &real).sum(Kind::Float) / real.sum(Kind::Float).clamp_min(1.0)
+        });
+        let loss = match &handover {
+            Some(h) => base + h * self.train.handover_weight,
+            None => base,
+        };
         self.opt.zero_grad();
         loss.backward();
         let grad_norm = self.opt.clip_grad_norm(self.train.grad_clip_norm);
@@ -381,6 +419,7 @@ impl Trainer {
             l1: l1.double_value(&[]),
             kl: kl.double_value(&[]),
             grad_norm,
+            handover: handover.map_or(0.0, |h| h.double_value(&[])),
         };
         self.state.history.push(losses);
         Ok(losses)
@@ -397,12 +436,7 @@ impl Trainer {
         let (mut sum, mut n) = (0.0, 0usize);
         for chunk in idx.chunks(self.train.batch_size.max(1)) {
             let b = self.batch(data, chunk)?;
-            let inputs = VcaInputs {
-                images: b.images.iter().collect(),
-                masks: b.masks.iter().collect(),
-                proprio: &b.proprio,
-            };
-            let pred = self.model.forward(&inputs, None);
+            let pred = self.model.forward(&b.inputs.as_inputs(), None);
             sum += Self::l1(&pred, &b).double_value(&[]) * chunk.len() as f64;
             n += chunk.len();
         }

@@ -2,7 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::ValidationError;
+use crate::cdr::DecodeLimits;
+use crate::error::{DecodeError, ValidationError};
 use crate::message::{Message, MsgDef, check, wire_enum};
 use crate::msg::Header;
 
@@ -106,10 +107,9 @@ impl Message for ActionChunk {
 
     fn validate(&self) -> Result<(), ValidationError> {
         self.header.validate()?;
-        check::range(
+        check::positive(
             "ActionChunk.policy_rate_hz",
             f64::from(self.policy_rate_hz),
-            f64::MIN_POSITIVE,
             1000.0,
         )?;
         check::range(
@@ -160,6 +160,10 @@ pub struct Action {
     pub source: ActionSource,
     /// Finite values, layout as in [`ActionSpace`].
     pub values: Vec<f32>,
+    /// Whether the arm-distance check ran with the handover minimum at this tick: the
+    /// executed chunk was flagged as a handover ([`ActionChunk::handover`]). The label a policy
+    /// learns its own handover flag from. Added in protocol version 3 (appended last).
+    pub handover: bool,
 }
 
 impl Message for Action {
@@ -178,7 +182,9 @@ impl Message for Action {
                uint8 action_space\n\
                uint8 source\n\
                # per arm: joints (rad) then gripper [0,1]; or ee position (m), 6-D rotation, gripper\n\
-               float32[] values\n",
+               float32[] values\n\
+               # the handover minimum distance applied at this tick (protocol version 3)\n\
+               bool handover\n",
         deps: &[Header::DEF],
     };
 
@@ -191,5 +197,100 @@ impl Message for Action {
             });
         }
         check::finite32("Action.values", &self.values)
+    }
+}
+
+/// An `Action` as protocol version 2 wrote it (no `handover`).
+#[derive(Deserialize)]
+struct ActionV2 {
+    header: Header,
+    t_obs: u64,
+    action_space: ActionSpace,
+    source: ActionSource,
+    values: Vec<f32>,
+}
+
+impl Action {
+    /// Decodes and validates an `Action` recorded with protocol version 2 (before
+    /// `handover`): `handover` is `false`. For reading old recordings; the bus speaks only the
+    /// current version.
+    pub fn decode_v2(bytes: &[u8], limits: DecodeLimits) -> Result<Action, DecodeError> {
+        let v2: ActionV2 = crate::cdr::from_slice(bytes, limits)?;
+        let a = Action {
+            header: v2.header,
+            t_obs: v2.t_obs,
+            action_space: v2.action_space,
+            source: v2.source,
+            values: v2.values,
+            handover: false,
+        };
+        a.validate().map_err(DecodeError::Invalid)?;
+        Ok(a)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::msg::Time;
+
+    fn chunk(policy_rate_hz: f32) -> ActionChunk {
+        ActionChunk {
+            header: Header::new(Time::from_nanos(1), "robot"),
+            seq: 1,
+            t_obs: 0,
+            policy_rate_hz,
+            length: 1,
+            dim: 1,
+            action_space: ActionSpace::JointPositions,
+            actions: vec![0.0],
+            model_id: String::new(),
+            inference_time_us: 0,
+            handover: false,
+        }
+    }
+
+    #[test]
+    fn a_rate_outside_its_range_is_reported_with_readable_bounds() {
+        assert!(chunk(50.0).validate().is_ok());
+        let zero = chunk(0.0).validate().unwrap_err();
+        assert_eq!(
+            zero.to_string(),
+            "ActionChunk.policy_rate_hz = 0 is outside (0, 1000]"
+        );
+        assert_eq!(zero.reason(), crate::RejectReason::OutOfRange);
+        let fast = chunk(2000.0).validate().unwrap_err();
+        assert_eq!(
+            fast.to_string(),
+            "ActionChunk.policy_rate_hz = 2000 is outside (0, 1000]"
+        );
+    }
+
+    #[test]
+    fn a_version_2_action_reads_back_without_its_handover_flag() {
+        let a = Action {
+            header: Header::new(Time::from_nanos(5), "robot"),
+            t_obs: 7,
+            action_space: ActionSpace::JointPositions,
+            source: ActionSource::Scripted,
+            values: vec![0.5, -0.25],
+            handover: true,
+        };
+        let v3 = crate::encode(&a).unwrap();
+        // Version 2 wrote the same bytes without the trailing flag.
+        let v2 = &v3[..v3.len() - 1];
+        assert!(crate::decode::<Action>(v2, DecodeLimits::DEFAULT).is_err());
+        let old = Action::decode_v2(v2, DecodeLimits::DEFAULT).unwrap();
+        assert_eq!(
+            old,
+            Action {
+                handover: false,
+                ..a.clone()
+            }
+        );
+        assert_eq!(
+            crate::decode::<Action>(&v3, DecodeLimits::DEFAULT).unwrap(),
+            a
+        );
     }
 }

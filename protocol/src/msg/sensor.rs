@@ -90,6 +90,7 @@ impl Message for Image {
                 value: f64::from(self.is_bigendian),
                 min: 0.0,
                 max: 1.0,
+                min_exclusive: false,
             });
         }
         let expected = u64::from(self.step) * u64::from(self.height);

@@ -61,7 +61,7 @@ wire_enum! {
 /// Chunks rejected, by reason (each counter monotonic since start).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct RejectionCounters {
-    /// Undecodable bytes.
+    /// Undecodable bytes (or a payload of another message type).
     pub malformed: u64,
     /// Missing or unknown protocol version.
     pub unknown_version: u64,

@@ -4,7 +4,8 @@
 //! Pixels are read on demand.
 //!
 //! Timesteps are the `Proprio` messages (the policy rate). The action of a timestep is the
-//! `Action` message with the same `t_obs` (the commanded target of that tick); a timestep
+//! `Action` message with the same `t_obs` (the commanded target of that tick, and its handover
+//! flag); a timestep
 //! without one is left out. A timestep is idle when its receive time lies in the episode's
 //! `vca_idle` segment.
 
@@ -40,6 +41,8 @@ pub struct Step {
     pub proprio: Vec<f32>,
     /// Commanded action of this tick.
     pub action: Vec<f32>,
+    /// Its handover flag (`Action.handover`; `false` in version-2 recordings).
+    pub handover: bool,
     /// Whether the timestep lies in the idle segment (before the first prompt).
     pub idle: bool,
 }
@@ -104,7 +107,7 @@ impl EpisodeIndex {
         let mut compressed = vec![Vec::new(); cameras.len()];
         let mut masks = vec![Vec::new(); masked_views.len()];
         let mut proprio: Vec<(u64, u64, Proprio)> = Vec::new();
-        let mut actions: HashMap<u64, Vec<f32>> = HashMap::new();
+        let mut actions: HashMap<u64, (Vec<f32>, bool)> = HashMap::new();
         let chunk_indexes = file.summary.chunk_indexes.clone();
         for (ci, index) in chunk_indexes.iter().enumerate() {
             let chunk = file.read_chunk(index)?;
@@ -141,9 +144,11 @@ impl EpisodeIndex {
                         vca_protocol::decode(data, limits).map_err(|e| bad(e.to_string()))?;
                     proprio.push((*log_time, *publish_time, p));
                 } else if topic == "action" && ty == Action::DEF.name {
-                    let a: Action =
-                        vca_protocol::decode(data, limits).map_err(|e| bad(e.to_string()))?;
-                    actions.insert(a.t_obs, a.values);
+                    // Recordings of protocol version 2 have no handover flag yet.
+                    let a: Action = vca_protocol::decode(data, limits)
+                        .or_else(|e| Action::decode_v2(data, limits).map_err(|_| e))
+                        .map_err(|e| bad(e.to_string()))?;
+                    actions.insert(a.t_obs, (a.values, a.handover));
                 }
             }
         }
@@ -151,12 +156,13 @@ impl EpisodeIndex {
         let steps = proprio
             .into_iter()
             .filter_map(|(log_ns, stamp, p)| {
-                let action = actions.get(&p.t_obs)?.clone();
+                let (action, handover) = actions.get(&p.t_obs)?.clone();
                 Some(Step {
                     t_obs_ns: stamp,
                     log_ns,
                     proprio: p.state,
                     action,
+                    handover,
                     idle: idle.is_some_and(|(s, e)| log_ns >= s && log_ns < e),
                 })
             })

@@ -99,6 +99,9 @@ pub struct Sample {
     pub actions: Vec<f32>,
     /// K flags: true where the action is padding.
     pub action_is_pad: Vec<bool>,
+    /// K flags: the recorded `Action.handover` of each action (rt-core ran the arm-distance
+    /// check with the handover minimum); past the episode's end, the last one's.
+    pub action_handover: Vec<bool>,
     /// Whether `t` is an idle timestep.
     pub idle: bool,
     /// Episode number (index into [`Dataset::episode_files`]).
@@ -353,10 +356,13 @@ impl Dataset {
         let n = ep.steps.len();
         let mut actions = Vec::with_capacity(k * self.action_dim);
         let mut action_is_pad = Vec::with_capacity(k);
+        let mut action_handover = Vec::with_capacity(k);
         for j in 0..k {
             let idx = s as usize + j;
             action_is_pad.push(idx >= n);
-            actions.extend_from_slice(&ep.steps[idx.min(n - 1)].action);
+            let next = &ep.steps[idx.min(n - 1)];
+            actions.extend_from_slice(&next.action);
+            action_handover.push(next.handover);
         }
         Ok(Sample {
             images,
@@ -364,6 +370,7 @@ impl Dataset {
             proprio: step.proprio.clone(),
             actions,
             action_is_pad,
+            action_handover,
             idle: step.idle,
             episode: e,
             t_obs_ns: t,
@@ -504,18 +511,13 @@ fn image_to_rgb(m: &Image) -> Result<Hwc, String> {
     })
 }
 
-/// A JPEG to H x W x 3 RGB (`zune-jpeg`).
-fn decode_jpeg(jpeg: &[u8]) -> Result<Hwc, String> {
-    use zune_jpeg::zune_core::colorspace::ColorSpace;
-    use zune_jpeg::zune_core::options::DecoderOptions;
-    let options = DecoderOptions::default().jpeg_set_out_colorspace(ColorSpace::RGB);
-    let mut d = zune_jpeg::JpegDecoder::new_with_options(jpeg, options);
-    let data = d.decode().map_err(|e| format!("jpeg: {e:?}"))?;
-    let (w, h) = d.dimensions().ok_or("jpeg: no dimensions")?;
+/// A JPEG to H x W x 3 RGB (the project's one decoder, [`vca_protocol::jpeg`]).
+pub(crate) fn decode_jpeg(jpeg: &[u8]) -> Result<Hwc, String> {
+    let img = vca_protocol::jpeg::decode_rgb8(jpeg).map_err(|e| e.to_string())?;
     Ok(Hwc {
-        height: h,
-        width: w,
+        height: img.height,
+        width: img.width,
         channels: 3,
-        data,
+        data: img.data,
     })
 }

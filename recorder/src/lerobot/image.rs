@@ -30,7 +30,7 @@ pub fn decode(bytes: &[u8], channels: usize) -> Result<Hwc, String> {
     let img = if bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
         decode_png(bytes)?
     } else if bytes.starts_with(&[0xFF, 0xD8]) {
-        decode_jpeg(bytes)?
+        crate::dataset::decode_jpeg(bytes)?
     } else {
         return Err("neither PNG nor JPEG".into());
     };
@@ -58,21 +58,6 @@ fn decode_png(bytes: &[u8]) -> Result<Hwc, String> {
         height: h,
         width: w,
         channels,
-        data,
-    })
-}
-
-fn decode_jpeg(bytes: &[u8]) -> Result<Hwc, String> {
-    use zune_jpeg::zune_core::colorspace::ColorSpace;
-    use zune_jpeg::zune_core::options::DecoderOptions;
-    let options = DecoderOptions::default().jpeg_set_out_colorspace(ColorSpace::RGB);
-    let mut d = zune_jpeg::JpegDecoder::new_with_options(bytes, options);
-    let data = d.decode().map_err(|e| format!("jpeg: {e:?}"))?;
-    let (w, h) = d.dimensions().ok_or("jpeg: no dimensions")?;
-    Ok(Hwc {
-        height: h,
-        width: w,
-        channels: 3,
         data,
     })
 }

@@ -429,6 +429,7 @@ pub fn import(
                     action_space: ActionSpace::JointPositions,
                     source: ActionSource::Teleop,
                     values: action[r * plan.action_dim..(r + 1) * plan.action_dim].to_vec(),
+                    handover: false,
                 };
                 o.writer.write_raw(
                     &keys.proprio(),

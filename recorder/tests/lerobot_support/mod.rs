@@ -197,6 +197,7 @@ pub fn record(dir: &Path, ep: usize, task: &str, shape: Shape) -> PathBuf {
                 action_space: ActionSpace::JointPositions,
                 source: ActionSource::Teleop,
                 values: action(ep, i),
+                handover: false,
             }
             .into(),
             keys.action(),

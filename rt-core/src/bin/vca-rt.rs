@@ -246,6 +246,9 @@ async fn main() -> Result<()> {
     let status_pub = bus.publisher(topics::status(&keys))?;
 
     let chunk_tx = ends.chunks.clone();
+    // Chunks refused before the inbox (undecodable, another version or type, invalid fields)
+    // are counted by the subscriber and reported with the inbox's refusals.
+    let chunks_refused_on_arrival = chunks.rejected_shared();
     tokio::spawn(async move {
         loop {
             match chunks.recv().await {
@@ -325,6 +328,7 @@ async fn main() -> Result<()> {
                         ActionSource::Policy
                     },
                     values: s.command[..s.axes].iter().map(|&v| v as f32).collect(),
+                    handover: s.handover,
                 })
                 .await?;
             joints_pub
@@ -419,7 +423,11 @@ async fn main() -> Result<()> {
                     }),
                     chunks_accepted: s.chunks_accepted,
                     starvation_events: s.starvation_events,
-                    rejected: s.rejected,
+                    rejected: {
+                        let mut r = s.rejected;
+                        chunks_refused_on_arrival.add_to(&mut r);
+                        r
+                    },
                     limit_interventions: s.limit_interventions,
                     joints,
                     loop_stats: LoopStats {

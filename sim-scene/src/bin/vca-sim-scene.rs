@@ -133,11 +133,8 @@ async fn main() -> Result<()> {
         .collect();
 
     let mut bus_cfg = BusConfig::load(&cli.config)?;
-    bus_cfg.zenoh.connect = std::mem::take(&mut bus_cfg.zenoh.listen);
-    // Listen too (an ephemeral loopback port), so the other processes that join rt-core learn
-    // of this one (zenoh's gossip) and link to it directly: prompts go from here to
-    // vca-sim-scene, not through rt-core.
-    bus_cfg.zenoh.listen = vec!["tcp/127.0.0.1:0".into()];
+    // Prompts go from the console to here directly, not through rt-core.
+    bus_cfg.join_running();
     let bus = Bus::open(&bus_cfg).await?;
     let k = bus.keys().clone();
     let proprio = bus.subscriber(topics::proprio(&k))?;
@@ -210,7 +207,7 @@ async fn main() -> Result<()> {
     let mut reports = tokio::time::interval(Duration::from_millis(200));
     loop {
         tokio::select! {
-            r = proprio.recv() => {
+            r = proprio.next() => {
                 let mut p = r?.msg;
                 while let Ok(Some(newer)) = proprio.try_recv() {
                     p = newer.msg;
@@ -227,7 +224,7 @@ async fn main() -> Result<()> {
                     tracing::info!("{line}");
                 }
             }
-            r = prompts.recv() => {
+            r = prompts.next() => {
                 let p = r?.msg;
                 let (outcome, chunk) = service.on_prompt(&p);
                 match &outcome {

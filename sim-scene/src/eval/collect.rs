@@ -3,11 +3,11 @@
 //! from zenoh in `vca-record`), so `vca-train --episodes DIR` reads them as it reads a
 //! teleoperated session.
 //!
-//! Per episode: a random scene (seed), a StartEpisode command, an idle segment (the arms wait
-//! at home; 0.5..2 s from the seed), a click on a random object through the operator's Prompt,
+//! Per episode: a random scene (seed; or one fixed scene for every episode), a StartEpisode
+//! command, an idle segment (the arms wait at home; 0.5..2 s, see [`idle_ticks`]), a click on a random object through the operator's Prompt,
 //! the scripted expert's pick and place until it is idle again, then StopEpisode with the
 //! judged outcome. Per policy tick: `Proprio` (rt-core's 29 features, `t_obs` = the tick),
-//! `Action` (the commanded position of that tick, source `scripted`); every
+//! `Action` (the commanded position of that tick and its handover flag, source `scripted`); every
 //! [`CollectConfig::frame_every`] ticks each camera's rgb8 `Image` and the head camera's
 //! ground-truth `Masks` (class 0 = the clicked instance, absent before the click). Stamps are
 //! simulated time from a fixed epoch, episodes 1000 s apart, so file names sort in episode
@@ -54,6 +54,30 @@ pub struct CollectConfig {
     pub time_limit_s: f64,
     /// Where the `*.mcap` episodes go (created if missing).
     pub dir: PathBuf,
+    /// `Some(s)`: every episode shows scene `s` with its target (a memorisation set), the idle
+    /// segments spread evenly over 0.5..2 s across the episodes ([`idle_ticks`]); `None`: episode
+    /// `i` shows scene `seed + i` with an idle segment drawn from that seed.
+    pub fixed_scene: Option<u64>,
+}
+
+/// The shortest and longest idle segments before the click, policy ticks (0.5 s and 2 s at
+/// 50 Hz).
+pub const IDLE_TICKS: std::ops::RangeInclusive<u64> = 25..=100;
+
+/// The idle segment of episode `index` of `episodes`: drawn from the scene's `seed` for random
+/// scenes, spread evenly over [`IDLE_TICKS`] for a fixed scene.
+pub fn idle_ticks(cfg: &CollectConfig, index: usize) -> u64 {
+    let (lo, hi) = (*IDLE_TICKS.start(), *IDLE_TICKS.end());
+    match cfg.fixed_scene {
+        Some(_) => {
+            let n = cfg.episodes.max(2) as u64 - 1;
+            lo + ((hi - lo) * index as u64 + n / 2) / n
+        }
+        None => {
+            let seed = cfg.seed.wrapping_add(index as u64);
+            ChaCha8Rng::seed_from_u64(seed ^ 0x1d1e_5e9e_47a1_0c3b).random_range(lo..hi)
+        }
+    }
 }
 
 /// One recorded episode.
@@ -153,13 +177,15 @@ fn command(kind: CommandKind, task: &str, outcome: Outcome, stamp: Time) -> Oper
     }
 }
 
-/// Records episode `index` (seed `cfg.seed + index`).
+/// Records episode `index` (scene `cfg.seed + index`, or the fixed scene).
 pub fn record_episode(
     config: &RobotConfig,
     cfg: &CollectConfig,
     index: usize,
 ) -> Result<Recorded, CollectError> {
-    let seed = cfg.seed.wrapping_add(index as u64);
+    let seed = cfg
+        .fixed_scene
+        .unwrap_or_else(|| cfg.seed.wrapping_add(index as u64));
     let spec = TaskSpec {
         kind: cfg.condition.kind,
         variant: cfg.condition.variant,
@@ -167,8 +193,7 @@ pub fn record_episode(
     };
     let mut sim = LockstepSim::new(config, &spec)?;
     let mut renderer = Renderer::new(&sim.scene, Some(cfg.resolution));
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1d1e_5e9e_47a1_0c3b);
-    let idle_ticks: u64 = rng.random_range(25..100);
+    let idle_ticks = idle_ticks(cfg, index);
     let keys = &config.keys;
     let mut feed = Feed {
         rec: Recorder::new(RecorderConfig {
@@ -239,6 +264,7 @@ pub fn record_episode(
             action_space: vca_protocol::msg::ActionSpace::JointPositions,
             source: ActionSource::Scripted,
             values: sim.commanded().iter().map(|&v| v as f32).collect(),
+            handover: sim.handover(),
         };
         feed.send(action.into(), now + 1000)?;
         tick += 1;

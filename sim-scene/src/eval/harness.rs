@@ -118,6 +118,11 @@ pub struct TrialResult {
     pub ran_to_limit: bool,
     /// Chunks the executor refused or the source failed to give.
     pub rejected_chunks: u64,
+    /// Servo ticks the arm-distance check ran with the handover minimum (a chunk flagged a
+    /// handover).
+    pub handover_ticks: u64,
+    /// Of those, ticks at which no gripper held an object (flagged outside any handover).
+    pub handover_ticks_unheld: u64,
 }
 
 fn ser_outcome<S: serde::Serializer>(o: &Outcome, s: S) -> Result<S::Ok, S::Error> {
@@ -253,6 +258,8 @@ fn trial_on(
         sim_s,
         ran_to_limit: !finished,
         rejected_chunks: sim.rejected_chunks(),
+        handover_ticks: sim.safety().handover_ticks,
+        handover_ticks_unheld: sim.safety().handover_ticks_unheld,
     })
 }
 

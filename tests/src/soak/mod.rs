@@ -278,8 +278,7 @@ pub async fn run(opts: &Options) -> Result<Report> {
     // The operator and console: a client of rt-core's endpoint that also listens, so the
     // others link to it directly (as the launcher does).
     let mut bus_cfg = BusConfig::load(&config)?;
-    bus_cfg.zenoh.connect = std::mem::take(&mut bus_cfg.zenoh.listen);
-    bus_cfg.zenoh.listen = vec!["tcp/127.0.0.1:0".into()];
+    bus_cfg.join_running();
     let bus = Bus::open(&bus_cfg).await?;
     let k = bus.keys().clone();
     let proprio = bus.subscriber(topics::proprio(&k))?;

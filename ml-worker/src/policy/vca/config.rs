@@ -44,6 +44,10 @@ pub enum EncoderKind {
     /// A small CPU trunk for tests: two 3x3 stride-2 convolutions (32 then 64 channels) with
     /// ReLU, then a 3x3 stride-1 one (64 channels); stride 4, 64 channels.
     SmallCnn,
+    /// The small trunk at stride 8: three 3x3 stride-2 convolutions (32, 64, 64 channels) and
+    /// a 3x3 stride-1 one (64); a quarter of `SmallCnn`'s tokens, so the transformer's
+    /// attention costs a sixteenth (the CPU recipe at 64x48).
+    SmallCnn8,
 }
 
 impl EncoderKind {
@@ -51,7 +55,7 @@ impl EncoderKind {
     pub fn out_channels(self) -> i64 {
         match self {
             EncoderKind::Resnet18 | EncoderKind::Resnet34 => 512,
-            EncoderKind::SmallCnn => 64,
+            EncoderKind::SmallCnn | EncoderKind::SmallCnn8 => 64,
         }
     }
 
@@ -73,6 +77,10 @@ impl EncoderKind {
             }
             EncoderKind::SmallCnn => {
                 let f = |n: i64| down(down(n, 3, 2, 1), 3, 2, 1);
+                (f(h), f(w))
+            }
+            EncoderKind::SmallCnn8 => {
+                let f = |n: i64| down(down(down(n, 3, 2, 1), 3, 2, 1), 3, 2, 1);
                 (f(h), f(w))
             }
         }
@@ -166,6 +174,12 @@ pub struct VcaConfig {
     /// Inference precision on CUDA.
     #[serde(default)]
     pub precision: Precision,
+    /// A second head beside the action head (`handover_head`, D -> 1 per action query): the
+    /// logit that the action belongs to a handover between the arms, trained on the recorded
+    /// `Action.handover` flags; the chunk's `handover` flag is its first action's. Off in the
+    /// paper's configuration (and in checkpoints written before it existed).
+    #[serde(default)]
+    pub handover_head: bool,
 }
 
 impl VcaConfig {
@@ -204,6 +218,7 @@ impl VcaConfig {
             kl_weight: 10.0,
             device: "auto".into(),
             precision: Precision::F32,
+            handover_head: false,
         };
         let small = |masked: bool| VcaConfig {
             name: name.into(),
@@ -231,6 +246,7 @@ impl VcaConfig {
             kl_weight: 10.0,
             device: "cpu".into(),
             precision: Precision::F32,
+            handover_head: false,
         };
         match name {
             "vca" => Ok(paper(true)),
@@ -373,6 +389,7 @@ mod tests {
         assert_eq!(EncoderKind::Resnet34.feature_size(480, 640), (15, 20));
         assert_eq!(EncoderKind::Resnet18.feature_size(224, 225), (7, 8));
         assert_eq!(EncoderKind::SmallCnn.feature_size(32, 30), (8, 8));
+        assert_eq!(EncoderKind::SmallCnn8.feature_size(48, 64), (6, 8));
         // vca: 2 + 3 views x 300 + 1 mask x 300.
         assert_eq!(VcaConfig::named("vca").unwrap().n_tokens(), 2 + 4 * 300);
         assert_eq!(

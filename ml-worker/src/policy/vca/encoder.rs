@@ -9,19 +9,32 @@ use super::config::EncoderKind;
 use crate::policy::act::backbone::{InferenceOptions, ResNet};
 use crate::policy::act::config::VisionBackbone;
 
-/// The small CPU trunk ([`EncoderKind::SmallCnn`]): `conv1` 3x3/2 -> 32, ReLU, `conv2` 3x3/2
-/// -> 64, ReLU, `conv3` 3x3/1 -> 64, ReLU.
+/// The small CPU trunks: [`EncoderKind::SmallCnn`] is `conv1` 3x3/2 -> 32, ReLU, `conv2`
+/// 3x3/2 -> 64, ReLU, `conv3` 3x3/1 -> 64, ReLU (stride 4); [`EncoderKind::SmallCnn8`] has
+/// `conv3` at stride 2 and a `conv4` 3x3/1 -> 64 (stride 8: a quarter of the tokens).
 #[derive(Debug)]
 pub struct SmallCnn {
-    convs: [nn::Conv2D; 3],
+    convs: Vec<nn::Conv2D>,
 }
 
 impl SmallCnn {
-    /// The trunk under `p` with `in_channels` inputs.
+    /// The stride-4 trunk under `p` with `in_channels` inputs.
     pub fn new(p: &nn::Path<'_>, in_channels: i64) -> Self {
-        let conv = |name: &str, cin: i64, cout: i64, stride: i64| {
-            nn::conv2d(
-                p / name,
+        Self::with_strides(p, in_channels, &[(32, 2), (64, 2), (64, 1)])
+    }
+
+    /// The stride-8 trunk under `p` with `in_channels` inputs.
+    pub fn stride8(p: &nn::Path<'_>, in_channels: i64) -> Self {
+        Self::with_strides(p, in_channels, &[(32, 2), (64, 2), (64, 2), (64, 1)])
+    }
+
+    /// 3x3 convolutions `conv1..` of (output channels, stride), padding 1, each with a ReLU.
+    fn with_strides(p: &nn::Path<'_>, in_channels: i64, layers: &[(i64, i64)]) -> Self {
+        let mut convs = Vec::with_capacity(layers.len());
+        let mut cin = in_channels;
+        for (i, &(cout, stride)) in layers.iter().enumerate() {
+            convs.push(nn::conv2d(
+                p / format!("conv{}", i + 1),
                 cin,
                 cout,
                 3,
@@ -30,20 +43,15 @@ impl SmallCnn {
                     padding: 1,
                     ..Default::default()
                 },
-            )
-        };
-        SmallCnn {
-            convs: [
-                conv("conv1", in_channels, 32, 2),
-                conv("conv2", 32, 64, 2),
-                conv("conv3", 64, 64, 1),
-            ],
+            ));
+            cin = cout;
         }
+        SmallCnn { convs }
     }
 }
 
 impl Module for SmallCnn {
-    /// (B, C, H, W) -> (B, 64, ceil(H/4), ceil(W/4)).
+    /// (B, C, H, W) -> (B, 64, ceil(H/s), ceil(W/s)) for stride s.
     fn forward(&self, x: &Tensor) -> Tensor {
         self.convs
             .iter()
@@ -55,7 +63,7 @@ impl Module for SmallCnn {
 #[derive(Debug)]
 pub enum Trunk {
     /// ResNet-18/34 up to layer4 with frozen batch norm (torchvision key names).
-    ResNet(ResNet),
+    ResNet(Box<ResNet>),
     /// The small CPU trunk.
     Small(SmallCnn),
 }
@@ -64,17 +72,18 @@ impl Trunk {
     /// A trunk of `kind` under `p` reading `in_channels` channels.
     pub fn new(p: &nn::Path<'_>, kind: EncoderKind, in_channels: i64) -> Self {
         match kind {
-            EncoderKind::Resnet18 => Trunk::ResNet(ResNet::with_input_channels(
+            EncoderKind::Resnet18 => Trunk::ResNet(Box::new(ResNet::with_input_channels(
                 p,
                 VisionBackbone::Resnet18,
                 in_channels,
-            )),
-            EncoderKind::Resnet34 => Trunk::ResNet(ResNet::with_input_channels(
+            ))),
+            EncoderKind::Resnet34 => Trunk::ResNet(Box::new(ResNet::with_input_channels(
                 p,
                 VisionBackbone::Resnet34,
                 in_channels,
-            )),
+            ))),
             EncoderKind::SmallCnn => Trunk::Small(SmallCnn::new(p, in_channels)),
+            EncoderKind::SmallCnn8 => Trunk::Small(SmallCnn::stride8(p, in_channels)),
         }
     }
 
@@ -126,5 +135,28 @@ impl Module for ImageEncoder {
     /// A normalised (B, 3, H, W) image -> (B, D, h, w) features.
     fn forward(&self, x: &Tensor) -> Tensor {
         self.proj.forward(&self.trunk.forward(x))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{Device, Kind};
+
+    #[test]
+    fn every_trunk_gives_the_feature_size_its_kind_computes() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        for kind in [EncoderKind::SmallCnn, EncoderKind::SmallCnn8] {
+            for (h, w) in [(48, 64), (24, 32), (30, 41)] {
+                let trunk = Trunk::new(&(vs.root() / format!("{kind:?}")), kind, 3);
+                let y = trunk.forward(&Tensor::zeros([2, 3, h, w], (Kind::Float, Device::Cpu)));
+                let (fh, fw) = kind.feature_size(h, w);
+                assert_eq!(
+                    y.size(),
+                    [2, kind.out_channels(), fh, fw],
+                    "{kind:?} {h}x{w}"
+                );
+            }
+        }
     }
 }

@@ -15,7 +15,7 @@ pub mod observation;
 pub mod policy;
 
 pub use config::{CameraConfig, EncoderKind, Precision, ProprioEncoder, VcaConfig, VcaConfigError};
-pub use model::{Vca, VcaInputs};
+pub use model::{ModelInputs, Vca, VcaInputs};
 pub use normalize::{MeanStd, NormStats};
-pub use observation::{ActionChunk, Image, Mask, Observation, PredictError};
+pub use observation::{Image, Mask, Observation, PredictError, PredictedChunk};
 pub use policy::{VcaCheckpointError, VcaPolicy, save_checkpoint};

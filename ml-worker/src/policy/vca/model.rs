@@ -7,8 +7,9 @@
 //! the same for every view (shared), and a view's mask tokens get exactly its image tokens'
 //! embeddings. Positional embeddings go on queries and keys. The decoder's learned action
 //! queries (`decoder_pos_embed`, (K, D)) read the encoder output; `action_head` maps each to an
-//! action. Training runs the CVAE encoder over `[CLS, proprio, actions]` (padding masked) for
-//! the latent; inference uses z = 0 (the prior mean).
+//! action (and, with [`VcaConfig::handover_head`], `handover_head` to a handover logit).
+//! Training runs the CVAE encoder over `[CLS, proprio, actions]` (padding masked) for the
+//! latent; inference uses z = 0 (the prior mean).
 //!
 //! Inputs are already normalised (images with the image statistics, proprio and actions with
 //! theirs); masks are binary {0, 1} and never normalised.
@@ -33,11 +34,38 @@ pub struct VcaInputs<'a> {
     pub proprio: &'a Tensor,
 }
 
+/// [`VcaInputs`] that own their tensors: what the trainer's batches and
+/// [`VcaPolicy::inputs`](super::VcaPolicy::inputs) build from samples and observations through
+/// the one normalisation of [`NormStats`](super::NormStats), so that the two can be compared
+/// value for value.
+#[derive(Debug)]
+pub struct ModelInputs {
+    /// One (B, 3, H, W) normalised image per view, in config order.
+    pub images: Vec<Tensor>,
+    /// One (B, 1, H, W) binary mask per masked view, in config order.
+    pub masks: Vec<Tensor>,
+    /// (B, proprio_dim), normalised.
+    pub proprio: Tensor,
+}
+
+impl ModelInputs {
+    /// The borrowed form the network takes.
+    pub fn as_inputs(&self) -> VcaInputs<'_> {
+        VcaInputs {
+            images: self.images.iter().collect(),
+            masks: self.masks.iter().collect(),
+            proprio: &self.proprio,
+        }
+    }
+}
+
 /// What training needs from one forward pass.
 #[derive(Debug)]
 pub struct TrainingOutput {
     /// Predicted chunk, (B, K, A), normalised.
     pub actions: Tensor,
+    /// With a handover head: the handover logit of every action, (B, K).
+    pub handover_logits: Option<Tensor>,
     /// Posterior mean, (B, latent).
     pub mu: Tensor,
     /// Posterior log variance, (B, latent).
@@ -108,6 +136,7 @@ pub struct Vca {
     decoder: Decoder,
     decoder_pos_embed: Tensor,
     action_head: nn::Linear,
+    handover_head: Option<nn::Linear>,
     cvae: Cvae,
 }
 
@@ -167,6 +196,7 @@ impl Vca {
             decoder: Decoder::new(&(p / "decoder"), &t),
             decoder_pos_embed: p.var("decoder_pos_embed", &[c.chunk_size, d], randn),
             action_head: linear(p / "action_head", d, c.action_dim),
+            handover_head: c.handover_head.then(|| linear(p / "handover_head", d, 1)),
             cvae: Cvae {
                 encoder: Encoder::new(&(p / "vae_encoder"), &t, c.n_vae_encoder_layers),
                 cls_embed: p.var("vae_encoder_cls_embed", &[1, d], randn),
@@ -197,6 +227,25 @@ impl Vca {
     /// The chunk for latent `latent` (B, latent_dim), or z = 0 when `None`: (B, K, A),
     /// normalised. Run under `tch::no_grad` for inference.
     pub fn forward(&self, inputs: &VcaInputs<'_>, latent: Option<&Tensor>) -> Tensor {
+        self.action_head.forward(&self.decode(inputs, latent))
+    }
+
+    /// [`Vca::forward`] and, with a handover head, the handover logits (B, K).
+    pub fn forward_with_handover(
+        &self,
+        inputs: &VcaInputs<'_>,
+        latent: Option<&Tensor>,
+    ) -> (Tensor, Option<Tensor>) {
+        let out = self.decode(inputs, latent);
+        let handover = self
+            .handover_head
+            .as_ref()
+            .map(|h| h.forward(&out).squeeze_dim(-1));
+        (self.action_head.forward(&out), handover)
+    }
+
+    /// The decoder's output for the action queries, (B, K, D).
+    fn decode(&self, inputs: &VcaInputs<'_>, latent: Option<&Tensor>) -> Tensor {
         let c = &self.config;
         let (b, device) = (inputs.proprio.size()[0], inputs.proprio.device());
         let kind = inputs.proprio.kind();
@@ -243,13 +292,12 @@ impl Vca {
         let pos = Tensor::cat(&pos, 1);
         let memory = self.encoder.forward(&tokens, Some(&pos));
         let queries = Tensor::zeros([b, c.chunk_size, c.dim_model], (kind, device));
-        let out = self.decoder.forward(
+        self.decoder.forward(
             &queries,
             &memory,
             Some(&self.decoder_pos_embed.unsqueeze(0)),
             Some(&pos),
-        );
-        self.action_head.forward(&out)
+        )
     }
 
     /// The training pass: the CVAE posterior of (proprio, `actions` (B, K, A) normalised,
@@ -263,8 +311,10 @@ impl Vca {
     ) -> TrainingOutput {
         let (mu, log_sigma_x2) = self.cvae.posterior(inputs.proprio, actions, is_pad);
         let z = &mu + (&log_sigma_x2 * 0.5).exp() * mu.randn_like();
+        let (actions, handover_logits) = self.forward_with_handover(inputs, Some(&z));
         TrainingOutput {
-            actions: self.forward(inputs, Some(&z)),
+            actions,
+            handover_logits,
             mu,
             log_sigma_x2,
         }

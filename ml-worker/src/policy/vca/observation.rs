@@ -51,16 +51,27 @@ pub struct Observation {
 /// A predicted action chunk in the dataset's units: `chunk_size` actions of `action_dim`,
 /// row-major (`actions[k * action_dim + j]` is action k's component j).
 #[derive(Debug, Clone, PartialEq)]
-pub struct ActionChunk {
+pub struct PredictedChunk {
     /// K.
     pub chunk_size: usize,
     /// A.
     pub action_dim: usize,
     /// K x A, row-major.
     pub actions: Vec<f32>,
+    /// Per action, the handover head's probability that it belongs to a handover between the
+    /// arms (K values in 0..1); empty for a model without the head.
+    pub handover_probability: Vec<f32>,
 }
 
-impl ActionChunk {
+impl PredictedChunk {
+    /// The chunk's handover flag (`ActionChunk::handover`): its first action is more likely a
+    /// handover than not (rt-core holds a chunk's flag while the chunk executes, and a policy
+    /// queried every few ticks replaces it long before its last action). `false` without a
+    /// handover head.
+    pub fn handover(&self) -> bool {
+        self.handover_probability.first().is_some_and(|&p| p > 0.5)
+    }
+
     /// Action `k` (0 is the next step), `action_dim` values.
     pub fn action(&self, k: usize) -> &[f32] {
         &self.actions[k * self.action_dim..(k + 1) * self.action_dim]

@@ -1,5 +1,5 @@
 //! The inference API and our checkpoint format ([`VcaPolicy`]): a VCA network with its
-//! normalisation statistics on its device; `predict_chunk(observation) -> ActionChunk`.
+//! normalisation statistics on its device; `predict_chunk(observation) -> PredictedChunk`.
 //!
 //! A checkpoint is a directory (documented in `docs/vca-checkpoint.md`):
 //!
@@ -15,9 +15,9 @@ use tch::nn;
 use tch::{Device, Kind, Tensor};
 
 use super::config::{Precision, VcaConfig, VcaConfigError};
-use super::model::{Vca, VcaInputs};
+use super::model::{ModelInputs, Vca};
 use super::normalize::NormStats;
-use super::observation::{ActionChunk, Observation, PredictError, check_proprio, check_size};
+use super::observation::{Observation, PredictError, PredictedChunk, check_proprio, check_size};
 use crate::device::{DeviceError, DeviceRequest};
 use crate::policy::act::backbone::InferenceOptions;
 use crate::policy::act::model::{StateDictError, load_state_dict};
@@ -241,10 +241,11 @@ impl VcaPolicy {
         self.model.optimize_for_inference(options);
     }
 
-    /// The chunk for one observation, in the data's units. No gradients are tracked. Errors:
-    /// a missing camera or mask, an image or mask of another size, a proprio vector of another
-    /// dimension or with NaN/infinity.
-    pub fn predict_chunk(&self, obs: &Observation) -> Result<ActionChunk, PredictError> {
+    /// The network's inputs for one observation (batch of 1, on the policy's device, in the
+    /// precision it runs): images and proprio normalised with the checkpoint's statistics,
+    /// binary masks. Errors: a missing camera or mask, an image or mask of another size, a
+    /// proprio vector of another dimension or with NaN/infinity.
+    pub fn inputs(&self, obs: &Observation) -> Result<ModelInputs, PredictError> {
         let c = &self.config;
         check_proprio(&obs.proprio, c.proprio_dim as usize)?;
         let mut images = Vec::with_capacity(c.cameras.len());
@@ -292,22 +293,44 @@ impl VcaPolicy {
             .map(|m| NormStats::masks(&[m], d).to_kind(kind))
             .collect();
         let proprio = self.stats.proprio(&[&obs.proprio], d).to_kind(kind);
-        let inputs = VcaInputs {
-            images: image_t.iter().collect(),
-            masks: mask_t.iter().collect(),
-            proprio: &proprio,
-        };
+        Ok(ModelInputs {
+            images: image_t,
+            masks: mask_t,
+            proprio,
+        })
+    }
+
+    /// The chunk for one observation, in the data's units. No gradients are tracked. Errors:
+    /// those of [`VcaPolicy::inputs`].
+    pub fn predict_chunk(&self, obs: &Observation) -> Result<PredictedChunk, PredictError> {
+        let c = &self.config;
+        let _guard = tch::no_grad_guard();
+        let inputs = self.inputs(obs)?;
+        let d = self.device;
         let autocast = d.is_cuda() && c.precision == Precision::AutocastF16;
-        let out = tch::autocast(autocast, || self.model.forward(&inputs, None));
+        let (out, handover) = tch::autocast(autocast, || {
+            self.model.forward_with_handover(&inputs.as_inputs(), None)
+        });
         let actions = self
             .stats
             .unnormalize_actions(&out.to_kind(Kind::Float))
             .to_device(Device::Cpu)
             .flatten(0, -1);
-        Ok(ActionChunk {
+        let handover_probability = match handover {
+            Some(logits) => Vec::<f32>::try_from(
+                logits
+                    .to_kind(Kind::Float)
+                    .sigmoid()
+                    .to_device(Device::Cpu)
+                    .flatten(0, -1),
+            )?,
+            None => Vec::new(),
+        };
+        Ok(PredictedChunk {
             chunk_size: c.chunk_size as usize,
             action_dim: c.action_dim as usize,
             actions: Vec::<f32>::try_from(actions)?,
+            handover_probability,
         })
     }
 }
