@@ -32,11 +32,13 @@ struct Args {
     #[arg(long, default_value_t = 1000)]
     flush_ms: u64,
     /// Connect to these zenoh endpoints (repeatable), e.g. `tcp/10.0.0.2:7447` (the rt-core
-    /// machine). Default: join the running system as the CLIs do (connect to the config's
-    /// listen endpoints, which rt-core owns, and listen on an ephemeral loopback port).
+    /// machine). Without --connect and --listen: join the running system as the CLIs do
+    /// (connect to the config's listen endpoints, which rt-core owns, and listen on an
+    /// ephemeral loopback port).
     #[arg(long, value_name = "ENDPOINT")]
     connect: Vec<String>,
-    /// Listen on these zenoh endpoints (repeatable) instead of an ephemeral loopback port.
+    /// Listen on these zenoh endpoints (repeatable); with --listen and without --connect the
+    /// recorder connects to nothing (the others join it).
     #[arg(long, value_name = "ENDPOINT")]
     listen: Vec<String>,
 }
@@ -53,9 +55,13 @@ async fn main() -> anyhow::Result<()> {
     let config_bytes = std::fs::read(&args.config)
         .with_context(|| format!("reading {}", args.config.display()))?;
     let mut bus_config = BusConfig::load(&args.config)?;
-    // The recorder never owns the config's endpoints: rt-core listens there.
-    bus_config.join_running();
-    bus_config.override_endpoints(&args.connect, &args.listen);
+    if args.connect.is_empty() && args.listen.is_empty() {
+        // rt-core owns the config's endpoints: join it there.
+        bus_config.join_running();
+    } else {
+        bus_config.zenoh.connect = args.connect.clone();
+        bus_config.zenoh.listen = args.listen.clone();
+    }
     let robot = bus_config.keys.robot().to_owned();
     let mut recorder = Recorder::new(RecorderConfig {
         dir: args.out.clone(),

@@ -150,6 +150,8 @@ fn a_full_disk_abandons_the_episode_keeps_its_complete_chunks_and_the_recorder_r
         .arg("--out")
         .arg(&out)
         .args(["--chunk-kib", &CHUNK_KIB.to_string(), "--flush-ms", "100"])
+        // No rt-core here: the recorder listens on the config's endpoint and this test joins.
+        .args(["--listen", &endpoint])
         .env("RUST_LOG", "info,zenoh=warn")
         .env("NO_COLOR", "1")
         .stdout(Stdio::null())

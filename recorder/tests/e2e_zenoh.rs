@@ -84,6 +84,8 @@ fn vca_record_records_an_episode_from_the_bus() {
         .arg("--out")
         .arg(&out)
         .args(["--flush-ms", "100"])
+        // No rt-core here: the recorder listens on the config's endpoint and this test joins.
+        .args(["--listen", &endpoint])
         .stdout(Stdio::null())
         .stderr(Stdio::inherit())
         .spawn()

@@ -208,8 +208,10 @@ async fn bad_chunks_from_the_worker_are_rejected_and_a_lost_console_makes_rt_cor
             assert!(Instant::now() < deadline, "{bad:?} never sent");
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
+        let want = counter(&before.rejected) + 3;
         let after = if bad == Bad::Nan {
-            // Dropped before rt-core's inbox: the log says so.
+            // Refused on arrival, before rt-core's inbox: the log says so, and RtStatus counts
+            // it with the inbox's refusals.
             let deadline = Instant::now() + Duration::from_secs(15);
             loop {
                 let mut text = String::new();
@@ -231,15 +233,17 @@ async fn bad_chunks_from_the_worker_are_rejected_and_a_lost_console_makes_rt_cor
                 );
                 tokio::time::sleep(Duration::from_millis(100)).await;
             }
-            c.newest_status().await
+            c.status_until(&format!("{bad:?} counted"), 10, |s| {
+                counter(&s.rejected) >= want
+            })
+            .await
         } else {
-            let want = counter(&before.rejected) + 3;
             c.status_until(&format!("{bad:?} counted"), 10, |s| {
                 counter(&s.rejected) >= want
             })
             .await
         };
-        let extra = if bad == Bad::Nan { 0 } else { 3 };
+        let extra = 3;
         assert_eq!(
             counter(&after.rejected),
             counter(&before.rejected) + extra,
