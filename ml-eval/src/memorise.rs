@@ -5,7 +5,7 @@
 //! training and evaluation, the action semantics), not at generalisation.
 //!
 //! Layout of the output folder: `episodes/*.mcap`, `vca/` (the checkpoint), `report.json`,
-//! `table.txt`.
+//! `report.csv`, `table.txt`.
 
 use std::collections::BTreeSet;
 use std::path::PathBuf;
@@ -21,7 +21,7 @@ use vca_sim_scene::eval::{
 };
 
 use crate::configs::SimModel;
-use crate::pipeline::{PipelineError, TrainJob, Trained, bar};
+use crate::pipeline::{PipelineError, TrainJob, Trained, bar, write_report};
 use crate::source::PolicySource;
 
 /// What the check does.
@@ -189,16 +189,12 @@ pub fn run(cfg: &MemoriseConfig) -> Result<MemoriseResult, PipelineError> {
         results,
         started.elapsed().as_secs_f64(),
     );
-    let whole = Report {
-        rows: vec![report.clone()],
-    };
-    for (name, text) in [
-        ("report.json", whole.to_json()),
-        ("table.txt", whole.table()),
-    ] {
-        let p = cfg.out.join(name);
-        std::fs::write(&p, text).map_err(|e| PipelineError::Io(p, e))?;
-    }
+    write_report(
+        &cfg.out,
+        &Report {
+            rows: vec![report.clone()],
+        },
+    )?;
     Ok(MemoriseResult {
         episodes,
         recorded_now,

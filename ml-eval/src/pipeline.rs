@@ -236,6 +236,19 @@ pub fn evaluate(
     Ok(rows)
 }
 
+/// Writes `report.json`, `report.csv` and `table.txt` into `out`.
+pub(crate) fn write_report(out: &Path, report: &Report) -> Result<(), PipelineError> {
+    for (name, text) in [
+        ("report.json", report.to_json()),
+        ("report.csv", report.to_csv()),
+        ("table.txt", report.table()),
+    ] {
+        let p = out.join(name);
+        std::fs::write(&p, text).map_err(|e| PipelineError::Io(p, e))?;
+    }
+    Ok(())
+}
+
 /// Runs the pipeline (see the [module docs](self)).
 pub fn run(cfg: &PipelineConfig) -> Result<PipelineResult, PipelineError> {
     let robot = RobotConfig::load(&cfg.robot_config)
@@ -292,14 +305,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<PipelineResult, PipelineError> {
         )?);
     }
     let report = Report { rows };
-    for (name, text) in [
-        ("report.json", report.to_json()),
-        ("report.csv", report.to_csv()),
-        ("table.txt", report.table()),
-    ] {
-        let p = cfg.out.join(name);
-        std::fs::write(&p, text).map_err(|e| PipelineError::Io(p, e))?;
-    }
+    write_report(&cfg.out, &report)?;
     Ok(PipelineResult {
         episodes,
         collect_wall_s,

@@ -83,16 +83,7 @@ impl ChunkSource for PolicySource {
     }
 
     fn views(&self) -> Vec<View> {
-        self.policy
-            .config()
-            .cameras
-            .iter()
-            .map(|c| View {
-                camera: c.name.clone(),
-                width: c.width as u32,
-                height: c.height as u32,
-            })
-            .collect()
+        policy_views(self.policy.config())
     }
 
     fn chunk_len(&self) -> usize {
@@ -135,6 +126,19 @@ impl ChunkSource for PolicySource {
     fn handover(&self, _t_obs: u64) -> bool {
         self.handover
     }
+}
+
+/// The views a policy of `config` is fed: its cameras at their resolution.
+pub fn policy_views(config: &VcaConfig) -> Vec<View> {
+    config
+        .cameras
+        .iter()
+        .map(|c| View {
+            camera: c.name.clone(),
+            width: c.width as u32,
+            height: c.height as u32,
+        })
+        .collect()
 }
 
 /// What a policy of `config` is fed at `obs`: each camera's rendered frame, for a masked camera

@@ -16,7 +16,7 @@ use std::path::Path;
 use std::rc::Rc;
 
 use vca_ml_eval::configs::SimModel;
-use vca_ml_eval::source::policy_observation;
+use vca_ml_eval::source::{policy_observation, policy_views};
 use vca_ml_worker::policy::vca::{Observation as PolicyObservation, VcaConfig};
 use vca_ml_worker::train::{Dataset, EpisodeDataset, EpisodeOptions, TrainConfig, Trainer};
 use vca_protocol::msg::Time;
@@ -249,15 +249,7 @@ impl ChunkSource for Probe {
         true
     }
     fn views(&self) -> Vec<View> {
-        self.config
-            .cameras
-            .iter()
-            .map(|c| View {
-                camera: c.name.clone(),
-                width: c.width as u32,
-                height: c.height as u32,
-            })
-            .collect()
+        policy_views(&self.config)
     }
     fn chunk_len(&self) -> usize {
         ChunkSource::chunk_len(&self.expert)

@@ -209,7 +209,7 @@ struct MemoriseArgs {
     /// Robot config of the simulated robot.
     #[arg(long, default_value = "config/sim.toml")]
     config: PathBuf,
-    /// Output folder (episodes/, vca/, report.json, table.txt); episodes already there are
+    /// Output folder (episodes/, vca/, report.json, report.csv, table.txt); episodes already there are
     /// reused.
     #[arg(long, short)]
     out: PathBuf,
@@ -329,6 +329,26 @@ fn print_timings(report: &Report) {
     }
 }
 
+/// The training summary of one policy and its `train_step_<label>` figure.
+fn print_trained(t: &vca_ml_eval::pipeline::Trained, device: &str) {
+    println!(
+        "trained {} {} steps x batch {} on {} samples: {:.1} s, final loss {:.4} -> {}",
+        t.label,
+        t.steps,
+        t.batch_size,
+        t.train_samples,
+        t.wall_s,
+        t.final_loss,
+        t.checkpoint.display()
+    );
+    println!(
+        "train_step_{} {:.1} ms (batch {}, {device})",
+        t.label.to_lowercase(),
+        1e3 * t.wall_s / t.steps.max(1) as f64,
+        t.batch_size,
+    );
+}
+
 fn run_pipeline(a: &PipelineArgs) -> Result<()> {
     if a.train.threads > 0 {
         tch::set_num_threads(a.train.threads);
@@ -386,23 +406,7 @@ fn run_pipeline(a: &PipelineArgs) -> Result<()> {
         r.collect_wall_s
     );
     for t in &r.trained {
-        println!(
-            "trained {} {} steps x batch {} on {} samples: {:.1} s, final loss {:.4} -> {}",
-            t.label,
-            t.steps,
-            t.batch_size,
-            t.train_samples,
-            t.wall_s,
-            t.final_loss,
-            t.checkpoint.display()
-        );
-        println!(
-            "train_step_{} {:.1} ms (batch {}, {})",
-            t.label.to_lowercase(),
-            1e3 * t.wall_s / t.steps.max(1) as f64,
-            t.batch_size,
-            a.train.device
-        );
+        print_trained(t, &a.train.device);
     }
     print!("{}", r.report.table());
     print_timings(&r.report);
@@ -468,23 +472,7 @@ fn run_memorise(a: &MemoriseArgs) -> Result<()> {
         r.expert.handovers,
         r.expert.sim_s
     );
-    let t = &r.trained;
-    println!(
-        "trained {} {} steps x batch {} on {} samples: {:.1} s, final loss {:.4} -> {}",
-        t.label,
-        t.steps,
-        t.batch_size,
-        t.train_samples,
-        t.wall_s,
-        t.final_loss,
-        t.checkpoint.display()
-    );
-    println!(
-        "train_step_vca {:.1} ms (batch {}, {})",
-        1e3 * t.wall_s / t.steps.max(1) as f64,
-        t.batch_size,
-        a.train.device
-    );
+    print_trained(&r.trained, &a.train.device);
     for (idle, trial) in r.trial_idle_ticks.iter().zip(&r.report.trial_results) {
         println!(
             "trial idle {idle} ticks: {} (first grasped {:?}, target {}, handovers {}, rejected \
