@@ -173,7 +173,7 @@ async fn bad_chunks_from_the_worker_are_rejected_and_a_lost_console_makes_rt_cor
     let r0 = start.rejected;
 
     let cases: [(Bad, &str, Counter); 6] = [
-        (Bad::Nan, "ml-worker chunk with NaN", |_| 0),
+        (Bad::Nan, "ml-worker chunk with NaN", |r| r.non_finite),
         (
             Bad::WrongDimension,
             "ml-worker chunk of wrong dimension",
@@ -209,7 +209,7 @@ async fn bad_chunks_from_the_worker_are_rejected_and_a_lost_console_makes_rt_cor
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
         let want = counter(&before.rejected) + 3;
-        let after = if bad == Bad::Nan {
+        if bad == Bad::Nan {
             // Refused on arrival, before rt-core's inbox: the log says so, and RtStatus counts
             // it with the inbox's refusals.
             let deadline = Instant::now() + Duration::from_secs(15);
@@ -233,22 +233,13 @@ async fn bad_chunks_from_the_worker_are_rejected_and_a_lost_console_makes_rt_cor
                 );
                 tokio::time::sleep(Duration::from_millis(100)).await;
             }
-            c.status_until(&format!("{bad:?} counted"), 10, |s| {
+        }
+        let after = c
+            .status_until(&format!("{bad:?} counted"), 10, |s| {
                 counter(&s.rejected) >= want
             })
-            .await
-        } else {
-            c.status_until(&format!("{bad:?} counted"), 10, |s| {
-                counter(&s.rejected) >= want
-            })
-            .await
-        };
-        let extra = 3;
-        assert_eq!(
-            counter(&after.rejected),
-            counter(&before.rejected) + extra,
-            "{bad:?}"
-        );
+            .await;
+        assert_eq!(counter(&after.rejected), want, "{bad:?}");
         // Only this reason moved.
         let total = |r: &RejectionCounters| {
             r.malformed
@@ -262,7 +253,7 @@ async fn bad_chunks_from_the_worker_are_rejected_and_a_lost_console_makes_rt_cor
         };
         assert_eq!(
             total(&after.rejected),
-            total(&before.rejected) + extra,
+            total(&before.rejected) + 3,
             "{:?}",
             after.rejected
         );
@@ -273,7 +264,7 @@ async fn bad_chunks_from_the_worker_are_rejected_and_a_lost_console_makes_rt_cor
         );
         assert!(after.chunks_accepted > before.chunks_accepted);
         let observed = if bad == Bad::Nan {
-            "3 of 3 dropped by vca-rt's bus layer (logged: chunk rejected, not finite), kept executing"
+            "3 of 3 refused by vca-rt's bus layer on arrival (logged: chunk rejected, not finite), counted in RtStatus.rejected.non_finite, kept executing"
                 .to_owned()
         } else {
             "3 of 3 rejected and counted in RtStatus.rejected, kept executing".to_owned()
@@ -286,7 +277,8 @@ async fn bad_chunks_from_the_worker_are_rejected_and_a_lost_console_makes_rt_cor
         );
         before = after;
     }
-    assert_eq!(before.rejected.non_finite, r0.non_finite);
+    // The three NaN chunks, refused on arrival, are the only non-finite ones counted.
+    assert_eq!(before.rejected.non_finite, r0.non_finite + 3);
 
     // The console vanishes (heartbeats stop): rt-core holds; back: it executes again.
     c.operator.store(false, Ordering::Relaxed);
