@@ -19,6 +19,7 @@ use vca_sim_scene::eval::{
     ChunkSource, Condition, ConditionReport, GROUND_TRUTH_MASKS, PolicyLabel, Report, TrialConfig,
     TrialResult,
 };
+use vca_sim_scene::perturb::PerturbConfig;
 
 use crate::configs::SimModel;
 use crate::pipeline::{PipelineError, TrainJob, Trained, bar, write_report};
@@ -39,6 +40,8 @@ pub struct MemoriseConfig {
     pub demos: usize,
     /// Policy ticks between recorded frames.
     pub frame_every: u64,
+    /// Offsets of the executed commands during collection (DART; the labels stay the plan).
+    pub perturb: PerturbConfig,
     /// The model.
     pub model: SimModel,
     /// Training.
@@ -106,6 +109,7 @@ pub fn run(cfg: &MemoriseConfig) -> Result<MemoriseResult, PipelineError> {
         time_limit_s: 60.0,
         dir: dir.clone(),
         fixed_scene: Some(cfg.scene_seed),
+        perturb: cfg.perturb,
     };
     let started = Instant::now();
     let recorded_now = !collect::has_episodes(&dir);

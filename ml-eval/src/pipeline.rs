@@ -15,6 +15,7 @@ use vca_sim_scene::eval::collect::{self, CollectConfig, CollectError, Recorded};
 use vca_sim_scene::eval::{
     ChunkSource, Condition, EvalError, EvalPlan, GROUND_TRUTH_MASKS, PolicyLabel, Report, harness,
 };
+use vca_sim_scene::perturb::PerturbConfig;
 
 use crate::configs::SimModel;
 use crate::source::PolicySource;
@@ -42,6 +43,8 @@ pub struct PipelineConfig {
     pub frame_every: u64,
     /// Simulated seconds after which an episode is stopped, s.
     pub collect_time_limit_s: f64,
+    /// Offsets of the executed commands during collection (DART; the labels stay the plan).
+    pub perturb: PerturbConfig,
     /// The models' cameras, resolution, dimensions and chunk size.
     pub model: SimModel,
     /// Training (steps, batch size, learning rates, seed; the same for both policies).
@@ -52,6 +55,8 @@ pub struct PipelineConfig {
     pub eval: EvalPlan,
     /// Also evaluate the scripted expert (a reference column).
     pub eval_expert: bool,
+    /// Also train and evaluate vanilla ACT on the same episodes (the baseline column).
+    pub train_act: bool,
     /// Progress bars on stderr.
     pub progress: bool,
     /// Episodes whose samples take at most this many bytes are read into memory once before
@@ -86,7 +91,7 @@ pub struct PipelineResult {
     pub episodes: Vec<Recorded>,
     /// Wall-clock time of the recording, s.
     pub collect_wall_s: f64,
-    /// VCA, then ACT.
+    /// VCA, then ACT (when [`PipelineConfig::train_act`]).
     pub trained: Vec<Trained>,
     /// The evaluation (expert, VCA, ACT columns).
     pub report: Report,
@@ -266,6 +271,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<PipelineResult, PipelineError> {
         time_limit_s: cfg.collect_time_limit_s,
         dir: dir.clone(),
         fixed_scene: None,
+        perturb: cfg.perturb,
     };
     let started = Instant::now();
     let b = bar(cfg.episodes, "collect", cfg.progress);
@@ -281,7 +287,8 @@ pub fn run(cfg: &PipelineConfig) -> Result<PipelineResult, PipelineError> {
         "episodes recorded"
     );
     let mut trained = Vec::new();
-    for masked in [true, false] {
+    let policies: &[bool] = if cfg.train_act { &[true, false] } else { &[true] };
+    for &masked in policies {
         let out = cfg.out.join(if masked { "vca" } else { "act" });
         trained.push(train(cfg, &dir, masked, &out)?);
     }

@@ -50,6 +50,7 @@ fn record(robot: &RobotConfig, dir: &Path, seed: u64, resolution: (u32, u32)) ->
         time_limit_s: 60.0,
         dir: dir.to_owned(),
         fixed_scene: None,
+        perturb: Default::default(),
     };
     collect::record_episode(robot, &cfg, 0).unwrap()
 }

@@ -24,6 +24,7 @@ pub mod arm;
 pub mod eval;
 pub mod expert;
 pub mod lockstep;
+pub mod perturb;
 pub mod render;
 pub mod scene;
 pub mod service;

@@ -39,6 +39,7 @@ use vca_sim_mock::dynamics::{JointSim, MotionLimits};
 
 use crate::eval::source::{ChunkSource, Observation, SourceError, View};
 use crate::expert::{Expert, ExpertConfig, ExpertError};
+use crate::perturb::Perturbation;
 use crate::render::{Frame, PinholeCamera};
 use crate::scene::{Scene, SceneError, SceneEvent};
 use crate::task::{self, TaskSpec};
@@ -179,6 +180,10 @@ pub struct LockstepSim {
     /// The command when the last prompt or reset arrived (motion detection).
     prompt_command: Vec<f64>,
     last_command: Vec<f64>,
+    /// The executor's target of the last servo tick, before any perturbation.
+    last_planned: Vec<f64>,
+    /// Offsets added to the executor's target before rt-core's checks (collection only).
+    perturbation: Option<Perturbation>,
     /// The executing chunk's handover flag at the last servo tick.
     last_handover: bool,
     moved: bool,
@@ -238,6 +243,8 @@ impl LockstepSim {
             policy_hz: f64::from(config.rates.policy_hz),
             rejected: 0,
             last_command: scene.positions().to_vec(),
+            last_planned: scene.positions().to_vec(),
+            perturbation: None,
             last_handover: false,
             prompt_command: scene.positions().to_vec(),
             scene,
@@ -329,6 +336,21 @@ impl LockstepSim {
     /// the commanded Action.
     pub fn commanded(&self) -> &[f64] {
         &self.last_command
+    }
+
+    /// The executor's target of the last servo tick (scene layout) before the
+    /// [`LockstepSim::set_perturbation`] offsets: what the chunk source asked for. Without a
+    /// perturbation it is [`LockstepSim::commanded`] before rt-core's checks.
+    pub fn planned(&self) -> &[f64] {
+        &self.last_planned
+    }
+
+    /// From now on, adds `p`'s offsets to every executed target before rt-core's checks (which
+    /// still bound the result): the arms leave the source's plan smoothly ([`crate::perturb`]).
+    /// The scripted expert is then given its own unperturbed command as the arms' position, so
+    /// it plans from the path, not from where the offset pushed the arms. `None`: no offsets.
+    pub fn set_perturbation(&mut self, p: Option<Perturbation>) {
+        self.perturbation = p;
     }
 
     /// Whether the last servo tick ran the arm-distance check with the handover minimum (the
@@ -467,7 +489,15 @@ impl LockstepSim {
                 self.scene.render_with(&cam, frame);
             }
         }
-        let measured = self.measured();
+        // Under a perturbation the scripted expert plans from its own unperturbed command, the
+        // path the offsets push the arms off: its plans (the recorded labels) stay that path
+        // instead of starting wherever the offset had the arms at a prompt. A learned source
+        // always sees the measured arms.
+        let measured = if self.perturbation.is_some() && self.source.is_none() {
+            self.last_planned.clone()
+        } else {
+            self.measured()
+        };
         let proprio = self.proprio();
         let obs = Observation {
             tick: self.policy_tick(),
@@ -526,10 +556,14 @@ impl LockstepSim {
                 self.send_chunk();
             }
         }
-        let desired: Vec<f64> = match self.executor.target(self.servo_tick) {
+        let mut desired: Vec<f64> = match self.executor.target(self.servo_tick) {
             Some(t) => t.to_vec(),
             None => self.executor.held().to_vec(),
         };
+        self.last_planned.copy_from_slice(&desired);
+        if let Some(p) = &self.perturbation {
+            p.apply(self.time_s(), &mut desired);
+        }
         let handover = self.executor.handover();
         self.last_handover = handover;
         if handover

@@ -256,6 +256,7 @@ fn expert_episodes_read_back_as_a_training_dataset() {
         time_limit_s: 40.0,
         dir: dir.path().join("episodes"),
         fixed_scene: None,
+        perturb: Default::default(),
     };
     let recorded = collect::collect(&cfg, &cc, &mut |_| {}).unwrap();
     assert_eq!(recorded.len(), 1);
@@ -298,4 +299,69 @@ fn expert_episodes_read_back_as_a_training_dataset() {
     // After the click the head mask marks the target (unless it is in the bin out of view).
     let mid = data.get(r.idle_ticks as usize + 5).unwrap();
     assert!(mid.masks[0].data.contains(&1));
+}
+
+#[test]
+fn perturbed_demonstrations_leave_the_plan_and_record_it() {
+    let cfg = config();
+    let dir = tempfile::tempdir().unwrap();
+    let cc = CollectConfig {
+        condition: basic(),
+        episodes: 2,
+        seed: 0,
+        resolution: (32, 24),
+        frame_every: 4,
+        time_limit_s: 40.0,
+        dir: dir.path().join("episodes"),
+        fixed_scene: Some(0),
+        perturb: vca_sim_scene::perturb::PerturbConfig {
+            joint_rad: 0.01,
+            gripper: 0.1,
+        },
+    };
+    let recorded = collect::collect(&cfg, &cc, &mut |_| {}).unwrap();
+    // The expert still does the task from the perturbed states.
+    for r in &recorded {
+        assert_eq!(r.outcome, Outcome::Success, "{r:?}");
+    }
+    let data = Dataset::open(
+        &cc.dir,
+        DatasetOptions {
+            cameras: vec!["head".into()],
+            masked_views: vec!["head".into()],
+            mask_class: 0,
+            chunk_len: 5,
+            keep_idle: true,
+            ..DatasetOptions::default()
+        },
+    )
+    .unwrap();
+    let second = (0..data.len())
+        .find(|&i| data.get(i).unwrap().episode == 1)
+        .unwrap();
+    // Ticks 19..24 are idle in both (idle segments of 25 and 100 ticks): the plan holds the
+    // arms at home, so both label the same actions, while the measured arms were pushed
+    // differently.
+    let (a, b) = (data.get(19).unwrap(), data.get(second + 19).unwrap());
+    assert!(a.idle && b.idle);
+    assert_eq!(a.actions, b.actions);
+    let moved = a
+        .proprio
+        .iter()
+        .zip(&b.proprio)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    assert!(moved > 1e-3, "proprio differs by {moved}");
+    // After the click both label the same plan (the expert plans from its own unperturbed
+    // command, home, not from where the arms were pushed), tick for tick since the click.
+    let (idle_a, idle_b) = (recorded[0].idle_ticks as usize, recorded[1].idle_ticks as usize);
+    for k in [10, 100, 300] {
+        let (a, b) = (
+            data.get(idle_a + k).unwrap(),
+            data.get(second + idle_b + k).unwrap(),
+        );
+        assert!(!a.idle && !b.idle);
+        assert_eq!(a.actions, b.actions, "{k} ticks after the click");
+        assert_ne!(a.proprio, b.proprio, "{k} ticks after the click");
+    }
 }

@@ -17,6 +17,7 @@ use vca_sim_scene::eval::cli::{EvalArgs, EvalCommand, PolicyKind};
 use vca_sim_scene::eval::{
     ChunkSource, Condition, EvalPlan, GROUND_TRUTH_MASKS, Report, TrialConfig,
 };
+use vca_sim_scene::perturb::PerturbConfig;
 use vca_sim_scene::task::TaskKind;
 
 #[derive(Debug, Parser)]
@@ -100,6 +101,9 @@ struct PipelineArgs {
     /// every other sample pairs its proprio with the previous tick's frame).
     #[arg(long, default_value_t = 1)]
     frame_every: u64,
+    /// The collection's perturbations.
+    #[command(flatten)]
+    perturb: PerturbArgs,
     /// The models and their training.
     #[command(flatten)]
     train: TrainArgs,
@@ -122,6 +126,9 @@ struct PipelineArgs {
     /// Leave the expert's column out.
     #[arg(long)]
     no_expert: bool,
+    /// Train and evaluate VCA only, not the vanilla ACT baseline.
+    #[arg(long)]
+    no_act: bool,
     /// Read the episodes into memory before training when their samples take at most this
     /// many GB (random batches then decode nothing); 0: read every batch from the MCAP files.
     #[arg(long, default_value_t = 4.0)]
@@ -164,6 +171,10 @@ struct TrainArgs {
     /// so the same as --lr by default here).
     #[arg(long, default_value_t = 1e-4)]
     backbone_lr: f64,
+    /// Random shifts of every view by up to this many pixels each way during training (the
+    /// head mask with its image); 0: none.
+    #[arg(long, default_value_t = 0)]
+    shift_pixels: i64,
     /// Fraction of the episodes held out for validation.
     #[arg(long, default_value_t = 0.1)]
     val_fraction: f64,
@@ -195,12 +206,53 @@ impl TrainArgs {
             batch_size: self.batch_size,
             lr: self.lr,
             backbone_lr: self.backbone_lr,
+            shift_pixels: self.shift_pixels,
             seed: self.train_seed,
             val_fraction: self.val_fraction,
             val_every: (self.steps / 4).max(1),
             checkpoint_every: self.steps.max(1),
             ..TrainConfig::default()
         }
+    }
+}
+
+/// The collection's perturbations (DART): the arms execute the expert's plan with a smooth
+/// random offset while the recorded actions stay the plan, so the demonstrations show how to
+/// return to the path from states around it.
+#[derive(Debug, Clone, clap::Args)]
+struct PerturbArgs {
+    /// RMS offset of every arm joint, rad (0: the arms follow the plan exactly).
+    #[arg(long, default_value_t = 0.01)]
+    perturb_rad: f64,
+    /// Largest closing of an open gripper, fraction of its stroke (0..0.5).
+    #[arg(long, default_value_t = 0.1)]
+    perturb_gripper: f64,
+}
+
+impl PerturbArgs {
+    /// One line for the run's header: how the demonstrations and the training views vary.
+    fn describe(&self, shift_pixels: i64) -> String {
+        format!(
+            "collection perturbed by {} rad RMS per joint and up to {} of a gripper's stroke \
+             (labels: the expert's plan); training views shifted by up to {shift_pixels} px",
+            self.perturb_rad, self.perturb_gripper
+        )
+    }
+
+    fn config(&self) -> Result<PerturbConfig> {
+        if !(0.0..=0.1).contains(&self.perturb_rad) {
+            bail!("--perturb-rad {}: expected 0..=0.1 rad", self.perturb_rad);
+        }
+        if !(0.0..=0.5).contains(&self.perturb_gripper) {
+            bail!(
+                "--perturb-gripper {}: expected 0..=0.5",
+                self.perturb_gripper
+            );
+        }
+        Ok(PerturbConfig {
+            joint_rad: self.perturb_rad,
+            gripper: self.perturb_gripper,
+        })
     }
 }
 
@@ -225,6 +277,9 @@ struct MemoriseArgs {
     /// Policy ticks (50 Hz) between recorded camera frames.
     #[arg(long, default_value_t = 1)]
     frame_every: u64,
+    /// The collection's perturbations.
+    #[command(flatten)]
+    perturb: PerturbArgs,
     /// The model and its training.
     #[command(flatten)]
     train: TrainArgs,
@@ -365,6 +420,7 @@ fn run_pipeline(a: &PipelineArgs) -> Result<()> {
         collect_seed: a.collect_seed,
         frame_every: a.frame_every,
         collect_time_limit_s: 60.0,
+        perturb: a.perturb.config()?,
         model: a.train.model(),
         train: a.train.train(),
         device: a.train.device.clone(),
@@ -379,6 +435,7 @@ fn run_pipeline(a: &PipelineArgs) -> Result<()> {
             },
         },
         eval_expert: !a.no_expert,
+        train_act: !a.no_act,
         progress: !a.quiet,
         preload_max_bytes: (a.preload_gb.max(0.0) * 1e9) as u64,
     };
@@ -393,6 +450,7 @@ fn run_pipeline(a: &PipelineArgs) -> Result<()> {
         a.train.batch_size,
         a.trials
     );
+    println!("{}", a.perturb.describe(a.train.shift_pixels));
     let r = pipeline::run(&cfg)?;
     let ok = r
         .episodes
@@ -432,6 +490,7 @@ fn run_memorise(a: &MemoriseArgs) -> Result<()> {
         scene_seed: a.scene_seed,
         demos: a.demos,
         frame_every: a.frame_every,
+        perturb: a.perturb.config()?,
         model: a.train.model(),
         train,
         device: a.train.device.clone(),
@@ -450,6 +509,7 @@ fn run_memorise(a: &MemoriseArgs) -> Result<()> {
         a.train.batch_size,
         a.trials
     );
+    println!("{}", a.perturb.describe(a.train.shift_pixels));
     let r = memorise::run(&cfg)?;
     if r.recorded_now {
         let ok = r

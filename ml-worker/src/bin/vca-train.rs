@@ -95,6 +95,10 @@ struct Args {
     /// Gradient-norm clip.
     #[arg(long, default_value_t = 10.0)]
     grad_clip: f64,
+    /// Random shifts of every view by up to this many pixels each way (a mask with its image);
+    /// 0: none.
+    #[arg(long, default_value_t = 0)]
+    shift_pixels: i64,
     /// Seed of the initial weights, batches and CVAE noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -206,6 +210,7 @@ fn main() -> Result<()> {
             backbone_lr: args.backbone_lr,
             weight_decay: args.weight_decay,
             grad_clip_norm: args.grad_clip,
+            shift_pixels: args.shift_pixels,
             seed: args.seed,
             keep_idle: match (args.keep_idle, args.drop_idle) {
                 (true, _) => Some(true),

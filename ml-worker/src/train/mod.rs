@@ -1,9 +1,10 @@
 //! Training VCA (and its vanilla baseline): a [`dataset::Dataset`] of plain samples, the
 //! [`trainer::Trainer`] (L1 + KL, AdamW with a backbone learning rate, clipping, validation,
-//! checkpoints and exact resume), [`optim`] (AdamW) and [`synthetic`] (the mask-ambiguity task
+//! checkpoints and exact resume), [`augment`] (random shifts of the views), [`optim`] (AdamW) and [`synthetic`] (the mask-ambiguity task
 //! for tests and the learning check) and [`episodes`] (the recorded MCAP episodes of
 //! vca-record). The `vca-train` binary drives it.
 
+pub mod augment;
 pub mod dataset;
 pub mod episodes;
 pub mod optim;

@@ -16,6 +16,7 @@ use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 use tch::{Device, Kind, TchError, Tensor, nn};
 
+use super::augment;
 use super::dataset::{Dataset, DatasetError, Sample, check_sample};
 use super::optim::AdamW;
 use crate::device::DeviceRequest;
@@ -73,6 +74,9 @@ pub struct TrainConfig {
     /// `Action.handover` flags) beside the L1; used when the model has the head.
     #[serde(default = "default_handover_weight")]
     pub handover_weight: f64,
+    /// Random shifts of every view by up to this many pixels in each direction (a masked
+    /// view's mask with its image; [`super::augment`]); 0: none.
+    pub shift_pixels: i64,
 }
 
 fn default_handover_weight() -> f64 {
@@ -97,6 +101,7 @@ impl Default for TrainConfig {
             pretrained_image_backbone: None,
             pretrained_mask_backbone: None,
             handover_weight: default_handover_weight(),
+            shift_pixels: 0,
         }
     }
 }
@@ -385,7 +390,17 @@ impl Trainer {
         let idx: Vec<usize> = (0..self.train.batch_size)
             .map(|_| self.train_idx[rng.random_range(0..self.train_idx.len())])
             .collect();
-        let b = self.batch(data, &idx)?;
+        let mut b = self.batch(data, &idx)?;
+        let masked_views: Vec<usize> = (self.config.cameras.iter().enumerate())
+            .filter(|(_, c)| c.masked)
+            .map(|(v, _)| v)
+            .collect();
+        augment::random_shift(
+            &mut b.inputs,
+            &masked_views,
+            self.train.shift_pixels,
+            &mut rng,
+        );
         tch::manual_seed((mix >> 1) as i64);
         let inputs = b.inputs.as_inputs();
         let out = self.model.forward_train(&inputs, &b.actions, &b.is_pad);

@@ -7,7 +7,9 @@
 //! command, an idle segment (the arms wait at home; 0.5..2 s, see [`idle_ticks`]), a click on a random object through the operator's Prompt,
 //! the scripted expert's pick and place until it is idle again, then StopEpisode with the
 //! judged outcome. Per policy tick: `Proprio` (rt-core's 29 features, `t_obs` = the tick),
-//! `Action` (the commanded position of that tick and its handover flag, source `scripted`); every
+//! `Action` (the commanded position of that tick and its handover flag, source `scripted`; with
+//! [`CollectConfig::perturb`], the expert's plan for the tick while the arms execute it with a
+//! smooth offset, see [`crate::perturb`]); every
 //! [`CollectConfig::frame_every`] ticks each camera's rgb8 `Image` and the head camera's
 //! ground-truth `Masks` (class 0 = the clicked instance, absent before the click). Stamps are
 //! simulated time from a fixed epoch, episodes 1000 s apart, so file names sort in episode
@@ -29,6 +31,7 @@ use vca_robot::config::RobotConfig;
 use crate::eval::harness::{Condition, click_prompt};
 use crate::lockstep::LockstepError;
 use crate::lockstep::LockstepSim;
+use crate::perturb::{PerturbConfig, Perturbation};
 use crate::service::Renderer;
 use crate::task::{self, Outcome, TaskSpec};
 
@@ -58,6 +61,9 @@ pub struct CollectConfig {
     /// segments spread evenly over 0.5..2 s across the episodes ([`idle_ticks`]); `None`: episode
     /// `i` shows scene `seed + i` with an idle segment drawn from that seed.
     pub fixed_scene: Option<u64>,
+    /// Offsets the executed commands get while the recorded actions stay the expert's plan
+    /// (DART); the default pushes nothing and records the commanded positions.
+    pub perturb: PerturbConfig,
 }
 
 /// The shortest and longest idle segments before the click, policy ticks (0.5 s and 2 s at
@@ -193,6 +199,16 @@ pub fn record_episode(
     };
     let mut sim = LockstepSim::new(config, &spec)?;
     let mut renderer = Renderer::new(&sim.scene, Some(cfg.resolution));
+    let perturbed = cfg.perturb.is_active();
+    if perturbed {
+        // Every demonstration its own offsets, also of one fixed scene.
+        let p = Perturbation::new(
+            &cfg.perturb,
+            &sim.scene,
+            cfg.seed.wrapping_add(index as u64),
+        );
+        sim.set_perturbation(Some(p));
+    }
     let idle_ticks = idle_ticks(cfg, index);
     let keys = &config.keys;
     let mut feed = Feed {
@@ -263,7 +279,14 @@ pub fn record_episode(
             t_obs: sim.policy_tick(),
             action_space: vca_protocol::msg::ActionSpace::JointPositions,
             source: ActionSource::Scripted,
-            values: sim.commanded().iter().map(|&v| v as f32).collect(),
+            values: if perturbed {
+                sim.planned()
+            } else {
+                sim.commanded()
+            }
+            .iter()
+            .map(|&v| v as f32)
+            .collect(),
             handover: sim.handover(),
         };
         feed.send(action.into(), now + 1000)?;
