@@ -22,15 +22,17 @@ pub struct SimModel {
 }
 
 impl Default for SimModel {
-    /// head, wrist_left, wrist_right at 64x48; 29 proprio; 14 actions; chunks of 25 (0.5 s at
-    /// 50 Hz); the stride-8 small trunk (8x6 tokens per view).
+    /// head, wrist_left, wrist_right at 64x48; 29 proprio; 14 actions; chunks of 100 (2 s at
+    /// 50 Hz, ACT's default: a chunk spans a pause and the motion after it, which 25 did not,
+    /// see docs/results/2026-12-24-memorisation-perturbed.md); the stride-8 small trunk (8x6
+    /// tokens per view).
     fn default() -> Self {
         SimModel {
             cameras: vec!["head".into(), "wrist_left".into(), "wrist_right".into()],
             resolution: (64, 48),
             proprio_dim: 29,
             action_dim: 14,
-            chunk_size: 25,
+            chunk_size: 100,
             trunk: EncoderKind::SmallCnn8,
         }
     }

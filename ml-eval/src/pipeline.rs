@@ -287,7 +287,11 @@ pub fn run(cfg: &PipelineConfig) -> Result<PipelineResult, PipelineError> {
         "episodes recorded"
     );
     let mut trained = Vec::new();
-    let policies: &[bool] = if cfg.train_act { &[true, false] } else { &[true] };
+    let policies: &[bool] = if cfg.train_act {
+        &[true, false]
+    } else {
+        &[true]
+    };
     for &masked in policies {
         let out = cfg.out.join(if masked { "vca" } else { "act" });
         trained.push(train(cfg, &dir, masked, &out)?);

@@ -307,10 +307,10 @@ fn perturbed_demonstrations_leave_the_plan_and_record_it() {
     let dir = tempfile::tempdir().unwrap();
     let cc = CollectConfig {
         condition: basic(),
-        episodes: 2,
+        episodes: 4,
         seed: 0,
         resolution: (32, 24),
-        frame_every: 4,
+        frame_every: 1,
         time_limit_s: 40.0,
         dir: dir.path().join("episodes"),
         fixed_scene: Some(0),
@@ -336,13 +336,28 @@ fn perturbed_demonstrations_leave_the_plan_and_record_it() {
         },
     )
     .unwrap();
-    let second = (0..data.len())
-        .find(|&i| data.get(i).unwrap().episode == 1)
-        .unwrap();
-    // Ticks 19..24 are idle in both (idle segments of 25 and 100 ticks): the plan holds the
-    // arms at home, so both label the same actions, while the measured arms were pushed
-    // differently.
-    let (a, b) = (data.get(19).unwrap(), data.get(second + 19).unwrap());
+    let first_of = |e: u32| {
+        (0..data.len())
+            .find(|&i| data.get(i).unwrap().episode == e)
+            .unwrap()
+    };
+    // Episodes 2 and 3 wait 75 and 100 ticks: longer than the expert's chunks (50 ticks) and
+    // at the same phase of its 5-tick chunk cadence, so at any tick since the click the executor
+    // ensembles the same chunks in both and the executed plan (the label) is the same tick for
+    // tick. (A click at another phase, or after fewer holding chunks, blends the first planned
+    // chunks differently: rt-core's ensembling is part of what is recorded.)
+    let (e1, e2) = (first_of(2), first_of(3));
+    let (idle1, idle2) = (
+        recorded[2].idle_ticks as usize,
+        recorded[3].idle_ticks as usize,
+    );
+    assert!(
+        idle1 >= 50 && idle2 >= 50 && idle1 % 5 == idle2 % 5,
+        "{idle1} {idle2}"
+    );
+    // Before the click the plan holds the arms at home: the same labels, while the measured
+    // arms were pushed differently.
+    let (a, b) = (data.get(e1 + 40).unwrap(), data.get(e2 + 40).unwrap());
     assert!(a.idle && b.idle);
     assert_eq!(a.actions, b.actions);
     let moved = a
@@ -354,14 +369,26 @@ fn perturbed_demonstrations_leave_the_plan_and_record_it() {
     assert!(moved > 1e-3, "proprio differs by {moved}");
     // After the click both label the same plan (the expert plans from its own unperturbed
     // command, home, not from where the arms were pushed), tick for tick since the click.
-    let (idle_a, idle_b) = (recorded[0].idle_ticks as usize, recorded[1].idle_ticks as usize);
     for k in [10, 100, 300] {
         let (a, b) = (
-            data.get(idle_a + k).unwrap(),
-            data.get(second + idle_b + k).unwrap(),
+            data.get(e1 + idle1 + k).unwrap(),
+            data.get(e2 + idle2 + k).unwrap(),
         );
         assert!(!a.idle && !b.idle);
-        assert_eq!(a.actions, b.actions, "{k} ticks after the click");
         assert_ne!(a.proprio, b.proprio, "{k} ticks after the click");
+        let most = a
+            .actions
+            .iter()
+            .zip(&b.actions)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0f32, f32::max);
+        if k < 130 {
+            // Before the grasp (about 135 ticks after the click): the same plan, exactly.
+            assert_eq!(most, 0.0, "{k} ticks after the click");
+        } else {
+            // After it the expert replans the rest from the block's real pose in the hand,
+            // which the offsets moved by a fraction of a millimetre.
+            assert!(most < 1e-3, "{k} ticks after the click: {most}");
+        }
     }
 }

@@ -151,8 +151,8 @@ struct TrainArgs {
         value_delimiter = ','
     )]
     cameras: Vec<String>,
-    /// Actions per chunk.
-    #[arg(long, default_value_t = 25)]
+    /// Actions per chunk (2 s at 50 Hz by default).
+    #[arg(long, default_value_t = SimModel::default().chunk_size)]
     chunk_size: i64,
     /// The image and mask trunks: small-cnn8 (stride 8: 8x6 tokens per view at 64x48) or
     /// small-cnn (stride 4: four times the tokens, about 5x the step time).
@@ -173,7 +173,7 @@ struct TrainArgs {
     backbone_lr: f64,
     /// Random shifts of every view by up to this many pixels each way during training (the
     /// head mask with its image); 0: none.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 2)]
     shift_pixels: i64,
     /// Fraction of the episodes held out for validation.
     #[arg(long, default_value_t = 0.1)]
