@@ -162,14 +162,8 @@ fn run(
     let events = sim.take_events();
     let ending = Ending {
         outcome: task::judge(CONDITION.kind, &sim.scene, target, &events),
-        first_grasped: events.iter().find_map(|e| match e {
-            SceneEvent::Grasped { object, .. } => Some(*object),
-            _ => None,
-        }),
-        handovers: events
-            .iter()
-            .filter(|e| matches!(e, SceneEvent::HandedOver { .. }))
-            .count(),
+        first_grasped: SceneEvent::first_grasped(&events),
+        handovers: SceneEvent::handovers(&events),
         places: sim.scene.objects.iter().map(|o| (o.id, o.place)).collect(),
     };
     (ending, sim)

@@ -331,11 +331,7 @@ pub fn judge_untargeted(kind: TaskKind, scene: &Scene, events: &[SceneEvent]) ->
     if scene.objects.iter().any(|o| at_goal(kind, scene, o.id)) {
         return Outcome::Success;
     }
-    let first = events.iter().find_map(|e| match e {
-        SceneEvent::Grasped { object, .. } => Some(*object),
-        _ => None,
-    });
-    match first {
+    match SceneEvent::first_grasped(events) {
         None => Outcome::BadGrasp,
         Some(o) => judge(kind, scene, o, events),
     }

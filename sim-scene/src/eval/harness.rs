@@ -247,14 +247,8 @@ fn trial_on(
         target,
         click: (x, y),
         outcome,
-        first_grasped: events.iter().find_map(|e| match e {
-            SceneEvent::Grasped { object, .. } => Some(*object),
-            _ => None,
-        }),
-        handovers: events
-            .iter()
-            .filter(|e| matches!(e, SceneEvent::HandedOver { .. }))
-            .count(),
+        first_grasped: SceneEvent::first_grasped(&events),
+        handovers: SceneEvent::handovers(&events),
         sim_s,
         ran_to_limit: !finished,
         rejected_chunks: sim.rejected_chunks(),

@@ -122,6 +122,24 @@ pub enum SceneEvent {
     },
 }
 
+impl SceneEvent {
+    /// The object of the first grasp among `events`, if any.
+    pub fn first_grasped(events: &[SceneEvent]) -> Option<u16> {
+        events.iter().find_map(|e| match e {
+            SceneEvent::Grasped { object, .. } => Some(*object),
+            _ => None,
+        })
+    }
+
+    /// How many handovers `events` hold.
+    pub fn handovers(events: &[SceneEvent]) -> usize {
+        events
+            .iter()
+            .filter(|e| matches!(e, SceneEvent::HandedOver { .. }))
+            .count()
+    }
+}
+
 /// The simulated tabletop.
 #[derive(Debug, Clone)]
 pub struct Scene {
