@@ -7,14 +7,17 @@
 //! lock-step simulation renders at the model's resolution, the ground-truth mask of the
 //! clicked instance, vca-robot's proprio features), [`configs`] the small CPU configurations
 //! for simulated episodes, and [`pipeline`] the whole learning pipeline (expert episodes as
-//! MCAP, training of both policies, evaluation, the paper's tables), [`memorise`] the
-//! memorisation check of the data path. `vca-ml-eval` drives them.
+//! MCAP, training of both policies, evaluation, the paper's tables; resumable), [`curve`] and
+//! [`plot`] its learning curves (CSV and PNG), [`memorise`] the memorisation check of the data
+//! path. `vca-ml-eval` drives them.
 //!
 //! [`ChunkSource`]: vca_sim_scene::eval::ChunkSource
 
 pub mod configs;
+pub mod curve;
 pub mod memorise;
 pub mod pipeline;
+pub mod plot;
 pub mod source;
 pub mod trace;
 

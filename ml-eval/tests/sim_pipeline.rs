@@ -172,3 +172,129 @@ fn the_toy_pipeline_records_trains_and_evaluates_both_policies() {
         .unwrap();
     assert!(!wrong.status.success());
 }
+
+/// The toy pipeline's arguments, VCA only, into `out`.
+fn toy_args(out: &Path, config: &str, steps: &str) -> Vec<String> {
+    [
+        "pipeline",
+        "--config",
+        config,
+        "--out",
+        out.to_str().unwrap(),
+        "--episodes",
+        "2",
+        "--frame-every",
+        "10",
+        "--resolution",
+        "32x24",
+        "--chunk-size",
+        "10",
+        "--steps",
+        steps,
+        "--batch-size",
+        "4",
+        "--val-fraction",
+        "0.5",
+        "--curve-every",
+        "10",
+        "--curve-trials",
+        "1",
+        "--trials",
+        "1",
+        "--time-limit-s",
+        "1",
+        "--query-every",
+        "5",
+        "--threads",
+        "1",
+        "--no-expert",
+        "--no-act",
+        "--quiet",
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
+fn curve_steps(out: &Path) -> Vec<u64> {
+    let csv = std::fs::read_to_string(out.join("vca/curve.csv")).unwrap();
+    csv.lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect()
+}
+
+fn run_strings(args: &[String]) -> String {
+    run(&args.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
+fn fails(args: &[String]) -> String {
+    let out = Command::new(bin()).args(args).output().unwrap();
+    assert!(!out.status.success(), "{args:?} succeeded");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn the_pipeline_draws_its_learning_curve_and_resumes_each_phase() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let config = sim_config();
+    // An interrupted collection is recorded again.
+    std::fs::create_dir_all(out.join("episodes.partial")).unwrap();
+    std::fs::write(out.join("episodes.partial/stale.mcap"), b"cut off").unwrap();
+    let first = toy_args(&out, &config, "20");
+    let stdout = run_strings(&first);
+    assert!(stdout.contains("collected 2 episodes"), "{stdout}");
+    assert!(stdout.contains("seeds: collection 0..2, evaluation 1000000..1000001"));
+    assert!(!out.join("episodes.partial").exists());
+    assert!(!out.join("episodes/stale.mcap").exists());
+    assert!(out.join("episodes/collect.json").is_file());
+    // A point at 10 steps (the curve's evaluation), one at 20 (the final one).
+    assert_eq!(curve_steps(&out), [10, 20]);
+    assert!(stdout.contains("curve VCA step 10 val_l1 "), "{stdout}");
+    let png = std::fs::read(out.join("curve.png")).unwrap();
+    assert_eq!(&png[..4], b"\x89PNG");
+    for phase in ["collect", "train_vca", "curve_vca", "eval", "total"] {
+        assert!(
+            stdout.contains(&format!("pipeline_{phase}_wall ")),
+            "{phase}: {stdout}"
+        );
+    }
+
+    // Without --resume the folder is refused; with other settings --resume names them.
+    assert!(fails(&first).contains("--resume"));
+    let mut other_chunk = toy_args(&out, &config, "30");
+    other_chunk.push("--resume".into());
+    let i = other_chunk
+        .iter()
+        .position(|a| a == "--chunk-size")
+        .unwrap();
+    other_chunk[i + 1] = "12".into();
+    let e = fails(&other_chunk);
+    assert!(e.contains("chunk_size"), "{e}");
+    let mut other_episodes = toy_args(&out, &config, "30");
+    other_episodes.push("--resume".into());
+    let i = other_episodes
+        .iter()
+        .position(|a| a == "--episodes")
+        .unwrap();
+    other_episodes[i + 1] = "3".into();
+    let e = fails(&other_episodes);
+    assert!(e.contains("(episodes)"), "{e}");
+
+    // Resumed to 30 steps: the collection is reused, training continues at 20, the curve keeps
+    // its points and gains one at 30.
+    let mut resumed = toy_args(&out, &config, "30");
+    resumed.push("--resume".into());
+    let stdout = run_strings(&resumed);
+    assert!(
+        stdout.contains("reused the collection of 2 episodes"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("(resumed at step 20)"), "{stdout}");
+    assert_eq!(curve_steps(&out), [10, 20, 30]);
+    let state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("vca/train_state.json")).unwrap())
+            .unwrap();
+    assert_eq!(state["step"], 30);
+    assert_eq!(state["history"].as_array().unwrap().len(), 30);
+}

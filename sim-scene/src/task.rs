@@ -397,4 +397,18 @@ impl Outcome {
             Outcome::Misplacement => "misplacement",
         }
     }
+
+    /// Every category, success first.
+    pub const ALL: [Outcome; 5] = [
+        Outcome::Success,
+        Outcome::BadGrasp,
+        Outcome::HandoverFailure,
+        Outcome::WrongTarget,
+        Outcome::Misplacement,
+    ];
+
+    /// The category named `s` (see [`Outcome::name`]).
+    pub fn parse(s: &str) -> Option<Outcome> {
+        Outcome::ALL.into_iter().find(|o| o.name() == s)
+    }
 }

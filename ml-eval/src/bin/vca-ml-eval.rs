@@ -3,6 +3,7 @@
 //! `vca pipeline` run this binary with their arguments.
 
 use std::path::PathBuf;
+use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
@@ -130,9 +131,23 @@ struct PipelineArgs {
     #[arg(long)]
     no_act: bool,
     /// Read the episodes into memory before training when their samples take at most this
-    /// many GB (random batches then decode nothing); 0: read every batch from the MCAP files.
-    #[arg(long, default_value_t = 4.0)]
+    /// many GB (random batches then decode nothing; 200 episodes at 64x48 take about 9.3 GB);
+    /// 0: read every batch from the MCAP files.
+    #[arg(long, default_value_t = 12.0)]
     preload_gb: f64,
+    /// Continue the run in --out: reuse its finished collection, continue each policy's
+    /// training from its last checkpoint and its learning curve after its last point, then
+    /// evaluate. The arguments must be those of the interrupted run.
+    #[arg(long)]
+    resume: bool,
+    /// Evaluate each policy every this many training steps for the learning curve
+    /// (<policy>/curve.csv, curve.png); 0: only at the end.
+    #[arg(long, default_value_t = 0)]
+    curve_every: usize,
+    /// Trials of each learning-curve point before the end (the first condition, the first
+    /// evaluation seeds).
+    #[arg(long, default_value_t = 10)]
+    curve_trials: usize,
     /// No progress bars.
     #[arg(long)]
     quiet: bool,
@@ -387,21 +402,43 @@ fn print_timings(report: &Report) {
 /// The training summary of one policy and its `train_step_<label>` figure.
 fn print_trained(t: &vca_ml_eval::pipeline::Trained, device: &str) {
     println!(
-        "trained {} {} steps x batch {} on {} samples: {:.1} s, final loss {:.4} -> {}",
+        "trained {} {} steps x batch {} on {} samples{}: {:.1} s, final loss {:.4}, validation \
+         L1 {} -> {}",
         t.label,
         t.steps,
         t.batch_size,
         t.train_samples,
+        if t.resumed_from > 0 {
+            format!(" (resumed at step {})", t.resumed_from)
+        } else {
+            String::new()
+        },
         t.wall_s,
         t.final_loss,
+        t.final_val.map_or("-".into(), |v| format!("{v:.4}")),
         t.checkpoint.display()
     );
-    println!(
-        "train_step_{} {:.1} ms (batch {}, {device})",
-        t.label.to_lowercase(),
-        1e3 * t.wall_s / t.steps.max(1) as f64,
-        t.batch_size,
-    );
+    let steps_now = t.steps.saturating_sub(t.resumed_from);
+    if steps_now > 0 {
+        println!(
+            "train_step_{} {:.1} ms (batch {}, {device})",
+            t.label.to_lowercase(),
+            1e3 * t.wall_s / steps_now as f64,
+            t.batch_size,
+        );
+    }
+    for p in &t.curve.points {
+        println!(
+            "curve {} step {} val_l1 {} success {}/{} bad_grasp {} wrong_target {}",
+            t.label,
+            p.step,
+            p.val_l1.map_or("-".into(), |v| format!("{v:.4}")),
+            p.success,
+            p.trials,
+            p.bad_grasp,
+            p.wrong_target.map_or("-".into(), |w| w.to_string()),
+        );
+    }
 }
 
 fn run_pipeline(a: &PipelineArgs) -> Result<()> {
@@ -438,6 +475,9 @@ fn run_pipeline(a: &PipelineArgs) -> Result<()> {
         train_act: !a.no_act,
         progress: !a.quiet,
         preload_max_bytes: (a.preload_gb.max(0.0) * 1e9) as u64,
+        resume: a.resume,
+        curve_every: a.curve_every,
+        curve_trials: a.curve_trials,
     };
     println!(
         "pipeline: {} expert episodes ({} {}x{}), {} steps x batch {} per policy, {} trials per \
@@ -451,6 +491,14 @@ fn run_pipeline(a: &PipelineArgs) -> Result<()> {
         a.trials
     );
     println!("{}", a.perturb.describe(a.train.shift_pixels));
+    println!(
+        "seeds: collection {}..{}, evaluation {}..{}",
+        a.collect_seed,
+        a.collect_seed + a.episodes as u64,
+        a.eval_seed,
+        a.eval_seed + a.trials as u64
+    );
+    let started = Instant::now();
     let r = pipeline::run(&cfg)?;
     let ok = r
         .episodes
@@ -458,17 +506,44 @@ fn run_pipeline(a: &PipelineArgs) -> Result<()> {
         .filter(|e| e.outcome == vca_sim_scene::Outcome::Success)
         .count();
     let ticks: u64 = r.episodes.iter().map(|e| e.ticks).sum();
-    println!(
-        "collected {} episodes ({ok} successful, {ticks} timesteps) in {:.1} s",
-        r.episodes.len(),
-        r.collect_wall_s
-    );
+    if r.collected_now {
+        println!(
+            "collected {} episodes ({ok} successful, {ticks} timesteps) in {:.1} s",
+            r.episodes.len(),
+            r.collect_wall_s
+        );
+    } else {
+        println!(
+            "reused the collection of {} episodes ({ok} successful, {ticks} timesteps)",
+            r.episodes.len()
+        );
+    }
     for t in &r.trained {
         print_trained(t, &a.train.device);
     }
     print!("{}", r.report.table());
     print_timings(&r.report);
-    println!("report: {}", a.out.join("report.json").display());
+    println!("pipeline_collect_wall {:.1} s", r.collect_wall_s);
+    for t in &r.trained {
+        let label = t.label.to_lowercase();
+        println!("pipeline_train_{label}_wall {:.1} s", t.wall_s);
+        println!("pipeline_curve_{label}_wall {:.1} s", t.curve_wall_s);
+    }
+    println!("pipeline_eval_wall {:.1} s", r.eval_wall_s);
+    println!(
+        "pipeline_total_wall {:.1} s{}",
+        started.elapsed().as_secs_f64(),
+        if a.resume {
+            " (this run; a resumed run's earlier time is not in it)"
+        } else {
+            ""
+        }
+    );
+    println!(
+        "report: {}; learning curves: {}",
+        a.out.join("report.json").display(),
+        a.out.join("curve.png").display()
+    );
     Ok(())
 }
 
