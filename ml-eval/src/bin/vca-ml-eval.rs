@@ -190,6 +190,13 @@ struct TrainArgs {
     /// head mask with its image); 0: none.
     #[arg(long, default_value_t = 2)]
     shift_pixels: i64,
+    /// Ticks from the prompt on that are an episode's onset, where the mask decides which arm
+    /// starts and where to (see --onset-repeat).
+    #[arg(long, default_value_t = 25)]
+    onset_ticks: usize,
+    /// Extra draws of every onset sample in the batches (0: every sample equally likely).
+    #[arg(long, default_value_t = 0)]
+    onset_repeat: usize,
     /// Fraction of the episodes held out for validation.
     #[arg(long, default_value_t = 0.1)]
     val_fraction: f64,
@@ -222,6 +229,8 @@ impl TrainArgs {
             lr: self.lr,
             backbone_lr: self.backbone_lr,
             shift_pixels: self.shift_pixels,
+            onset_ticks: self.onset_ticks,
+            onset_repeat: self.onset_repeat,
             seed: self.train_seed,
             val_fraction: self.val_fraction,
             val_every: (self.steps / 4).max(1),
@@ -491,6 +500,12 @@ fn run_pipeline(a: &PipelineArgs) -> Result<()> {
         a.trials
     );
     println!("{}", a.perturb.describe(a.train.shift_pixels));
+    if a.train.onset_repeat > 0 {
+        println!(
+            "onset: the {} ticks from each prompt on drawn {} more times",
+            a.train.onset_ticks, a.train.onset_repeat
+        );
+    }
     println!(
         "seeds: collection {}..{}, evaluation {}..{}",
         a.collect_seed,

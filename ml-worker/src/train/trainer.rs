@@ -77,6 +77,15 @@ pub struct TrainConfig {
     /// Random shifts of every view by up to this many pixels in each direction (a masked
     /// view's mask with its image; [`super::augment`]); 0: none.
     pub shift_pixels: i64,
+    /// Training samples from an episode's first non-idle tick (the prompt) on, this many,
+    /// are the episode's *onset*: where the target decides the motion, which proprio alone
+    /// cannot tell (see [`TrainConfig::onset_repeat`]).
+    pub onset_ticks: usize,
+    /// Extra draws of every onset sample (0: every sample equally likely). A few ticks an
+    /// episode are where the policy must read the mask to start the right arm; afterwards
+    /// the motion itself says where it goes, so without extra weight those ticks are a
+    /// fraction of a percent of the batches.
+    pub onset_repeat: usize,
 }
 
 fn default_handover_weight() -> f64 {
@@ -102,6 +111,8 @@ impl Default for TrainConfig {
             pretrained_mask_backbone: None,
             handover_weight: default_handover_weight(),
             shift_pixels: 0,
+            onset_ticks: 0,
+            onset_repeat: 0,
         }
     }
 }
@@ -188,6 +199,8 @@ pub struct Trainer {
     opt: AdamW,
     stats: NormStats,
     train_idx: Vec<usize>,
+    /// What batches are drawn from: `train_idx` with the onset samples repeated.
+    draw_idx: Vec<usize>,
     val_idx: Vec<usize>,
     state: TrainState,
 }
@@ -202,7 +215,7 @@ impl Trainer {
         config.validate()?;
         let (train_idx, val_idx) = split(&config, &train, data)?;
         let stats = compute_stats(&config, data, &train_idx)?;
-        let mut t = Self::build(config, train, stats, train_idx, val_idx)?;
+        let mut t = Self::build(config, train, stats, train_idx, val_idx, data)?;
         if let Some(p) = t.train.pretrained_image_backbone.clone() {
             load_pretrained(&t.vs, &trunk_prefixes(&t.config).0, &p, false)?;
         }
@@ -219,7 +232,9 @@ impl Trainer {
         stats: NormStats,
         train_idx: Vec<usize>,
         val_idx: Vec<usize>,
+        data: &dyn Dataset,
     ) -> Result<Self, TrainError> {
+        let draw_idx = onset_draws(data, &train_idx, &train)?;
         let device = config
             .device
             .parse::<DeviceRequest>()
@@ -244,6 +259,7 @@ impl Trainer {
             opt,
             stats,
             train_idx,
+            draw_idx,
             val_idx,
         })
     }
@@ -264,7 +280,7 @@ impl Trainer {
             state.train.steps = s;
         }
         let (train_idx, val_idx) = split(&config, &state.train, data)?;
-        let mut t = Self::build(config, state.train.clone(), stats, train_idx, val_idx)?;
+        let mut t = Self::build(config, state.train.clone(), stats, train_idx, val_idx, data)?;
         load_state_dict(&t.vs, Tensor::read_safetensors(dir.join(WEIGHTS_FILE))?)
             .map_err(VcaCheckpointError::from)?;
         t.opt
@@ -388,7 +404,7 @@ impl Trainer {
         let mix = self.train.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ s;
         let mut rng = StdRng::seed_from_u64(mix);
         let idx: Vec<usize> = (0..self.train.batch_size)
-            .map(|_| self.train_idx[rng.random_range(0..self.train_idx.len())])
+            .map(|_| self.draw_idx[rng.random_range(0..self.draw_idx.len())])
             .collect();
         let mut b = self.batch(data, &idx)?;
         let masked_views: Vec<usize> = (self.config.cameras.iter().enumerate())
@@ -551,6 +567,38 @@ fn split(
     Ok((tr, val.into_iter().map(|&(i, _)| i).collect()))
 }
 
+/// `train_idx` followed by [`TrainConfig::onset_repeat`] more copies of each episode's first
+/// [`TrainConfig::onset_ticks`] samples from its first non-idle one (samples are in tick order
+/// within an episode).
+fn onset_draws(
+    data: &dyn Dataset,
+    train_idx: &[usize],
+    train: &TrainConfig,
+) -> Result<Vec<usize>, TrainError> {
+    let mut draws = train_idx.to_vec();
+    if train.onset_repeat == 0 || train.onset_ticks == 0 {
+        return Ok(draws);
+    }
+    let mut onset = Vec::new();
+    let mut episode = None;
+    let mut taken = 0;
+    for &i in train_idx {
+        let m = data.meta(i)?;
+        if episode != Some(m.episode) {
+            episode = Some(m.episode);
+            taken = 0;
+        }
+        if !m.idle && taken < train.onset_ticks {
+            onset.push(i);
+            taken += 1;
+        }
+    }
+    for _ in 0..train.onset_repeat {
+        draws.extend_from_slice(&onset);
+    }
+    Ok(draws)
+}
+
 /// At most `max` of `idx`, evenly spaced.
 fn evenly_spaced(idx: &[usize], max: usize) -> Vec<usize> {
     if idx.len() <= max || max == 0 {
@@ -658,4 +706,70 @@ pub fn load_pretrained(
         var.copy_(&src.to_device(var.device()));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::train::dataset::{DatasetError, SampleMeta};
+
+    /// Episodes of (idle ticks, active ticks), only their metadata.
+    struct Metas(Vec<SampleMeta>);
+
+    impl Metas {
+        fn new(episodes: &[(usize, usize)]) -> Self {
+            let mut m = Vec::new();
+            for (e, &(idle, active)) in episodes.iter().enumerate() {
+                for t in 0..idle + active {
+                    m.push(SampleMeta {
+                        episode: e,
+                        idle: t < idle,
+                    });
+                }
+            }
+            Metas(m)
+        }
+    }
+
+    impl Dataset for Metas {
+        fn len(&self) -> usize {
+            self.0.len()
+        }
+        fn get(&self, index: usize) -> Result<Sample, DatasetError> {
+            Err(DatasetError::Read {
+                index,
+                message: "metadata only".into(),
+            })
+        }
+        fn meta(&self, index: usize) -> Result<SampleMeta, DatasetError> {
+            Ok(self.0[index])
+        }
+    }
+
+    #[test]
+    fn onset_draws_repeat_the_ticks_from_the_prompt_on() {
+        // Episode 0: 3 idle then 5 active (indices 3..8); episode 1: none idle, 2 active
+        // (8, 9); episode 2: 4 idle then 6 active (14..20).
+        let data = Metas::new(&[(3, 5), (0, 2), (4, 6)]);
+        let all: Vec<usize> = (0..data.len()).collect();
+        let train = TrainConfig {
+            onset_ticks: 3,
+            onset_repeat: 2,
+            ..TrainConfig::default()
+        };
+        let draws = onset_draws(&data, &all, &train).unwrap();
+        let onset = [3, 4, 5, 8, 9, 14, 15, 16];
+        let mut want = all.clone();
+        want.extend(onset);
+        want.extend(onset);
+        assert_eq!(draws, want);
+        // Off by default, and a split without an episode's start repeats what it holds.
+        assert_eq!(
+            onset_draws(&data, &all, &TrainConfig::default()).unwrap(),
+            all
+        );
+        let part = [5, 6, 7, 15, 16];
+        let draws = onset_draws(&data, &part, &train).unwrap();
+        assert_eq!(&draws[5..], [5, 6, 7, 15, 16, 5, 6, 7, 15, 16]);
+    }
 }
