@@ -99,6 +99,13 @@ struct Args {
     /// 0: none.
     #[arg(long, default_value_t = 0)]
     shift_pixels: i64,
+    /// Samples from each episode's prompt on that are its onset (see --onset-repeat).
+    #[arg(long, default_value_t = 25)]
+    onset_ticks: usize,
+    /// Extra draws of every onset sample, where only the mask tells which arm starts and where
+    /// to (0: every sample equally likely).
+    #[arg(long, default_value_t = 0)]
+    onset_repeat: usize,
     /// Seed of the initial weights, batches and CVAE noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -211,6 +218,8 @@ fn main() -> Result<()> {
             weight_decay: args.weight_decay,
             grad_clip_norm: args.grad_clip,
             shift_pixels: args.shift_pixels,
+            onset_ticks: args.onset_ticks,
+            onset_repeat: args.onset_repeat,
             seed: args.seed,
             keep_idle: match (args.keep_idle, args.drop_idle) {
                 (true, _) => Some(true),
