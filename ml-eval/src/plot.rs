@@ -74,6 +74,7 @@ pub fn plot_curves(curves: &[(&str, &Curve)], title: &str, path: &Path) -> Resul
         .map_err(|e| draw(e.to_string()))?;
     val.configure_mesh()
         .x_desc("training step")
+        .x_label_formatter(&|x| format!("{x:.0}"))
         .y_desc("validation L1 (normalised)")
         .label_style(("sans-serif", 14))
         .draw()
@@ -107,6 +108,8 @@ pub fn plot_curves(curves: &[(&str, &Curve)], title: &str, path: &Path) -> Resul
         .map_err(|e| draw(e.to_string()))?;
     rate.configure_mesh()
         .x_desc("training step")
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_label_formatter(&|y| format!("{y:.0}"))
         .y_desc("% of trials")
         .label_style(("sans-serif", 14))
         .draw()
