@@ -318,13 +318,8 @@ fn saved_training(
     if !state_file.exists() {
         return Ok(None);
     }
-    let read = |p: PathBuf| -> Result<Value, PipelineError> {
-        let text = std::fs::read_to_string(&p).map_err(|e| PipelineError::Io(p.clone(), e))?;
-        serde_json::from_str(&text)
-            .map_err(|e| PipelineError::Mismatch(format!("{}: {e}", p.display())))
-    };
-    let saved_config = read(out.join(vca_ml_worker::policy::vca::policy::CONFIG_FILE))?;
-    let state = read(state_file.clone())?;
+    let saved_config = read_json(&out.join(vca_ml_worker::policy::vca::policy::CONFIG_FILE))?;
+    let state = read_json(&state_file)?;
     let want_config = serde_json::to_value(config).expect("a VcaConfig serialises");
     let want_train = serde_json::to_value(train).expect("a TrainConfig serialises");
     let mut differ = differing_keys(&saved_config, &want_config, &[]);
@@ -337,18 +332,31 @@ fn saved_training(
         .into_iter()
         .map(|k| format!("train.{k}")),
     );
-    if !differ.is_empty() {
-        return Err(PipelineError::Mismatch(format!(
-            "{} was trained with other settings than these arguments ({}); use the same \
-             arguments or another --out",
-            out.display(),
-            differ.join(", ")
-        )));
-    }
+    refuse_differences(out, "trained", &differ)?;
     let step = state["step"]
         .as_u64()
         .ok_or_else(|| PipelineError::Mismatch(format!("{}: no step", state_file.display())))?;
     Ok(Some(step as usize))
+}
+
+/// A saved JSON file of a run.
+fn read_json(path: &Path) -> Result<Value, PipelineError> {
+    let text = std::fs::read_to_string(path).map_err(|e| PipelineError::Io(path.to_owned(), e))?;
+    serde_json::from_str(&text)
+        .map_err(|e| PipelineError::Mismatch(format!("{}: {e}", path.display())))
+}
+
+/// Refuses to resume `what` (`recorded` or `trained` in `dir`) when settings `differ`.
+fn refuse_differences(dir: &Path, what: &str, differ: &[String]) -> Result<(), PipelineError> {
+    if differ.is_empty() {
+        return Ok(());
+    }
+    Err(PipelineError::Mismatch(format!(
+        "{} was {what} with other settings than these arguments ({}); use the same arguments \
+         or another --out",
+        dir.display(),
+        differ.join(", ")
+    )))
 }
 
 /// The top-level keys of two JSON objects whose values differ, `ignore` aside.
@@ -442,18 +450,13 @@ fn collect_settings(cfg: &CollectConfig) -> Value {
 /// The episodes of a finished collection in `dir` (its `collect.json`), checked against `cfg`.
 fn read_collection(dir: &Path, cfg: &CollectConfig) -> Result<Vec<Recorded>, PipelineError> {
     let path = dir.join(COLLECT_FILE);
-    let text = std::fs::read_to_string(&path).map_err(|e| PipelineError::Io(path.clone(), e))?;
     let bad = |why: String| PipelineError::Mismatch(format!("{}: {why}", path.display()));
-    let v: Value = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
-    let differ = differing_keys(&v["settings"], &collect_settings(cfg), &[]);
-    if !differ.is_empty() {
-        return Err(PipelineError::Mismatch(format!(
-            "{} was recorded with other settings than these arguments ({}); use the same \
-             arguments or another --out",
-            dir.display(),
-            differ.join(", ")
-        )));
-    }
+    let v = read_json(&path)?;
+    refuse_differences(
+        dir,
+        "recorded",
+        &differing_keys(&v["settings"], &collect_settings(cfg), &[]),
+    )?;
     let rows = v["episodes"]
         .as_array()
         .ok_or_else(|| bad("no episodes".into()))?;
@@ -493,7 +496,7 @@ fn collect_phase(
 ) -> Result<(Vec<Recorded>, bool, f64), PipelineError> {
     let dir = cfg.out.join("episodes");
     let partial = cfg.out.join("episodes.partial");
-    let mut collect_cfg = CollectConfig {
+    let collect_cfg = CollectConfig {
         condition: cfg.collect_condition,
         episodes: cfg.episodes,
         seed: cfg.collect_seed,
@@ -540,7 +543,6 @@ fn collect_phase(
         std::fs::remove_dir_all(&dir).map_err(|e| PipelineError::Io(dir.clone(), e))?;
     }
     std::fs::rename(&partial, &dir).map_err(|e| PipelineError::Io(dir.clone(), e))?;
-    collect_cfg.dir = dir.clone();
     for r in &mut episodes {
         if let Some(name) = r.file.file_name() {
             r.file = dir.join(name);
