@@ -332,7 +332,7 @@ pub fn run(cfg: &RobotConfig, ops: &[Op]) -> Outcome {
     let mut seqs = [0u64; 6];
     let mut out = Outcome::default();
 
-    let mut servo = |executor: &mut vca_rt_core::controller::Executor,
+    let mut servo = |executor: &mut vca_rt_core::chunk::Executor,
                      command: &mut [f64; MAX_AXES],
                      velocity: &mut [f64; MAX_AXES],
                      tick: u64,

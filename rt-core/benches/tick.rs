@@ -167,8 +167,8 @@ fn stream<A: Aggregator>(name: &str, a: A) {
 
 /// The controller's compute on the example robot, with full buffers (see the module doc).
 struct Pipeline {
-    exec: vca_rt_core::controller::Executor,
-    sup: vca_rt_core::controller::Supervision,
+    exec: vca_rt_core::chunk::Executor,
+    sup: vca_rt_core::supervision::Supervision,
     limiter: Limiter<MAX_AXES>,
     task_space: Option<vca_rt_core::task_space::TaskSpace>,
     home: [f64; MAX_AXES],

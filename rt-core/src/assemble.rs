@@ -1,21 +1,24 @@
 //! The controller's parts built from the robot config (what `vca-rt` runs, and what the tests
 //! and benchmarks build the same way): the joint limiter, the supervision (lifecycle,
 //! watchdogs, contact detection, Cartesian checks, gripper force limits), the chunk executor
-//! and, for end-effector chunks, the IK. Start-up only (allocates).
+//! and, for end-effector chunks, the IK; with the `servo` feature, the CANopen master's axes and
+//! settings. Start-up only (allocates).
 
+#[cfg(feature = "servo")]
 use vca_hw_drivers::canopen::{AxisKind, GripperScale, JointScale, MasterConfig, NodeId};
 use vca_protocol::msg::ActionSpace;
 
 use crate::capacity::{DIM_CAPACITY, MAX_AXES};
 use crate::cartesian::{ArmAxes, CartesianError, CartesianGuard};
+use crate::chunk::Executor;
 use crate::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
-use crate::controller::{Executor, Supervision};
 use crate::lifecycle::{Lifecycle, LifecycleConfig, LifecycleError};
 use crate::safety::arm_distance::ArmDistanceConfig;
 use crate::safety::contact::{ContactConfig, ContactDetector, ContactError};
 use crate::safety::watchdog::{SafetyWatchdogs, WatchdogError};
 use crate::safety::workspace::WorkspaceConfig;
 use crate::safety::{JointLimits, Limiter, LimitsError};
+use crate::supervision::Supervision;
 use crate::task_space::TaskSpace;
 use vca_robot::action_bounds::ActionBounds;
 use vca_robot::config::RobotConfig;
@@ -199,6 +202,7 @@ pub fn initial_command(task_space: Option<&TaskSpace>, q: &[f64]) -> Vec<f64> {
 }
 
 /// The axes of bus `bus` (node id and scale), arm by arm: joints, then the gripper.
+#[cfg(feature = "servo")]
 pub fn bus_axes(cfg: &RobotConfig, bus: &str) -> Result<Vec<(NodeId, AxisKind)>, AssembleError> {
     let drive =
         |what: &str, e: &dyn std::fmt::Display| AssembleError::Drive(format!("{what}: {e}"));
@@ -222,6 +226,7 @@ pub fn bus_axes(cfg: &RobotConfig, bus: &str) -> Result<Vec<(NodeId, AxisKind)>,
 
 /// The CANopen master settings of the config: the servo period, drive heartbeats produced
 /// every quarter of the heartbeat watchdog's timeout and consumed with that timeout.
+#[cfg(feature = "servo")]
 pub fn master_config(cfg: &RobotConfig) -> MasterConfig {
     MasterConfig {
         servo_period_ns: 1_000_000_000 / u64::from(cfg.rates.servo_hz),

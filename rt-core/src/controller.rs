@@ -5,7 +5,7 @@
 //!
 //! Safety invariants the cycle keeps:
 //! - Every command that moves the arms goes through [`chain::enforce`]: the joint limiter
-//!   always, the Cartesian checks of [`CartesianGuard`] (workspace, table, arm distance) too
+//!   always, the Cartesian checks of [`crate::cartesian::CartesianGuard`] (workspace, table, arm distance) too
 //!   except on the home trajectory, whose end pose is checked at start-up. A limit that cannot
 //!   be kept any more is the lifecycle's `limit_unkeepable` (an e-stop).
 //! - With the drives off or quick-stopping the command tracks the measured position, so that
@@ -28,9 +28,8 @@ use vca_hw_drivers::canopen::MasterPhase;
 use vca_hw_drivers::canopen::cia402::Goal;
 use vca_protocol::msg::{CommandKind, EStopSource, RtState};
 
-use crate::capacity::{CHUNK_CAPACITY, DIM_CAPACITY, MAX_AXES, MAX_BUSES, SLOTS};
-use crate::cartesian::CartesianGuard;
-use crate::chunk::{ChunkExecutor, TemporalEnsembler};
+use crate::capacity::{DIM_CAPACITY, MAX_AXES, MAX_BUSES};
+use crate::chunk::Executor;
 use crate::handoff::Handoff;
 use crate::lifecycle::{
     DriveConditions, ExecutorConditions, Lifecycle, SafetyConditions, ServoSource, TickInput,
@@ -38,38 +37,12 @@ use crate::lifecycle::{
 };
 use crate::safety::Limiter;
 use crate::safety::chain::{self, Checks};
-use crate::safety::contact::ContactDetector;
-use crate::safety::watchdog::{SafetyWatchdogs, WatchdogReport};
+use crate::safety::watchdog::WatchdogReport;
 use crate::servo_loop::Cycle;
 use crate::snapshot::ServoSnapshot;
+use crate::supervision::Supervision;
 use crate::task_space::TaskSpace;
 use crate::teleop::{TeleopSample, TeleopSource};
-
-/// The executor rt-core uses.
-pub type Executor = ChunkExecutor<TemporalEnsembler, CHUNK_CAPACITY, DIM_CAPACITY, SLOTS>;
-
-/// The safety and lifecycle parts of a [`Controller`], built at start-up.
-#[derive(Debug, Clone)]
-pub struct Supervision {
-    /// The state machine (starts in `Init`; the drives must be enabled by an operator command).
-    pub lifecycle: Lifecycle,
-    /// Drive feedback and heartbeats, ml-worker and operator watchdogs.
-    pub watchdogs: SafetyWatchdogs<MAX_AXES>,
-    /// Contact detection on the torque feedback.
-    pub contact: ContactDetector<MAX_AXES>,
-    /// Home pose, per axis (arm by arm: joints, then the gripper).
-    pub home: [f64; MAX_AXES],
-    /// Homing is done when every axis's command and measured position are within this of the
-    /// home pose (rad; grippers: opening)...
-    pub home_tolerance: f64,
-    /// ...and every axis moves slower than this (rad/s).
-    pub rest_speed: f64,
-    /// Workspace, table and arm-distance checks.
-    pub cartesian: CartesianGuard,
-    /// Per axis: the gripper force limit, per mille of rated torque (0: not a gripper, no
-    /// limit). At the limit the gripper is not closed further.
-    pub gripper_force_permille: [f64; MAX_AXES],
-}
 
 /// Ticks a `ClearFault` waits for the drives to come back (faults reset, start-up re-run)
 /// before the lifecycle judges it.

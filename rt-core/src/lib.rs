@@ -4,8 +4,14 @@
 //! temporal ensembling and the safety limits of `docs/design.md`. Builds and runs without
 //! libtorch: the library depends on `vca-protocol` (its messages: `Proprio`, `Action`,
 //! `ActionChunk`, `RtStatus`, `OperatorCommand`), `vca-robot` (the robot config, kinematics and
-//! proprio features) and `vca-hw-drivers` (CAN and CiA 402); the binary `vca-rt` adds the zenoh
-//! bus (`vca-bus`, tokio) on its non-real-time threads.
+//! proprio features) and, with the `servo` feature, `vca-hw-drivers` (CAN and CiA 402); the
+//! binary `vca-rt` adds the zenoh bus (`vca-bus`, tokio) on its non-real-time threads.
+//!
+//! Features: `servo` (default) is the servo cycle over the CAN masters ([`controller`],
+//! [`servo_loop`], [`rt`], [`handoff`], [`teleop_gello`]); without it the crate is the executor
+//! and the safety chain as a library, which the lock-step simulation runs (it links no CAN
+//! master). `socketcan` (default) adds real CAN interfaces, `bins` the binary's dependencies,
+//! `sim` the test doubles (`teleop::ScriptedTeleop`), off in the arm computer's build.
 //!
 //! Where to start reading:
 //! - [`chunk`]: [`chunk::ChunkExecutor`] takes chunks (`on_chunk`, policy ticks) and gives one
@@ -33,14 +39,22 @@ pub mod assemble;
 pub mod capacity;
 pub mod cartesian;
 pub mod chunk;
+#[cfg(feature = "servo")]
 pub mod controller;
+#[cfg(feature = "servo")]
 pub mod handoff;
 pub mod lifecycle;
+#[cfg(feature = "servo")]
 pub mod loop_stats;
+#[cfg(feature = "servo")]
 pub mod rt;
 pub mod safety;
+#[cfg(feature = "servo")]
 pub mod servo_loop;
+#[cfg(feature = "servo")]
 pub mod snapshot;
+pub mod supervision;
 pub mod task_space;
 pub mod teleop;
+#[cfg(feature = "servo")]
 pub mod teleop_gello;

@@ -5,8 +5,8 @@
 //! it once per servo tick while in teleoperation mode (`OperatorCommand` `FollowTeleop`, or the
 //! config's `teleop.start_in_teleop`) and follows a sample no older than the config's
 //! `teleop.max_sample_age_ms`; without a fresh one the arm holds and the state says `Starved`.
-//! The hardware driver (a Dynamixel chain) lives in `vca-hw-drivers`; [`ScriptedTeleop`]
-//! plays a fixed trajectory for tests and demos.
+//! The hardware driver (a Dynamixel chain) lives in `vca-hw-drivers`; `ScriptedTeleop`
+//! (feature `sim`) plays a fixed trajectory for tests.
 //!
 //! Units: rad for joints, opening `[0, 1]` for grippers; axis order as the controller's (arm by
 //! arm, joints then gripper).
@@ -16,7 +16,7 @@
 //! with, so tests drive its time with the controller's.
 //!
 //! **Real-time safety**: [`TeleopSource::latest`] must not block or allocate (it runs on the
-//! servo thread); [`ScriptedTeleop::latest`] does neither.
+//! servo thread); `ScriptedTeleop::latest` does neither.
 
 use crate::capacity::MAX_AXES;
 
@@ -39,9 +39,10 @@ pub trait TeleopSource: Send {
     fn latest(&mut self, now_ns: u64) -> Option<TeleopSample>;
 }
 
-/// Plays waypoints: each call to [`TeleopSource::latest`] returns the next point of the
+/// Plays waypoints (a test double: feature `sim`): each call to [`TeleopSource::latest`] returns the next point of the
 /// piecewise-linear path through them, `steps` calls per segment, stamped `now_ns`; after the
 /// last waypoint it returns `None` (the master arm went quiet).
+#[cfg(feature = "sim")]
 #[derive(Debug, Clone)]
 pub struct ScriptedTeleop {
     waypoints: Vec<[f64; MAX_AXES]>,
@@ -50,6 +51,7 @@ pub struct ScriptedTeleop {
     call: u64,
 }
 
+#[cfg(feature = "sim")]
 impl ScriptedTeleop {
     /// A path through `waypoints` (the first `axes` values of each), `steps` (>= 1) calls per
     /// segment. Allocates here only.
@@ -63,6 +65,7 @@ impl ScriptedTeleop {
     }
 }
 
+#[cfg(feature = "sim")]
 impl TeleopSource for ScriptedTeleop {
     fn latest(&mut self, now_ns: u64) -> Option<TeleopSample> {
         let steps = u64::from(self.steps);
@@ -90,7 +93,7 @@ impl TeleopSource for ScriptedTeleop {
     }
 }
 
-#[cfg(test)]
+#[cfg(all(test, feature = "sim"))]
 mod tests {
     use super::*;
 

@@ -21,13 +21,14 @@ use vca_robot::config::Watchdogs;
 use vca_rt_core::capacity::MAX_AXES;
 use vca_rt_core::cartesian::CartesianGuard;
 use vca_rt_core::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
-use vca_rt_core::controller::{self, Controller, Supervision};
+use vca_rt_core::controller::Controller;
 use vca_rt_core::handoff;
 use vca_rt_core::lifecycle::{Lifecycle, LifecycleConfig};
 use vca_rt_core::safety::contact::{ContactConfig, ContactDetector};
 use vca_rt_core::safety::watchdog::SafetyWatchdogs;
 use vca_rt_core::safety::{JointLimits, Limiter};
 use vca_rt_core::servo_loop::Cycle;
+use vca_rt_core::supervision::Supervision;
 
 #[global_allocator]
 static GLOBAL: vca_test_support::CountingAlloc = vca_test_support::CountingAlloc;
@@ -100,7 +101,7 @@ fn the_servo_cycle_neither_allocates_nor_frees() {
     }
     limits[6] = JointLimits::gripper(2.0, 40.0);
     let inbox = InboxConfig::new(7, ActionSpace::JointPositions, 50.0);
-    let executor = controller::Executor::new(
+    let executor = vca_rt_core::chunk::Executor::new(
         ExecutorConfig::new(inbox, 5),
         TemporalEnsembler::new(0.01),
         &start,

@@ -30,7 +30,7 @@ use vca_robot::proprio;
 use vca_rt_core::assemble::{self, AssembleError};
 use vca_rt_core::capacity::MAX_AXES;
 use vca_rt_core::cartesian::{CartesianError, CartesianGuard};
-use vca_rt_core::controller::Executor;
+use vca_rt_core::chunk::Executor;
 use vca_rt_core::safety::arm_distance::ArmDistanceConfig;
 use vca_rt_core::safety::chain::{self, Checks};
 use vca_rt_core::safety::limiter::Limiter;

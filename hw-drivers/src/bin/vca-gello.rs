@@ -16,9 +16,10 @@ use clap::{Parser, Subcommand};
 use vca_hw_drivers::dynamixel::control_table::{self as ct, ticks_to_rad};
 use vca_hw_drivers::dynamixel::gello::wire_time;
 use vca_hw_drivers::dynamixel::{
-    Bus, GelloArm, GelloCalibration, GripperCalibration, PtyChain, SerialPort, SimChain, SimServo,
-    find_offsets,
+    Bus, GelloArm, GelloCalibration, GripperCalibration, SerialPort, find_offsets,
 };
+#[cfg(feature = "sim")]
+use vca_hw_drivers::dynamixel::{PtyChain, SimChain, SimServo};
 
 /// Calibrates and reads GELLO-style master arms (Dynamixel XL330 servos, protocol 2.0).
 #[derive(Debug, Parser)]
@@ -88,7 +89,8 @@ enum Command {
         print_hz: f64,
     },
     /// Serves a simulated chain of XL330 servos (ids 1..=N) on a pseudo-terminal until
-    /// Ctrl-C; prints the tty to pass as --port.
+    /// Ctrl-C; prints the tty to pass as --port (builds with the `sim` feature).
+    #[cfg(feature = "sim")]
     Sim {
         /// Number of servos.
         #[arg(long, default_value_t = 8)]
@@ -212,6 +214,7 @@ fn main() -> anyhow::Result<()> {
                 tracing::warn!(error = %e, "last failed cycle");
             }
         }
+        #[cfg(feature = "sim")]
         Command::Sim { servos } => {
             let chain = SimChain::new(
                 (1..=servos)

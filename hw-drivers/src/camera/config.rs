@@ -22,6 +22,7 @@ use serde::Deserialize;
 
 use super::error::CameraError;
 use super::frame::FrameSource;
+#[cfg(feature = "sim")]
 use super::synthetic::SyntheticSource;
 use super::v4l2::{PixelFormat, V4l2Source};
 
@@ -29,7 +30,7 @@ use super::v4l2::{PixelFormat, V4l2Source};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum SourceKind {
-    /// [`SyntheticSource`].
+    /// A moving test pattern (`SyntheticSource`; builds with the `sim` feature only).
     #[default]
     Synthetic,
     /// [`V4l2Source`].
@@ -192,14 +193,13 @@ impl CameraSpec {
     }
 
     /// Opens the source (`force_synthetic`: a synthetic one whatever the config says).
+    ///
+    /// # Errors
+    /// [`CameraError::Config`] for a synthetic source in a build without the `sim` feature (the
+    /// arm computer's), naming the camera; the device's errors for V4L2.
     pub fn open(&self, force_synthetic: bool) -> Result<Box<dyn FrameSource>, CameraError> {
         if force_synthetic || self.source == SourceKind::Synthetic {
-            return Ok(Box::new(SyntheticSource::new(
-                self.capture_width,
-                self.capture_height,
-                self.rate_hz,
-                self.index,
-            )));
+            return self.open_synthetic();
         }
         let device = self
             .device
@@ -212,6 +212,25 @@ impl CameraSpec {
             self.capture_height,
             self.rate_hz,
         )?))
+    }
+
+    #[cfg(feature = "sim")]
+    fn open_synthetic(&self) -> Result<Box<dyn FrameSource>, CameraError> {
+        Ok(Box::new(SyntheticSource::new(
+            self.capture_width,
+            self.capture_height,
+            self.rate_hz,
+            self.index,
+        )))
+    }
+
+    #[cfg(not(feature = "sim"))]
+    fn open_synthetic(&self) -> Result<Box<dyn FrameSource>, CameraError> {
+        Err(CameraError::Config(format!(
+            "camera {}: the synthetic source is a test double, left out of this build (feature \
+             `sim`); give it a device: [camera_capture.{}] source = \"v4l2\", device = ...",
+            self.name, self.name
+        )))
     }
 }
 

@@ -5,7 +5,8 @@
 //!
 //! # Where to start reading
 //!
-//! - [`FrameSource`] and [`Frame`]; the sources [`SyntheticSource`] and [`V4l2Source`];
+//! - [`FrameSource`] and [`Frame`]; the sources `SyntheticSource` (a test pattern, feature `sim`)
+//!   and [`V4l2Source`];
 //! - [`config`]: the cameras of a robot config and the `[camera_capture.<name>]` extension;
 //! - [`Pipeline`]: frame -> message; [`process`] and [`jpeg`] hold the pixel work.
 
@@ -15,6 +16,7 @@ pub mod frame;
 pub mod jpeg;
 pub mod pipeline;
 pub mod process;
+#[cfg(feature = "sim")]
 pub mod synthetic;
 pub mod v4l2;
 
@@ -22,5 +24,6 @@ pub use config::{CameraSpec, Publish, SourceKind};
 pub use error::CameraError;
 pub use frame::{Frame, FrameSource};
 pub use pipeline::{Output, Pipeline};
+#[cfg(feature = "sim")]
 pub use synthetic::SyntheticSource;
 pub use v4l2::{PixelFormat, V4l2Source};

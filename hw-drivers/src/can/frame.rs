@@ -904,6 +904,8 @@ impl BitRate {
 /// The arbitration priority of a frame: lower wins. Orders standard before extended frames with
 /// the same 11-bit base id, data before remote frames (ISO 11898-1 bit order: base id,
 /// RTR/SRR, IDE, extended id, RTR).
+// Arbitration happens on the wire: only the simulated one (feature `sim`) needs it.
+#[cfg_attr(not(feature = "sim"), allow(dead_code))]
 pub(crate) const fn arbitration_key(frame: &CanFrame) -> u32 {
     let rtr = matches!(frame.kind, FrameKind::Remote) as u32;
     match frame.id {

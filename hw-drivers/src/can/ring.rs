@@ -13,6 +13,7 @@ pub(crate) struct Ring<T> {
 
 impl<T: Copy + Default> Ring<T> {
     /// A ring holding at most `capacity` (>= 1) values.
+    #[cfg_attr(not(feature = "sim"), allow(dead_code))] // the simulated wires' use
     pub(crate) fn new(capacity: usize) -> Self {
         Self::filled(capacity, T::default())
     }
@@ -51,6 +52,7 @@ impl<T: Copy> Ring<T> {
     }
 
     /// The oldest value.
+    #[cfg_attr(not(feature = "sim"), allow(dead_code))] // the simulated wires' use
     pub(crate) fn peek(&self) -> Option<&T> {
         if self.len == 0 {
             None
@@ -60,16 +62,19 @@ impl<T: Copy> Ring<T> {
     }
 
     /// Number of values held.
+    #[cfg_attr(not(feature = "sim"), allow(dead_code))] // the simulated wires' use
     pub(crate) fn len(&self) -> usize {
         self.len
     }
 
     /// Maximum number of values.
+    #[cfg_attr(not(feature = "sim"), allow(dead_code))] // the simulated wires' use
     pub(crate) fn capacity(&self) -> usize {
         self.buf.len()
     }
 
     /// Drops every value (in place).
+    #[cfg_attr(not(feature = "sim"), allow(dead_code))] // the simulated wires' use
     pub(crate) fn clear(&mut self) {
         self.head = 0;
         self.len = 0;

@@ -7,7 +7,7 @@
 //!   [`packet::Decoder`];
 //! - [`master::Bus`]: the transactions (ping, read, write, sync read/write, bulk read) on a
 //!   [`transport::Port`], usually a [`transport::SerialPort`];
-//! - [`sim`]: a simulated servo chain, served on a pseudo-terminal for tests;
+//! - `sim` (feature `sim`): a simulated servo chain, served on a pseudo-terminal for tests;
 //! - [`control_table`]: X-series addresses and the tick/radian conversion;
 //! - [`gello::GelloArm`]: a GELLO-style master arm (one sync read per cycle in a reader thread,
 //!   [`gello::GelloArm::latest`] non-blocking), calibrated by [`calibration`].
@@ -21,6 +21,7 @@ pub mod error;
 pub mod gello;
 pub mod master;
 pub mod packet;
+#[cfg(feature = "sim")]
 pub mod sim;
 pub mod transport;
 
@@ -29,5 +30,6 @@ pub use error::{DxlError, StatusError, StatusErrorKind};
 pub use gello::{GelloArm, LoopStats, TeleopSample};
 pub use master::{BulkRequest, Bus, PingInfo};
 pub use packet::{BROADCAST_ID, Decoded, Decoder, Instruction, Packet};
+#[cfg(feature = "sim")]
 pub use sim::{PtyChain, SimChain, SimServo};
 pub use transport::{Port, SerialPort};

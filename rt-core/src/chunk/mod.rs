@@ -16,3 +16,9 @@ pub use aggregator::{Aggregator, LatestOnly, RtcBlend};
 pub use ensembler::{ACT_COEFF, TemporalEnsembler};
 pub use executor::{ChunkExecutor, ExecutorConfig, ExecutorStatus};
 pub use inbox::{Accepted, Inbox, InboxConfig, InboxCounters, MAX_SOURCES, Rejection, StoredChunk};
+
+use crate::capacity::{CHUNK_CAPACITY, DIM_CAPACITY, SLOTS};
+
+/// The executor at rt-core's capacities, as the servo cycle and the lock-step simulation run it
+/// (ACT's temporal ensembling).
+pub type Executor = ChunkExecutor<TemporalEnsembler, CHUNK_CAPACITY, DIM_CAPACITY, SLOTS>;
