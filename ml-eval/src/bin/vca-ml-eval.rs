@@ -391,8 +391,9 @@ fn eval(cmd: &EvalCommand) -> Result<()> {
 }
 
 fn print_timings(report: &Report) {
-    for r in &report.rows {
-        let n = r.trials.max(1) as f64;
+    // A row without trials (`--trials 0`: train only) has no time per trial.
+    for r in report.rows.iter().filter(|r| r.trials > 0) {
+        let n = r.trials as f64;
         println!(
             "eval_{}_{}_wall_per_trial {:.2} s (simulated {:.1} s, {:.2}x real time)",
             r.policy,
