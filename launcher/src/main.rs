@@ -78,6 +78,11 @@ enum Cmd {
         /// Camera frames per second of vca-sim-scene.
         #[arg(long, default_value_t = 30.0)]
         fps: f64,
+        /// Render the cameras at WIDTHxHEIGHT instead of the config's sizes (e.g. 64x48: a
+        /// policy trained on the lock-step simulation's 64x48 frames then gets frames rendered
+        /// as it was trained on, not resized ones); clicks are in these pixels.
+        #[arg(long, value_name = "WxH", value_parser = parse_resolution)]
+        resolution: Option<(u32, u32)>,
         /// A scripted operator: once rt-core is up, click head-camera pixel X,Y for class 0.
         #[arg(long, value_parser = parse_xy)]
         click: Option<(f32, f32)>,
@@ -168,6 +173,19 @@ fn parse_xy(s: &str) -> Result<(f32, f32), String> {
     Ok((x, y))
 }
 
+/// `WIDTHxHEIGHT`, both positive.
+fn parse_resolution(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once('x')
+        .ok_or("expected WIDTHxHEIGHT, e.g. 64x48")?;
+    let w: u32 = w.parse().map_err(|_| format!("bad width {w:?}"))?;
+    let h: u32 = h.parse().map_err(|_| format!("bad height {h:?}"))?;
+    if w == 0 || h == 0 {
+        return Err("sizes must be positive".into());
+    }
+    Ok((w, h))
+}
+
 /// The ml-worker's models in `vca demo --policy ml` (each passed to `vca-ml`; unset ones come
 /// from the config's `[ml]` section).
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -186,7 +204,27 @@ struct MlArgs {
     /// tracker weights are at hand; its masks are meaningless, and the demo says so.
     #[arg(long, value_name = "NAME")]
     random_tracker: Option<String>,
+    /// With `--policy ml`: where the policy's masks come from: `tracker` (vca-ml's own
+    /// tracker, from the click) or `ground-truth` (the simulator's masks of the clicked
+    /// instance, published by vca-sim-scene; vca-ml runs the policy alone, and the demo and
+    /// the console say so).
+    #[arg(long, value_enum, default_value_t = MaskSource::Tracker,
+        conflicts_with_all = ["tracker_checkpoint", "tracker_config", "random_tracker"])]
+    masks: MaskSource,
 }
+
+/// Where `vca demo --policy ml` takes its masks from.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
+enum MaskSource {
+    /// vca-ml's tracker.
+    #[default]
+    Tracker,
+    /// The simulator's ground truth (vca-sim-scene --masks-only; vca-ml --role policy).
+    GroundTruth,
+}
+
+/// What a policy-only worker reports as its masks' source (WorkerHealth `fallback`).
+const GROUND_TRUTH_NOTE: &str = "masks: simulator ground truth";
 
 fn sim_drives(hub: &str, bus: &str) -> Result<Process> {
     let mut cmd = Command::new(sibling("vca-sim-drives")?);
@@ -264,6 +302,7 @@ struct DemoArgs {
     variant: String,
     seed: u64,
     fps: f64,
+    resolution: Option<(u32, u32)>,
     click: Option<(f32, f32)>,
     exit_after_place: bool,
     console: Option<PathBuf>,
@@ -277,12 +316,18 @@ struct DemoArgs {
 fn sim_scene(a: &DemoArgs) -> Result<(Process, std::sync::mpsc::Receiver<String>)> {
     let mut cmd = Command::new(sibling("vca-sim-scene")?);
     if a.policy == PolicyArg::Ml {
-        cmd.arg("--scene-only");
+        cmd.arg(match a.ml.masks {
+            MaskSource::Tracker => "--scene-only",
+            MaskSource::GroundTruth => "--masks-only",
+        });
     }
     cmd.arg("--config")
         .arg(&a.config)
         .args(["--task", &a.task, "--variant", &a.variant])
         .args(["--seed", &a.seed.to_string(), "--fps", &a.fps.to_string()]);
+    if let Some((w, h)) = a.resolution {
+        cmd.args(["--resolution", &format!("{w}x{h}")]);
+    }
     process::start_ready("vca-sim-scene", cmd, Duration::from_secs(120))
 }
 
@@ -324,7 +369,13 @@ fn ml_worker(a: &DemoArgs, rt_endpoints: &[String]) -> Result<Process> {
          scripts/cargo-torch build --release -p vca-ml-worker --bin vca-ml",
     )?;
     let mut cmd = Command::new(path);
-    cmd.arg("--config").arg(&a.config).args(["--role", "both"]);
+    cmd.arg("--config").arg(&a.config);
+    match a.ml.masks {
+        MaskSource::Tracker => cmd.args(["--role", "both"]),
+        MaskSource::GroundTruth => {
+            cmd.args(["--role", "policy", "--masks-note", GROUND_TRUTH_NOTE])
+        }
+    };
     for endpoint in rt_endpoints {
         cmd.args(["--connect", endpoint]);
     }
@@ -463,9 +514,15 @@ async fn demo(a: DemoArgs) -> Result<()> {
             Duration::from_secs(24 * 3600)
         },
         async {
+            // Homed: past Homing into the states that run chunks. A policy that sends chunks
+            // before any click (a learned one on empty masks does) can take rt-core from Idle
+            // to Executing within one status period.
             loop {
                 let s = status.next().await?.msg;
-                if s.state == RtState::Idle {
+                if matches!(
+                    s.state,
+                    RtState::Idle | RtState::Executing | RtState::Starved
+                ) {
                     return Ok::<_, vca_bus::BusError>(());
                 }
             }
@@ -488,17 +545,24 @@ async fn demo(a: DemoArgs) -> Result<()> {
         })
         .await
         .context("vca-ml sent no WorkerHealth with a policy within 240 s of the start")??;
-        println!(
-            "masks: tracker {}{}; policy: {} (vca-ml on {})",
-            report.tracker_model_id,
-            if report.fallback == "random-tracker" {
-                " (RANDOM WEIGHTS: its masks are meaningless)"
-            } else {
-                ""
-            },
-            report.policy_model_id,
-            report.device
-        );
+        if report.fallback == GROUND_TRUTH_NOTE {
+            println!(
+                "masks: simulator ground truth (vca-sim-scene); policy: {} (vca-ml on {})",
+                report.policy_model_id, report.device
+            );
+        } else {
+            println!(
+                "masks: tracker {}{}; policy: {} (vca-ml on {})",
+                report.tracker_model_id,
+                if report.fallback == "random-tracker" {
+                    " (RANDOM WEIGHTS: its masks are meaningless)"
+                } else {
+                    ""
+                },
+                report.policy_model_id,
+                report.device
+            );
+        }
     }
     println!(
         "running: drives x{} (vca-sim-drives), vca-rt{}{}",
@@ -754,6 +818,7 @@ async fn main() -> Result<()> {
             variant,
             seed,
             fps,
+            resolution,
             click,
             exit_after_place,
             console,
@@ -780,6 +845,7 @@ async fn main() -> Result<()> {
                 variant,
                 seed,
                 fps,
+                resolution,
                 click,
                 exit_after_place,
                 console,

@@ -5,7 +5,8 @@
 //! whose masks and the policy's chunks come from `vca-ml`: rt-core accepts the worker's chunks,
 //! the demo says plainly which models run (and that the tracker's weights are random), and it
 //! shuts down cleanly. The policy's output is pinned to the home pose by its normalisation
-//! statistics (what a random network does is not what this tests: the path is).
+//! statistics (what a random network does is not what this tests: the path is). And the
+//! committed trained checkpoint, on the simulator's masks, sorts the block it learned.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -130,6 +131,96 @@ fn the_demo_runs_the_ml_worker_with_a_trained_policy_checkpoint() {
     for reason in ["malformed", "non_finite", "wrong_dimension", "out_of_range"] {
         assert_eq!(rejected_for(&stdout, reason), 0, "{reason}:\n{stdout}");
     }
+}
+
+/// The committed trained checkpoint (`ml-eval/checkpoints/sim-vca-small-scene0`: a VCA policy
+/// that memorised block 4 of scene 0) across the real processes, on the simulator's
+/// ground-truth masks (`--masks ground-truth`: vca-sim-scene publishes them, vca-ml runs the
+/// policy alone), with frames rendered at the policy's 64x48 as in training: the click on block
+/// 4 sorts it, and the demo and the worker's health say where the masks came from.
+#[test]
+fn a_trained_policy_sorts_the_clicked_block_across_the_real_processes() {
+    let vca = demo_binaries();
+    let dir = tempfile::tempdir().unwrap();
+    let config = vca_test_support::sim_config::sim_config(dir.path());
+    let ckpt = Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/sim-vca-small-scene0");
+    let target = 4;
+    let (x, y) = click_at_64x48(&config, 0, target);
+    let out = Command::new(vca)
+        .arg("demo")
+        .arg("--config")
+        .arg(&config)
+        .args(["--policy", "ml", "--masks", "ground-truth"])
+        .arg("--policy-checkpoint")
+        .arg(&ckpt)
+        .args([
+            "--seed",
+            "0",
+            "--resolution",
+            "64x48",
+            "--fps",
+            "25",
+            "--no-console",
+        ])
+        .arg("--click")
+        .arg(format!("{x},{y}"))
+        .args(["--exit-after-place", "--duration-s", "120"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "vca demo --policy ml --masks ground-truth failed:\n{stdout}\n{stderr}"
+    );
+    // The demo's own report (what ran, events, figures), for the test log.
+    println!("{stdout}");
+    assert!(
+        stdout.contains(&format!(
+            "masks: simulator ground truth (vca-sim-scene); policy: sim-vca-small:{} (vca-ml on cpu",
+            ckpt.display()
+        )),
+        "{stdout}"
+    );
+    assert!(!stdout.contains("scripted expert"), "{stdout}");
+    assert!(
+        stdout.contains(&format!("event prompt class=0 object={target}")),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains(&format!("event grasped object={target}")),
+        "the policy grasps the clicked block:\n{stdout}"
+    );
+    assert!(
+        stdout.contains(&format!("released object={target}")) && stdout.contains("at_goal=true"),
+        "the policy puts it in its bin:\n{stdout}"
+    );
+    assert_eq!(
+        figure(&stdout, "demo_objects_placed_at_goal "),
+        1.0,
+        "{stdout}"
+    );
+    for reason in ["malformed", "non_finite", "wrong_dimension", "out_of_range"] {
+        assert_eq!(rejected_for(&stdout, reason), 0, "{reason}:\n{stdout}");
+    }
+}
+
+/// The head-camera pixel of object `id` of the block-sorting scene `seed` of `config`, in a
+/// 64x48 render (what `vca-sim-scene --resolution 64x48` takes clicks in).
+fn click_at_64x48(config: &Path, seed: u64, id: u16) -> (f32, f32) {
+    let robot = RobotConfig::load(config).unwrap();
+    let mut scene = vca_sim_scene::scene::Scene::from_config(&robot).unwrap();
+    vca_sim_scene::task::populate(
+        &mut scene,
+        &TaskSpec {
+            kind: TaskKind::BlockSorting,
+            variant: Variant::Basic,
+            seed,
+        },
+    );
+    let mut renderer = vca_sim_scene::service::Renderer::new(&scene, Some((64, 48)));
+    let head = renderer.head();
+    renderer.render(&mut scene, head).click_point(id).unwrap()
 }
 
 /// The count of `reason` in the demo's `rejected chunks by reason:` line (printed when any

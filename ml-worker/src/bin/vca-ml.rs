@@ -73,6 +73,11 @@ struct Args {
     /// Reported in WorkerHealth as `random-tracker`.
     #[arg(long, value_name = "TRACKER")]
     random_tracker: Option<String>,
+    /// With `--role policy`: what supplies the masks, reported in WorkerHealth's `fallback`
+    /// (the console's banner) when it is not a real tracker, e.g. `masks: simulator ground
+    /// truth` (`vca demo --policy ml --masks ground-truth`).
+    #[arg(long, value_name = "TEXT")]
+    masks_note: Option<String>,
     /// The policy checkpoint directory, instead of `[ml] policy_checkpoint`.
     #[arg(long, value_name = "DIR")]
     policy_checkpoint: Option<PathBuf>,
@@ -131,6 +136,11 @@ fn main() -> anyhow::Result<()> {
     let device_name = vca_ml_worker::device::describe(device);
     let with_tracker = args.role != Role::Policy;
     let with_policy = args.role != Role::Tracker;
+    if with_tracker && args.masks_note.is_some() {
+        anyhow::bail!(
+            "--masks-note says where the masks come from with --role policy; this role tracks itself"
+        );
+    }
 
     // Load everything before joining the bus: a bad checkpoint fails fast and clearly.
     let tracker = if with_tracker {
@@ -170,6 +180,8 @@ fn main() -> anyhow::Result<()> {
             "random-weights".into()
         } else if args.random_tracker.is_some() && with_tracker {
             "random-tracker".into()
+        } else if let Some(note) = args.masks_note.as_ref() {
+            note.clone()
         } else {
             String::new()
         },

@@ -8,7 +8,8 @@
 //! truth; policy: scripted expert"). Prompts come from the console or `vca prompt` / `vca
 //! reset`. Prints `ready` on stdout once it is on the bus. With `--scene-only` it publishes the
 //! cameras alone (the ml-worker's tracker and trained policy take the rest) and still follows
-//! the arms, grasps and prints the scene's events.
+//! the arms, grasps and prints the scene's events; with `--masks-only` it publishes the cameras
+//! and the ground-truth masks, and a learned policy (`vca-ml --role policy`) takes the chunks.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -79,6 +80,11 @@ struct Cli {
     /// health (the ml-worker's tracker and policy provide them; `vca demo --policy ml`).
     #[arg(long)]
     scene_only: bool,
+    /// The scene, its cameras and the ground-truth masks of prompted classes, but no expert
+    /// chunks and no worker health: a learned policy (`vca-ml --role policy`) acts on the
+    /// simulator's masks (`vca demo --policy ml --masks ground-truth`).
+    #[arg(long, conflicts_with = "scene_only")]
+    masks_only: bool,
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -190,11 +196,13 @@ async fn main() -> Result<()> {
         "{}",
         if cli.scene_only {
             "scene and cameras only: masks and chunks come from the ml-worker"
+        } else if cli.masks_only {
+            "masks: simulator ground truth; chunks come from the ml-worker's policy"
         } else {
             "masks: simulator ground truth; policy: scripted expert"
         }
     );
-    let publish_expert = !cli.scene_only;
+    let publish_expert = !cli.scene_only && !cli.masks_only;
     println!("ready");
 
     let frame_period = if cli.fps > 0.0 {
