@@ -81,7 +81,7 @@ enum Cmd {
         /// Render the cameras at WIDTHxHEIGHT instead of the config's sizes (e.g. 64x48: a
         /// policy trained on the lock-step simulation's 64x48 frames then gets frames rendered
         /// as it was trained on, not resized ones); clicks are in these pixels.
-        #[arg(long, value_name = "WxH", value_parser = parse_resolution)]
+        #[arg(long, value_name = "WxH", value_parser = vca_sim_scene::render::parse_size)]
         resolution: Option<(u32, u32)>,
         /// A scripted operator: once rt-core is up, click head-camera pixel X,Y for class 0.
         #[arg(long, value_parser = parse_xy)]
@@ -171,19 +171,6 @@ fn parse_xy(s: &str) -> Result<(f32, f32), String> {
         return Err("X and Y must be finite and >= 0".into());
     }
     Ok((x, y))
-}
-
-/// `WIDTHxHEIGHT`, both positive.
-fn parse_resolution(s: &str) -> Result<(u32, u32), String> {
-    let (w, h) = s
-        .split_once('x')
-        .ok_or("expected WIDTHxHEIGHT, e.g. 64x48")?;
-    let w: u32 = w.parse().map_err(|_| format!("bad width {w:?}"))?;
-    let h: u32 = h.parse().map_err(|_| format!("bad height {h:?}"))?;
-    if w == 0 || h == 0 {
-        return Err("sizes must be positive".into());
-    }
-    Ok((w, h))
 }
 
 /// The ml-worker's models in `vca demo --policy ml` (each passed to `vca-ml`; unset ones come

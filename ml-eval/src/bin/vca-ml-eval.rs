@@ -157,7 +157,7 @@ struct PipelineArgs {
 #[derive(Debug, Clone, clap::Args)]
 struct TrainArgs {
     /// Camera resolution of the recording and the models, WxH.
-    #[arg(long, default_value = "64x48", value_parser = parse_size)]
+    #[arg(long, default_value = "64x48", value_parser = vca_sim_scene::render::parse_size)]
     resolution: (u32, u32),
     /// Cameras of the models (scene names), the first one masked for VCA.
     #[arg(
@@ -330,14 +330,6 @@ fn parse_trunk(s: &str) -> Result<EncoderKind, String> {
         "small-cnn8" => Ok(EncoderKind::SmallCnn8),
         other => Err(format!("{other:?}: expected small-cnn8 or small-cnn")),
     }
-}
-
-fn parse_size(s: &str) -> Result<(u32, u32), String> {
-    let (w, h) = s.split_once('x').ok_or("expected WxH, e.g. 64x48")?;
-    Ok((
-        w.parse().map_err(|e| format!("width: {e}"))?,
-        h.parse().map_err(|e| format!("height: {e}"))?,
-    ))
 }
 
 fn eval(cmd: &EvalCommand) -> Result<()> {

@@ -68,7 +68,7 @@ struct Cli {
     #[arg(long, default_value_t = 30.0)]
     fps: f64,
     /// Rendered size WIDTHxHEIGHT (e.g. 320x240); default: each camera's configured size.
-    #[arg(long, value_parser = parse_size)]
+    #[arg(long, value_parser = vca_sim_scene::render::parse_size)]
     resolution: Option<(u32, u32)>,
     /// Render and publish only these cameras (comma-separated names); masks need `head`.
     #[arg(long, value_delimiter = ',')]
@@ -85,16 +85,6 @@ struct Cli {
     /// simulator's masks (`vca demo --policy ml --masks ground-truth`).
     #[arg(long, conflicts_with = "scene_only")]
     masks_only: bool,
-}
-
-fn parse_size(s: &str) -> Result<(u32, u32), String> {
-    let (w, h) = s.split_once('x').ok_or("expected WIDTHxHEIGHT")?;
-    let w: u32 = w.parse().map_err(|_| "bad width")?;
-    let h: u32 = h.parse().map_err(|_| "bad height")?;
-    if w == 0 || h == 0 {
-        return Err("sizes must be positive".into());
-    }
-    Ok((w, h))
 }
 
 #[tokio::main]
