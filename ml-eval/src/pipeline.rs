@@ -278,7 +278,10 @@ impl TrainJob<'_> {
                 first.steps = target;
                 Trainer::new(config.clone(), first, data)?
             } else {
-                Trainer::resume(out, data, Some(target.max(step)))?
+                Trainer::resume(out, data, |train| {
+                    train.steps = target.max(step);
+                    train.lr_decay = self.train.lr_decay;
+                })?
             };
             let started = Instant::now();
             trainer.run(data, Some(out), self.progress)?;
@@ -327,16 +330,23 @@ fn saved_training(
         differing_keys(
             &state["train"],
             &want_train,
-            &["steps", "val_every", "checkpoint_every"],
+            &["steps", "val_every", "checkpoint_every", "lr_decay"],
         )
         .into_iter()
         .map(|k| format!("train.{k}")),
     );
-    refuse_differences(out, "trained", &differ)?;
     let step = state["step"]
         .as_u64()
-        .ok_or_else(|| PipelineError::Mismatch(format!("{}: no step", state_file.display())))?;
-    Ok(Some(step as usize))
+        .ok_or_else(|| PipelineError::Mismatch(format!("{}: no step", state_file.display())))?
+        as usize;
+    // A decay may be set or moved while it has not begun: it changes only steps to come.
+    let saved_train: TrainConfig = serde_json::from_value(state["train"].clone())
+        .map_err(|e| PipelineError::Mismatch(format!("{}: {e}", state_file.display())))?;
+    if !vca_ml_worker::train::schedule_keeps_past(&saved_train, train, step) {
+        differ.push("train.lr_decay (begun already)".into());
+    }
+    refuse_differences(out, "trained", &differ)?;
+    Ok(Some(step))
 }
 
 /// A saved JSON file of a run.

@@ -7,7 +7,9 @@ use vca_ml_worker::policy::act::config::VisionBackbone;
 use vca_ml_worker::policy::vca::{EncoderKind, VcaConfig};
 use vca_ml_worker::train::synthetic::MaskTask;
 use vca_ml_worker::train::trainer::load_pretrained;
-use vca_ml_worker::train::{Dataset, TrainConfig, TrainError, Trainer, VecDataset};
+use vca_ml_worker::train::{
+    Dataset, LrDecay, TrainConfig, TrainError, Trainer, VecDataset, lr_factor,
+};
 
 fn setup(name: &str) -> (VcaConfig, VecDataset, TrainConfig) {
     tch::set_num_threads(1);
@@ -60,7 +62,7 @@ fn resume_continues_exactly_as_the_uninterrupted_run() {
     ] {
         assert!(dir.path().join(f).is_file(), "{f}");
     }
-    let mut resumed = Trainer::resume(dir.path(), &data, Some(6)).unwrap();
+    let mut resumed = Trainer::resume(dir.path(), &data, |t| t.steps = 6).unwrap();
     assert_eq!(resumed.state().step, 4);
     resumed.run(&data, None, false).unwrap();
     assert_eq!(losses(&resumed), losses(&whole), "bitwise the same curve");
@@ -71,6 +73,73 @@ fn resume_continues_exactly_as_the_uninterrupted_run() {
     for (k, t) in &v1 {
         assert!(t.equal(&v2[k]), "{k}");
     }
+}
+
+#[test]
+fn a_decayed_run_sets_the_cosine_rates_and_resumes_exactly_but_never_rewrites_its_past() {
+    let (config, data, train) = setup("vca-small");
+    let train = TrainConfig {
+        steps: 8,
+        backbone_lr: 5e-4,
+        lr_decay: Some(LrDecay { from: 3, to: 8 }),
+        ..train
+    };
+    let mut whole = Trainer::new(config.clone(), train.clone(), &data).unwrap();
+    whole.run(&data, None, false).unwrap();
+    // The last step (7) ran at the cosine's value for it, in both groups.
+    let f = lr_factor(&train, 7);
+    assert!((f - 0.5 * (1.0 + (std::f64::consts::PI * 4.0 / 5.0).cos())).abs() < 1e-12);
+    let lrs: Vec<f64> = whole.optimizer().groups().iter().map(|g| g.lr).collect();
+    assert_eq!(lrs, vec![1e-3 * f, 5e-4 * f]);
+    // Not the constant run's curve.
+    let mut constant = Trainer::new(
+        config.clone(),
+        TrainConfig {
+            lr_decay: None,
+            ..train.clone()
+        },
+        &data,
+    )
+    .unwrap();
+    constant.run(&data, None, false).unwrap();
+    assert_eq!(
+        losses(&constant)[..4],
+        losses(&whole)[..4],
+        "the same until the decay"
+    );
+    assert_ne!(losses(&constant), losses(&whole));
+
+    // Saved at step 2 with no decay, continued with the decay set: as the whole run.
+    let dir = tempfile::tempdir().unwrap();
+    let first = TrainConfig {
+        steps: 2,
+        lr_decay: None,
+        ..train.clone()
+    };
+    let mut t = Trainer::new(config.clone(), first, &data).unwrap();
+    t.run(&data, Some(dir.path()), false).unwrap();
+    let mut resumed = Trainer::resume(dir.path(), &data, |t| {
+        t.steps = 8;
+        t.lr_decay = train.lr_decay;
+    })
+    .unwrap();
+    resumed.run(&data, Some(dir.path()), false).unwrap();
+    assert_eq!(losses(&resumed), losses(&whole), "bitwise the same curve");
+
+    // Now 8 steps in, 5 of them decayed: neither dropping the decay nor stretching it is
+    // allowed; extending a run whose decay is done keeps its past.
+    for change in [
+        (|t: &mut TrainConfig| t.lr_decay = None) as fn(&mut TrainConfig),
+        |t| t.lr_decay = Some(LrDecay { from: 3, to: 12 }),
+    ] {
+        let err = Trainer::resume(dir.path(), &data, change).unwrap_err();
+        assert!(matches!(err, TrainError::Schedule { step: 8, .. }), "{err}");
+        assert!(
+            err.to_string().contains("cosine decay from step 3 to 8"),
+            "{err}"
+        );
+    }
+    Trainer::resume(dir.path(), &data, |t| t.steps = 10).unwrap();
 }
 
 #[test]

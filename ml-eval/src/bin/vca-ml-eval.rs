@@ -12,7 +12,7 @@ use vca_ml_eval::configs::SimModel;
 use vca_ml_eval::memorise::{self, MemoriseConfig};
 use vca_ml_eval::pipeline::{self, PipelineConfig};
 use vca_ml_worker::policy::vca::EncoderKind;
-use vca_ml_worker::train::TrainConfig;
+use vca_ml_worker::train::{LrDecay, TrainConfig};
 use vca_robot::config::RobotConfig;
 use vca_sim_scene::eval::cli::{EvalArgs, EvalCommand, PolicyKind};
 use vca_sim_scene::eval::{
@@ -197,6 +197,11 @@ struct TrainArgs {
     /// Extra draws of every onset sample in the batches (0: every sample equally likely).
     #[arg(long, default_value_t = 0)]
     onset_repeat: usize,
+    /// From this step on, both learning rates fall along a half cosine to zero at the last
+    /// step (default: constant rates); with --resume it may be set or moved while the decay
+    /// has not begun.
+    #[arg(long)]
+    lr_decay_from: Option<usize>,
     /// Fraction of the episodes held out for validation.
     #[arg(long, default_value_t = 0.1)]
     val_fraction: f64,
@@ -222,8 +227,16 @@ impl TrainArgs {
         }
     }
 
-    fn train(&self) -> TrainConfig {
-        TrainConfig {
+    fn train(&self) -> Result<TrainConfig> {
+        if let Some(from) = self.lr_decay_from
+            && from >= self.steps
+        {
+            bail!(
+                "--lr-decay-from {from}: expected a step before --steps ({})",
+                self.steps
+            );
+        }
+        Ok(TrainConfig {
             steps: self.steps,
             batch_size: self.batch_size,
             lr: self.lr,
@@ -231,12 +244,16 @@ impl TrainArgs {
             shift_pixels: self.shift_pixels,
             onset_ticks: self.onset_ticks,
             onset_repeat: self.onset_repeat,
+            lr_decay: self.lr_decay_from.map(|from| LrDecay {
+                from,
+                to: self.steps,
+            }),
             seed: self.train_seed,
             val_fraction: self.val_fraction,
             val_every: (self.steps / 4).max(1),
             checkpoint_every: self.steps.max(1),
             ..TrainConfig::default()
-        }
+        })
     }
 }
 
@@ -461,7 +478,7 @@ fn run_pipeline(a: &PipelineArgs) -> Result<()> {
         collect_time_limit_s: 60.0,
         perturb: a.perturb.config()?,
         model: a.train.model(),
-        train: a.train.train(),
+        train: a.train.train()?,
         device: a.train.device.clone(),
         eval: EvalPlan {
             conditions: Condition::parse_list(kind, &a.condition)?,
@@ -497,6 +514,12 @@ fn run_pipeline(a: &PipelineArgs) -> Result<()> {
         println!(
             "onset: the {} ticks from each prompt on drawn {} more times",
             a.train.onset_ticks, a.train.onset_repeat
+        );
+    }
+    if let Some(from) = a.train.lr_decay_from {
+        println!(
+            "learning rates: constant to step {from}, then a cosine to zero at step {}",
+            a.train.steps
         );
     }
     println!(
@@ -560,7 +583,7 @@ fn run_memorise(a: &MemoriseArgs) -> Result<()> {
         tch::set_num_threads(a.train.threads);
     }
     let kind = TaskKind::parse(&a.task).with_context(|| format!("unknown task {}", a.task))?;
-    let mut train = a.train.train();
+    let mut train = a.train.train()?;
     // One scene: every demonstration is training data.
     train.val_fraction = 0.0;
     let cfg = MemoriseConfig {

@@ -9,7 +9,7 @@ use vca_ml_worker::policy::vca::policy::CONFIG_FILE;
 use vca_ml_worker::train::dataset::sample_bytes;
 use vca_ml_worker::train::synthetic::MaskTask;
 use vca_ml_worker::train::{
-    Dataset, EpisodeDataset, EpisodeOptions, TrainConfig, Trainer, VecDataset,
+    Dataset, EpisodeDataset, EpisodeOptions, LrDecay, TrainConfig, Trainer, VecDataset,
 };
 
 /// Train a VCA policy (`vca`, `vca-nomask`, `vca-small`, `vca-nomask-small`, or a config
@@ -106,6 +106,11 @@ struct Args {
     /// to (0: every sample equally likely).
     #[arg(long, default_value_t = 0)]
     onset_repeat: usize,
+    /// From this step on, both learning rates fall along a half cosine to zero at the last
+    /// step (default: constant rates); with --resume, a decay that has not begun yet may be
+    /// set or moved.
+    #[arg(long)]
+    lr_decay_from: Option<usize>,
     /// Seed of the initial weights, batches and CVAE noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -207,11 +212,27 @@ fn main() -> Result<()> {
     };
     let data = data.as_ref();
     let mut trainer = if args.resume {
-        Trainer::resume(&args.out, data, args.steps)
-            .with_context(|| format!("resuming {}", args.out.display()))?
+        Trainer::resume(&args.out, data, |train| {
+            if let Some(steps) = args.steps {
+                train.steps = steps;
+            }
+            if let Some(from) = args.lr_decay_from {
+                train.lr_decay = Some(LrDecay {
+                    from,
+                    to: train.steps,
+                });
+            }
+        })
+        .with_context(|| format!("resuming {}", args.out.display()))?
     } else {
+        let steps = args.steps.unwrap_or(TrainConfig::default().steps);
+        if let Some(from) = args.lr_decay_from
+            && from >= steps
+        {
+            bail!("--lr-decay-from {from}: expected a step before --steps ({steps})");
+        }
         let train = TrainConfig {
-            steps: args.steps.unwrap_or(TrainConfig::default().steps),
+            steps,
             batch_size: args.batch_size,
             lr: args.lr,
             backbone_lr: args.backbone_lr,
@@ -220,6 +241,7 @@ fn main() -> Result<()> {
             shift_pixels: args.shift_pixels,
             onset_ticks: args.onset_ticks,
             onset_repeat: args.onset_repeat,
+            lr_decay: args.lr_decay_from.map(|from| LrDecay { from, to: steps }),
             seed: args.seed,
             keep_idle: match (args.keep_idle, args.drop_idle) {
                 (true, _) => Some(true),

@@ -13,4 +13,7 @@ pub mod trainer;
 
 pub use dataset::{Dataset, DatasetError, Sample, SampleMeta, VecDataset};
 pub use episodes::{EpisodeDataset, EpisodeError, EpisodeOptions};
-pub use trainer::{StepLosses, TrainConfig, TrainError, TrainState, Trainer};
+pub use trainer::{
+    LrDecay, StepLosses, TrainConfig, TrainError, TrainState, Trainer, lr_factor,
+    schedule_keeps_past,
+};

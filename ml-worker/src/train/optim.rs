@@ -71,6 +71,14 @@ impl AdamW {
         &self.groups
     }
 
+    /// Sets group `i`'s learning rate (a schedule's value for the next step).
+    ///
+    /// # Panics
+    /// When `i` is not a group's index.
+    pub fn set_lr(&mut self, i: usize, lr: f64) {
+        self.groups[i].lr = lr;
+    }
+
     /// Clears every gradient.
     pub fn zero_grad(&mut self) {
         for p in self.groups.iter_mut().flat_map(|g| g.params.iter_mut()) {

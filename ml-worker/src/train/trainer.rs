@@ -86,6 +86,54 @@ pub struct TrainConfig {
     /// the motion itself says where it goes, so without extra weight those ticks are a
     /// fraction of a percent of the batches.
     pub onset_repeat: usize,
+    /// A cosine decay of both learning rates at the end of the run; `None`: constant rates.
+    /// Annealing trades the noise of small batches for precision.
+    #[serde(default)]
+    pub lr_decay: Option<LrDecay>,
+}
+
+/// Both learning rates fall from their set values along a half cosine between two steps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LrDecay {
+    /// The first decayed step (0-based).
+    pub from: usize,
+    /// The step at which the rates reach zero (a run's last step, for a run that ends there).
+    pub to: usize,
+}
+
+impl std::fmt::Display for LrDecay {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "cosine decay from step {} to {}", self.from, self.to)
+    }
+}
+
+/// The learning rates' multiplier for step `step` (0-based: the step about to be taken) of
+/// `train`: 1 before the decay, then `(1 + cos(pi t)) / 2` with `t` the fraction of the
+/// decay's steps done, 0 from its end on.
+pub fn lr_factor(train: &TrainConfig, step: usize) -> f64 {
+    match train.lr_decay {
+        Some(d) if step >= d.from => {
+            let span = d.to.saturating_sub(d.from).max(1) as f64;
+            let t = ((step - d.from) as f64 / span).min(1.0);
+            0.5 * (1.0 + (std::f64::consts::PI * t).cos())
+        }
+        _ => 1.0,
+    }
+}
+
+/// Whether a run saved after `done` steps under `saved` may continue under `next`'s schedule:
+/// every step already taken had the rate `next` gives it (a schedule may change only what is
+/// still to come).
+pub fn schedule_keeps_past(saved: &TrainConfig, next: &TrainConfig, done: usize) -> bool {
+    let begun = |t: &TrainConfig| t.lr_decay.filter(|d| d.from < done);
+    begun(saved) == begun(next)
+}
+
+/// `train`'s schedule in words.
+fn describe_schedule(train: &TrainConfig) -> String {
+    train
+        .lr_decay
+        .map_or_else(|| "constant".into(), |d| d.to_string())
 }
 
 fn default_handover_weight() -> f64 {
@@ -113,6 +161,7 @@ impl Default for TrainConfig {
             shift_pixels: 0,
             onset_ticks: 0,
             onset_repeat: 0,
+            lr_decay: None,
         }
     }
 }
@@ -177,6 +226,19 @@ pub enum TrainError {
     /// libtorch failed.
     #[error("libtorch: {0}")]
     Torch(#[from] TchError),
+    /// A resumed run's learning-rate schedule would change steps already taken.
+    #[error(
+        "the learning-rate schedule of the saved run ({saved}) already shaped its {step} steps: \
+         continuing it as {next} would change them"
+    )]
+    Schedule {
+        /// Steps the saved run took.
+        step: usize,
+        /// The saved schedule, in words.
+        saved: String,
+        /// The requested one, in words.
+        next: String,
+    },
 }
 
 /// A batch as tensors.
@@ -264,20 +326,27 @@ impl Trainer {
         })
     }
 
-    /// Continues the run saved in `dir` (by [`Trainer::save`]); `steps` replaces the total step
-    /// count when given.
+    /// Continues the run saved in `dir` (by [`Trainer::save`]); `next` may change what is still
+    /// to come (the total step count, the learning-rate decay) of the saved settings. A change
+    /// that would alter the rate of a step already taken ([`schedule_keeps_past`]) is refused.
     pub fn resume(
         dir: &Path,
         data: &dyn Dataset,
-        steps: Option<usize>,
+        next: impl FnOnce(&mut TrainConfig),
     ) -> Result<Self, TrainError> {
         let config: VcaConfig = read_json(&dir.join(CONFIG_FILE))?;
         config.validate()?;
         let stats: NormStats = read_json(&dir.join(STATS_FILE))?;
         check_stats(&config, &stats)?;
         let mut state: TrainState = read_json(&dir.join(TRAIN_STATE_FILE))?;
-        if let Some(s) = steps {
-            state.train.steps = s;
+        let saved = state.train.clone();
+        next(&mut state.train);
+        if !schedule_keeps_past(&saved, &state.train, state.step) {
+            return Err(TrainError::Schedule {
+                step: state.step,
+                saved: describe_schedule(&saved),
+                next: describe_schedule(&state.train),
+            });
         }
         let (train_idx, val_idx) = split(&config, &state.train, data)?;
         let mut t = Self::build(config, state.train.clone(), stats, train_idx, val_idx, data)?;
@@ -442,6 +511,10 @@ impl Trainer {
         self.opt.zero_grad();
         loss.backward();
         let grad_norm = self.opt.clip_grad_norm(self.train.grad_clip_norm);
+        let factor = lr_factor(&self.train, self.state.step);
+        for (i, base) in group_lrs(&self.train).into_iter().enumerate() {
+            self.opt.set_lr(i, base * factor);
+        }
         self.opt.step();
         self.state.step += 1;
         let losses = StepLosses {
@@ -660,10 +733,17 @@ fn optimizer(vs: &nn::VarStore, config: &VcaConfig, train: &TrainConfig) -> Adam
             rest.push((name, t));
         }
     }
+    let [rest_lr, backbone_lr] = group_lrs(train);
     AdamW::new(vec![
-        (rest, train.lr, train.weight_decay),
-        (backbone, train.backbone_lr, train.weight_decay),
+        (rest, rest_lr, train.weight_decay),
+        (backbone, backbone_lr, train.weight_decay),
     ])
+}
+
+/// The optimiser groups' set learning rates, in their order: everything but the trunks, then
+/// the trunks.
+fn group_lrs(train: &TrainConfig) -> [f64; 2] {
+    [train.lr, train.backbone_lr]
 }
 
 /// Copies torchvision ResNet weights (`conv1.weight`, `bn1.running_mean`, `layer1.0...`; `fc.*`
@@ -712,6 +792,28 @@ pub fn load_pretrained(
 mod tests {
     use super::*;
     use crate::train::dataset::{DatasetError, SampleMeta};
+
+    #[test]
+    fn the_cosine_factor_is_one_before_the_decay_half_midway_and_zero_at_its_end() {
+        let train = TrainConfig {
+            steps: 110,
+            lr_decay: Some(LrDecay { from: 10, to: 110 }),
+            ..TrainConfig::default()
+        };
+        assert_eq!(lr_factor(&train, 0), 1.0);
+        assert_eq!(lr_factor(&train, 9), 1.0);
+        assert_eq!(lr_factor(&train, 10), 1.0);
+        assert!((lr_factor(&train, 60) - 0.5).abs() < 1e-12);
+        assert!(lr_factor(&train, 109) < 1e-3);
+        assert_eq!(lr_factor(&train, 110), 0.0);
+        assert_eq!(lr_factor(&train, 500), 0.0);
+        let constant = TrainConfig::default();
+        assert_eq!(lr_factor(&constant, 10_000), 1.0);
+        // Setting or moving a decay that has not begun keeps the past; one that has, not.
+        assert!(schedule_keeps_past(&constant, &train, 10));
+        assert!(!schedule_keeps_past(&constant, &train, 11));
+        assert!(!schedule_keeps_past(&train, &constant, 11));
+    }
 
     /// Episodes of (idle ticks, active ticks), only their metadata.
     struct Metas(Vec<SampleMeta>);
