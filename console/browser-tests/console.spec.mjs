@@ -75,9 +75,16 @@ run(async () => {
   await page.selectOption('#failure', 'handover');
   await page.click('[data-stop="failure"]');
   await page.click('[data-cmd="discard_episode"]');
+  // A teleoperated handover: H held (a held key repeats; one begin, one end), then the button.
+  await page.keyboard.down('h');
+  await page.keyboard.down('h');
+  await page.keyboard.up('h');
+  await page.hover('#handover');
+  await page.mouse.down();
+  await page.mouse.up();
   await page.keyboard.press('2');
   await page.click('#select-class');
-  await waitAcks(page, n + 8);
+  await waitAcks(page, n + 12);
   await step('commands', {});
   await step('heartbeat', {});
 

@@ -234,6 +234,8 @@ pub fn to_command(
         "start_episode" => CommandKind::StartEpisode,
         "stop_episode" => CommandKind::StopEpisode,
         "discard_episode" => CommandKind::DiscardEpisode,
+        "handover_begin" => CommandKind::HandoverBegin,
+        "handover_end" => CommandKind::HandoverEnd,
         other => return Err(Refusal::Command(format!("unknown command {other:?}"))),
     };
     let mut msg = heartbeat(operator_id, seq, now);
@@ -396,6 +398,8 @@ mod tests {
             ("estop", CommandKind::EStop),
             ("clear_fault", CommandKind::ClearFault),
             ("discard_episode", CommandKind::DiscardEpisode),
+            ("handover_begin", CommandKind::HandoverBegin),
+            ("handover_end", CommandKind::HandoverEnd),
         ] {
             let m = to_command(&cmd(name), "console", 4, 3, Time { sec: 1, nanosec: 2 }).unwrap();
             assert_eq!(m.command, kind);

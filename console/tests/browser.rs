@@ -249,6 +249,10 @@ fn operator_actions_in_a_real_browser_reach_the_bus() {
                     CommandKind::StartEpisode,
                     CommandKind::StopEpisode,
                     CommandKind::DiscardEpisode,
+                    CommandKind::HandoverBegin,
+                    CommandKind::HandoverEnd,
+                    CommandKind::HandoverBegin,
+                    CommandKind::HandoverEnd,
                     CommandKind::SelectClass,
                 ];
                 for kind in want {

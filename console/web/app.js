@@ -346,6 +346,21 @@
     });
   }
   $('select-class').addEventListener('click', () => command('select_class', { class_id: st.selected }));
+  // A teleoperated handover lasts while the button or H is held: rt-core relaxes the arm
+  // distance for the wrists and tools and records the label. Letting go, or the page losing
+  // focus, ends it.
+  let handoverHeld = false;
+  function handover(on) {
+    if (on === handoverHeld) return;
+    handoverHeld = on;
+    $('handover').classList.toggle('held', on);
+    command(on ? 'handover_begin' : 'handover_end');
+  }
+  $('handover').addEventListener('pointerdown', () => handover(true));
+  for (const ev of ['pointerup', 'pointerleave', 'pointercancel']) {
+    $('handover').addEventListener(ev, () => handover(false));
+  }
+  window.addEventListener('blur', () => handover(false));
   $('camera').addEventListener('change', (e) => {
     st.camera = e.target.value; st.masks = null; st.bitmap = null; st.shown = null;
     send({ t: 'view', camera: st.camera }); schedule();
@@ -359,12 +374,14 @@
     if (e.ctrlKey || e.metaKey || e.altKey) return;
     if (/^[1-9]$/.test(e.key) && +e.key <= st.classes) { selectClass(+e.key - 1); return; }
     if (e.key === 'r' || e.key === 'R') resetClass(st.selected);
+    if ((e.key === 'h' || e.key === 'H') && !e.repeat) handover(true);
   });
   // Space must not also press a focused button (its activation comes on key-up).
   window.addEventListener('keyup', (e) => {
     const typing = e.target instanceof HTMLInputElement || e.target instanceof HTMLTextAreaElement
       || e.target instanceof HTMLSelectElement;
     if (e.code === 'Space' && !typing) e.preventDefault();
+    if (e.key === 'h' || e.key === 'H') handover(false);
   });
 
   // ---- status panels ----

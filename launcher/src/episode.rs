@@ -1,6 +1,7 @@
-//! `vca episode start|stop|discard`: the recorder's episode commands from the command line, as
-//! the console's Start / Stop / Discard buttons send them (an [`OperatorCommand`] on
-//! `vca/{robot}/command`, which `vca-record` follows).
+//! `vca episode start|stop|discard|handover-begin|handover-end`: the recorder's episode
+//! commands and the teleoperated handover's label from the command line, as the console's
+//! Start / Stop / Discard and Handover buttons send them (an [`OperatorCommand`] on
+//! `vca/{robot}/command`, which `vca-record` and rt-core follow).
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -50,6 +51,13 @@ enum EpisodeAction {
     },
     /// Stop the episode and delete its file.
     Discard,
+    /// Under teleoperation, the arms are handing an object over from now on: rt-core lets the
+    /// wrists and tools come to the handover distance and records the label (`Action.handover`)
+    /// that a policy's handover head learns, until `handover-end` (the console's Handover
+    /// button or held H key sends the same pair).
+    HandoverBegin,
+    /// The teleoperated handover is over: the normal arm distance applies again.
+    HandoverEnd,
 }
 
 /// How an episode ended.
@@ -123,6 +131,8 @@ fn command(args: &EpisodeArgs) -> Result<OperatorCommand> {
             };
         }
         EpisodeAction::Discard => cmd.command = CommandKind::DiscardEpisode,
+        EpisodeAction::HandoverBegin => cmd.command = CommandKind::HandoverBegin,
+        EpisodeAction::HandoverEnd => cmd.command = CommandKind::HandoverEnd,
     }
     Ok(cmd)
 }
@@ -193,6 +203,14 @@ mod tests {
         assert_eq!(
             parse(&["discard"]).unwrap().command,
             CommandKind::DiscardEpisode
+        );
+        assert_eq!(
+            parse(&["handover-begin"]).unwrap().command,
+            CommandKind::HandoverBegin
+        );
+        assert_eq!(
+            parse(&["handover-end"]).unwrap().command,
+            CommandKind::HandoverEnd
         );
     }
 

@@ -284,7 +284,10 @@ fn the_pipeline_draws_its_learning_curve_and_resumes_each_phase() {
     let mut late_decay = toy_args(&out, &config, "30");
     late_decay.extend(["--resume", "--lr-decay-from", "30"].map(String::from));
     let e = fails(&late_decay);
-    assert!(e.contains("--lr-decay-from 30: expected a step before --steps (30)"), "{e}");
+    assert!(
+        e.contains("--lr-decay-from 30: expected a step before --steps (30)"),
+        "{e}"
+    );
 
     // Resumed to 30 steps with the rates decayed from step 25 on (a decay not begun may be
     // set): the collection is reused, training continues at 20, the curve keeps its points and
@@ -303,7 +306,10 @@ fn the_pipeline_draws_its_learning_curve_and_resumes_each_phase() {
             .unwrap();
     assert_eq!(state["step"], 30);
     assert_eq!(state["history"].as_array().unwrap().len(), 30);
-    assert_eq!(state["train"]["lr_decay"], serde_json::json!({"from": 25, "to": 30}));
+    assert_eq!(
+        state["train"]["lr_decay"],
+        serde_json::json!({"from": 25, "to": 30})
+    );
     // The decay has shaped steps 25..30: stretching it to 40 would change them.
     let mut stretched = toy_args(&out, &config, "40");
     stretched.extend(["--resume", "--lr-decay-from", "25"].map(String::from));

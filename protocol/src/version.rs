@@ -18,7 +18,10 @@ use crate::error::DecodeError;
 /// - 3: `Action.handover` (`bool`, appended after `values`): the handover flag of the executed
 ///   chunk, recorded so that policies learn it (additive as well; a version-2 `Action` is the
 ///   same bytes without the last one, see [`crate::msg::Action::decode_v2`]).
-pub const PROTOCOL_VERSION: u16 = 3;
+/// - 4: `OperatorCommand` kinds `HandoverBegin` (12) and `HandoverEnd` (13): the operator
+///   labels a teleoperated handover (a version-3 rt-core would refuse them, so the bus says
+///   so up front; recordings keep their layout).
+pub const PROTOCOL_VERSION: u16 = 4;
 
 /// Key of the protocol version in MCAP channel metadata (value: the decimal version).
 pub const MCAP_METADATA_KEY: &str = "vca_protocol_version";
@@ -62,7 +65,7 @@ mod tests {
     #[test]
     fn tags() {
         let t = tag("vca_msgs/msg/Prompt");
-        assert_eq!(&t[..4], b"vc\x03\x00");
+        assert_eq!(&t[..4], b"vc\x04\x00");
         assert_eq!(check_tag(&t), Ok("vca_msgs/msg/Prompt"));
         assert_eq!(check_tag(b""), Err(DecodeError::MissingVersion));
         assert_eq!(check_tag(b"vc\x01"), Err(DecodeError::MissingVersion));
@@ -71,11 +74,11 @@ mod tests {
             Err(DecodeError::MissingVersion)
         );
         assert_eq!(
-            check_tag(b"vc\x03\x00\xff"),
+            check_tag(b"vc\x04\x00\xff"),
             Err(DecodeError::MissingVersion)
         );
         assert_eq!(
-            check_tag(&[b"vc\x03\x00".as_slice(), &[b'a'; 200]].concat()),
+            check_tag(&[b"vc\x04\x00".as_slice(), &[b'a'; 200]].concat()),
             Err(DecodeError::MissingVersion)
         );
         // A version-1 sender (before ActionChunk.handover) is told apart, not misread.
@@ -83,6 +86,14 @@ mod tests {
             check_tag(b"vc\x01\x00vca_msgs/msg/ActionChunk"),
             Err(DecodeError::UnknownVersion {
                 got: 1,
+                supported: PROTOCOL_VERSION
+            })
+        );
+        // A version-3 console (before the handover commands) too.
+        assert_eq!(
+            check_tag(b"vc\x03\x00vca_msgs/msg/OperatorCommand"),
+            Err(DecodeError::UnknownVersion {
+                got: 3,
                 supported: PROTOCOL_VERSION
             })
         );

@@ -13,7 +13,9 @@
 //! - A lost ml-worker delivers no new chunk (the stored ones finish, then the arm holds); a
 //!   silent operator holds the arms.
 //! - The smaller handover distance applies only while a chunk flagged as a handover
-//!   ([`vca_protocol::msg::ActionChunk::handover`]) is executed, and only to the wrists and tools.
+//!   ([`vca_protocol::msg::ActionChunk::handover`]) is executed, or under teleoperation between
+//!   the operator's `HandoverBegin` and `HandoverEnd` (and until the arms stop following), and
+//!   only to the wrists and tools.
 //! - A gripper stalled at its force limit is not closed further.
 //! - The cycle allocates, frees and locks nothing (`tests/controller_no_alloc.rs`), and reads
 //!   time from one clock, the hand-off's ([`Handoff::now_ns`]).
@@ -106,6 +108,9 @@ pub struct Controller<T: CanTransport> {
     teleop_mode: bool,
     /// Newest teleoperation sample.
     teleop_last: Option<TeleopSample>,
+    /// The operator's handover under teleoperation (`HandoverBegin` .. `HandoverEnd`); what a
+    /// chunk's flag is while following the policy.
+    teleop_handover: bool,
     /// The last tick's Cartesian checks found a limit that cannot be kept.
     limit_unkeepable: bool,
     workspace_holds: u64,
@@ -169,6 +174,7 @@ impl<T: CanTransport> Controller<T> {
             teleop_max_age: std::time::Duration::from_millis(100),
             teleop_mode: false,
             teleop_last: None,
+            teleop_handover: false,
             limit_unkeepable: false,
             workspace_holds: 0,
             arm_distance_holds: 0,
@@ -284,9 +290,15 @@ impl<T: CanTransport> Controller<T> {
                     self.executor.clear();
                     self.teleop_last = None;
                     self.teleop_mode = teleop;
+                    self.teleop_handover = false;
                 }
                 let _ = self.supervision.lifecycle.command(c);
                 return;
+            }
+            CommandKind::HandoverBegin | CommandKind::HandoverEnd => {
+                // Only the operator's hands label a teleoperated handover; a policy's chunks
+                // carry their own flag (the lifecycle counts the command as ignored).
+                self.teleop_handover = c == CommandKind::HandoverBegin && self.teleop_mode;
             }
             CommandKind::ClearFault if matches!(self.state, RtState::Fault | RtState::EStop) => {
                 // A faulted drive needs a fault reset, a lost one its start-up again (explicit
@@ -644,6 +656,8 @@ impl<T: CanTransport> Controller<T> {
             )
         {
             self.executor.clear();
+            // A handover ends with the motion it was part of (a fault, a stop, homing).
+            self.teleop_handover = false;
         }
         self.state = out.state;
         self.estop = out.estop_source;
@@ -676,8 +690,11 @@ impl<T: CanTransport> Controller<T> {
                     self.limit_grip(&mut d);
                 }
                 let handover = out.source == ServoSource::FollowChunks
-                    && !self.teleop_mode
-                    && self.executor.handover();
+                    && if self.teleop_mode {
+                        self.teleop_handover
+                    } else {
+                        self.executor.handover()
+                    };
                 self.supervision.cartesian.set_handover(handover);
                 self.handover_ticks += u64::from(handover);
                 self.handover = handover;

@@ -465,7 +465,9 @@ impl Lifecycle {
             | CommandKind::StopEpisode
             | CommandKind::DiscardEpisode
             | CommandKind::FollowPolicy
-            | CommandKind::FollowTeleop => {
+            | CommandKind::FollowTeleop
+            | CommandKind::HandoverBegin
+            | CommandKind::HandoverEnd => {
                 self.counters.ignored += 1;
                 return Ok(CommandOutcome::Ignored);
             }

@@ -10,7 +10,9 @@
 //!   re-run), without restarting the controller;
 //! - an end-effector chunk brings the tool to its pose (IK in the servo path);
 //! - teleoperation is followed under the joint limits after `FollowTeleop`, and the arm holds
-//!   (`Starved`) when the master arm goes quiet.
+//!   (`Starved`) when the master arm goes quiet;
+//! - a teleoperated handover gets the handover minimum between the operator's `HandoverBegin`
+//!   and `HandoverEnd` (recorded as the snapshot's `handover`), and only under teleoperation.
 
 mod common;
 use common::rig::Rig;
@@ -484,5 +486,111 @@ fn teleoperation_is_followed_under_the_limits_and_holds_when_it_stops() {
     rig.command(CommandKind::FollowPolicy);
     let s = rig.until("policy", 10, |s| !s.teleop);
     assert!(matches!(s.state, RtState::Starved | RtState::Idle));
+    assert_eq!(rig.allocations, 0, "the servo cycle called the allocator");
+}
+
+/// Both arms teleoperated from home to a forward reach with the wrists bent down, then their
+/// shoulder pans swung toward each other by 0.6 rad (as the handover chunk above), with the
+/// operator's `HandoverBegin` sent before `FollowTeleop` (policy mode: ignored) and, when
+/// `label`, again once following. Returns the rig and the worst normal and handover margins of
+/// the commands during the motion.
+fn teleoperated_swing(label: bool) -> (Rig, f64, f64) {
+    let mut home = [0.0; MAX_AXES];
+    home[..7].copy_from_slice(&HOME);
+    home[7..14].copy_from_slice(&HOME);
+    let mut reach = home;
+    for arm in 0..2 {
+        reach[arm * 7..arm * 7 + 6].copy_from_slice(&[0.0, -1.2, 1.5, -1.5, 0.0, 0.0]);
+    }
+    let mut swung = reach;
+    swung[0] -= 0.6;
+    swung[7] += 0.6;
+    // 400 samples a segment; the last pose held long past the motion (the arms keep following).
+    let source = ScriptedTeleop::new(
+        vec![home, reach, reach, swung, swung, swung, swung],
+        14,
+        400,
+    );
+    let mut rig = Rig::new_with(&HOME, "", |c| {
+        c.with_teleop(
+            Box::new(source),
+            std::time::Duration::from_millis(100),
+            false,
+        )
+    });
+    rig.enable_and_home();
+    let normal = assemble::supervision(&rig.cfg, &rig.kin).unwrap().cartesian;
+    let mut handover = normal.clone();
+    handover.set_handover(true);
+    let margin = |g: &vca_rt_core::cartesian::CartesianGuard, q: &[f64]| {
+        let mut a = [0.0; MAX_AXES];
+        a[..14].copy_from_slice(q);
+        g.check(&a).1
+    };
+    rig.command(CommandKind::HandoverBegin);
+    rig.command(CommandKind::FollowTeleop);
+    rig.until("teleop", 10, |s| s.teleop);
+    if label {
+        rig.command(CommandKind::HandoverBegin);
+    }
+    let (mut worst_normal, mut worst_handover) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..1700 {
+        rig.cycle();
+        let s = rig.last.unwrap();
+        assert_ne!(s.state, RtState::EStop, "{:?}", s.estop);
+        worst_normal = worst_normal.min(margin(&normal, &s.command[..14]));
+        worst_handover = worst_handover.min(margin(&handover, &s.command[..14]));
+    }
+    (rig, worst_normal, worst_handover)
+}
+
+#[test]
+fn a_teleoperated_handover_gets_the_handover_minimum_between_the_operators_begin_and_end() {
+    // Unlabelled (the Begin came while following the policy): the normal minimum holds.
+    let (rig, worst_normal, _) = teleoperated_swing(false);
+    let (min, hand) = (
+        rig.cfg.safety.min_arm_distance,
+        rig.cfg.safety.handover_min_arm_distance,
+    );
+    let s = rig.last.unwrap();
+    assert_eq!(
+        s.handover_ticks, 0,
+        "a Begin outside teleoperation labels nothing"
+    );
+    assert!(s.arm_distance_holds > 0, "held at the normal minimum");
+    assert!(
+        worst_normal >= -0.005,
+        "the arms keep (nearly) {min} m: margin {worst_normal} m"
+    );
+    assert_eq!(rig.allocations, 0, "the servo cycle called the allocator");
+
+    // Labelled: the tools come closer than the normal minimum, down to the handover one; the
+    // flag is on every following tick until the operator's End.
+    let (mut rig, worst_normal, worst_handover) = teleoperated_swing(true);
+    let s = rig.last.unwrap();
+    assert!(s.handover, "flagged at this tick");
+    assert!(
+        s.handover_ticks > 1000,
+        "{} ticks flagged",
+        s.handover_ticks
+    );
+    assert!(s.arm_distance_holds > 0, "held at the handover minimum");
+    assert!(
+        worst_normal < -(min - hand) / 2.0,
+        "the tools came closer than {min} m: margin {worst_normal} m"
+    );
+    assert!(
+        worst_handover >= -0.005,
+        "the commanded arms keep (nearly) {hand} m: margin {worst_handover} m"
+    );
+    rig.command(CommandKind::HandoverEnd);
+    let s = rig.until("the flag off", 5, |s| !s.handover);
+    rig.run(50);
+    assert_eq!(rig.last.unwrap().handover_ticks, s.handover_ticks);
+    // Labelled again, then back to the policy: the switch ends the handover.
+    rig.command(CommandKind::HandoverBegin);
+    rig.until("flagged again", 5, |s| s.handover);
+    rig.command(CommandKind::FollowPolicy);
+    rig.until("the policy, unflagged", 5, |s| !s.teleop && !s.handover);
     assert_eq!(rig.allocations, 0, "the servo cycle called the allocator");
 }

@@ -34,6 +34,14 @@ wire_enum! {
         FollowPolicy = 10,
         /// rt-core follows the teleoperation master arm (data collection), under the same limits.
         FollowTeleop = 11,
+        /// Under teleoperation: the operator is handing an object from one arm to the other
+        /// (a held console key or a pedal). Until [`CommandKind::HandoverEnd`], rt-core runs
+        /// the arm-distance check with the handover minimum for the wrists and tools and records
+        /// `Action.handover`, the label a policy's handover head learns. Ignored while
+        /// following the policy, whose chunks carry their own flag (protocol version 4).
+        HandoverBegin = 12,
+        /// Under teleoperation: the handover is over; the normal minimum applies again.
+        HandoverEnd = 13,
     }
 }
 
@@ -110,6 +118,8 @@ impl Message for OperatorCommand {
                uint8 CMD_DISCARD_EPISODE=9\n\
                uint8 CMD_FOLLOW_POLICY=10\n\
                uint8 CMD_FOLLOW_TELEOP=11\n\
+               uint8 CMD_HANDOVER_BEGIN=12\n\
+               uint8 CMD_HANDOVER_END=13\n\
                uint8 OUTCOME_NONE=0\n\
                uint8 OUTCOME_SUCCESS=1\n\
                uint8 OUTCOME_FAILURE=2\n\
