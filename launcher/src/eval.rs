@@ -67,7 +67,7 @@ pub(crate) fn run(cmd: &EvalCommand, raw: &[String]) -> Result<()> {
         println!(
             "eval_{}_{}_wall_per_trial {:.2} s (simulated {:.1} s per trial)",
             r.policy,
-            r.condition.variant.name(),
+            r.condition.column(),
             r.wall_s / r.trials.max(1) as f64,
             r.sim_s / r.trials.max(1) as f64
         );

@@ -110,6 +110,7 @@ pub fn run(cfg: &MemoriseConfig) -> Result<MemoriseResult, PipelineError> {
         dir: dir.clone(),
         fixed_scene: Some(cfg.scene_seed),
         perturb: cfg.perturb,
+        reset_fraction: 0.0,
     };
     let started = Instant::now();
     let recorded_now = !collect::has_episodes(&dir);

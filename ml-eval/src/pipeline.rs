@@ -65,6 +65,8 @@ pub struct PipelineConfig {
     pub collect_time_limit_s: f64,
     /// Offsets of the executed commands during collection (DART; the labels stay the plan).
     pub perturb: PerturbConfig,
+    /// Fraction of the episodes with a reset mid-reach (the expert returns home and waits).
+    pub reset_fraction: f64,
     /// The models' cameras, resolution, dimensions and chunk size.
     pub model: SimModel,
     /// Training (steps, batch size, learning rates, seed; the same for both policies).
@@ -438,6 +440,7 @@ fn collect_json(cfg: &CollectConfig, episodes: &[Recorded], wall_s: f64) -> Valu
             "outcome": r.outcome.name(),
             "ticks": r.ticks,
             "idle_ticks": r.idle_ticks,
+            "reset_after_ticks": r.reset_after_ticks,
         })).collect::<Vec<_>>(),
     })
 }
@@ -454,6 +457,7 @@ fn collect_settings(cfg: &CollectConfig) -> Value {
         "time_limit_s": cfg.time_limit_s,
         "perturb_rad": cfg.perturb.joint_rad,
         "perturb_gripper": cfg.perturb.gripper,
+        "reset_fraction": cfg.reset_fraction,
     })
 }
 
@@ -461,7 +465,11 @@ fn collect_settings(cfg: &CollectConfig) -> Value {
 fn read_collection(dir: &Path, cfg: &CollectConfig) -> Result<Vec<Recorded>, PipelineError> {
     let path = dir.join(COLLECT_FILE);
     let bad = |why: String| PipelineError::Mismatch(format!("{}: {why}", path.display()));
-    let v = read_json(&path)?;
+    let mut v = read_json(&path)?;
+    // Collections from before reset episodes existed had none.
+    if let Some(settings) = v["settings"].as_object_mut() {
+        settings.entry("reset_fraction").or_insert(json!(0.0));
+    }
     refuse_differences(
         dir,
         "recorded",
@@ -492,6 +500,7 @@ fn read_collection(dir: &Path, cfg: &CollectConfig) -> Result<Vec<Recorded>, Pip
                 outcome,
                 ticks: field("ticks")?,
                 idle_ticks: field("idle_ticks")?,
+                reset_after_ticks: r["reset_after_ticks"].as_u64(),
             })
         })
         .collect()
@@ -516,6 +525,7 @@ fn collect_phase(
         dir: partial.clone(),
         fixed_scene: None,
         perturb: cfg.perturb,
+        reset_fraction: cfg.reset_fraction,
     };
     if collect::has_episodes(&dir) {
         if !cfg.resume {

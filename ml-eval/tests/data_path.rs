@@ -34,10 +34,7 @@ fn robot() -> RobotConfig {
     RobotConfig::load(&path).unwrap()
 }
 
-const CONDITION: Condition = Condition {
-    kind: TaskKind::BlockSorting,
-    variant: Variant::Basic,
-};
+const CONDITION: Condition = Condition::task(TaskKind::BlockSorting, Variant::Basic);
 
 /// Records episode 0 of `seed` with a frame every tick at `resolution`.
 fn record(robot: &RobotConfig, dir: &Path, seed: u64, resolution: (u32, u32)) -> Recorded {
@@ -51,6 +48,7 @@ fn record(robot: &RobotConfig, dir: &Path, seed: u64, resolution: (u32, u32)) ->
         dir: dir.to_owned(),
         fixed_scene: None,
         perturb: Default::default(),
+        reset_fraction: 0.0,
     };
     collect::record_episode(robot, &cfg, 0).unwrap()
 }

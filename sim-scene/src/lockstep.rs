@@ -187,6 +187,8 @@ pub struct LockstepSim {
     /// The executing chunk's handover flag at the last servo tick.
     last_handover: bool,
     moved: bool,
+    /// The positions at start: the arms' home, their waiting pose.
+    home: Vec<f64>,
 }
 
 impl LockstepSim {
@@ -234,6 +236,7 @@ impl LockstepSim {
             .filter_map(|a| ArmKinematics::from_config(config, a).ok())
             .collect::<Vec<_>>();
         let safety = Box::new(Safety::new(config, &kinematics, scene.positions())?);
+        let home = scene.positions().to_vec();
         Ok(LockstepSim {
             source: None,
             views: Vec::new(),
@@ -260,6 +263,7 @@ impl LockstepSim {
             events: Vec::new(),
             head: Frame::new(cam.width, cam.height),
             moved: false,
+            home,
         })
     }
 
@@ -276,6 +280,28 @@ impl LockstepSim {
     /// Measured positions (per arm: joints, gripper).
     pub fn measured(&self) -> Vec<f64> {
         self.joints.iter().map(|j| j.position).collect()
+    }
+
+    /// Whether the arms are at their waiting pose: every measured joint within `tol_rad` of
+    /// its home position and every gripper at least as open as at home, less 0.1 of its stroke.
+    pub fn at_home(&self, tol_rad: f64) -> bool {
+        let mut i = 0;
+        for a in 0..self.scene.arms.len() {
+            let n = self.scene.arm_slice(&self.home, a).len();
+            for j in 0..n {
+                let (p, h) = (self.joints[i + j].position, self.home[i + j]);
+                let ok = if j + 1 == n {
+                    p >= h - 0.1
+                } else {
+                    (p - h).abs() <= tol_rad
+                };
+                if !ok {
+                    return false;
+                }
+            }
+            i += n;
+        }
+        true
     }
 
     /// Every scene event since the start (or the last [`LockstepSim::take_events`]).

@@ -94,6 +94,10 @@ pub enum Outcome {
     WrongTarget,
     /// Held, but left somewhere other than its goal.
     Misplacement,
+    /// A reset trial ([`judge_reset`]): the arms were not back at their waiting pose.
+    NotHome,
+    /// A reset trial: an object was grasped although the class was reset before the grasp.
+    Taken,
 }
 
 /// Radius of block centres' exclusion, m.
@@ -323,6 +327,20 @@ pub fn judge(kind: TaskKind, scene: &Scene, target: u16, events: &[SceneEvent]) 
     }
 }
 
+/// Judges a reset trial (the paper's behavioural analysis: a reset before the gripper closes
+/// interrupts the task and the arms return to their waiting pose): [`Outcome::Taken`] when
+/// any object was grasped, [`Outcome::NotHome`] when the arms are not `home` at the judging,
+/// [`Outcome::Success`] otherwise.
+pub fn judge_reset(events: &[SceneEvent], home: bool) -> Outcome {
+    if SceneEvent::first_grasped(events).is_some() {
+        Outcome::Taken
+    } else if !home {
+        Outcome::NotHome
+    } else {
+        Outcome::Success
+    }
+}
+
 /// Judges a trial of a policy that takes no target (vanilla ACT), as the paper does for its
 /// baseline: success when any object is at its goal (a block in the bin of its colour, a ring
 /// on the rod); otherwise the categories of [`judge`] for the first object grasped (so never
@@ -387,7 +405,7 @@ impl Variant {
 
 impl Outcome {
     /// The category's name in the paper's tables (`success`, `bad grasp`, `handover failure`,
-    /// `wrong target`, `misplacement`).
+    /// `wrong target`, `misplacement`; and the reset trials' `not home`, `taken`).
     pub fn name(self) -> &'static str {
         match self {
             Outcome::Success => "success",
@@ -395,16 +413,20 @@ impl Outcome {
             Outcome::HandoverFailure => "handover failure",
             Outcome::WrongTarget => "wrong target",
             Outcome::Misplacement => "misplacement",
+            Outcome::NotHome => "not home",
+            Outcome::Taken => "taken",
         }
     }
 
     /// Every category, success first.
-    pub const ALL: [Outcome; 5] = [
+    pub const ALL: [Outcome; 7] = [
         Outcome::Success,
         Outcome::BadGrasp,
         Outcome::HandoverFailure,
         Outcome::WrongTarget,
         Outcome::Misplacement,
+        Outcome::NotHome,
+        Outcome::Taken,
     ];
 
     /// The category named `s` (see [`Outcome::name`]).

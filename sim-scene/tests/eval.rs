@@ -1,7 +1,9 @@
 //! The experiment harness: the scripted expert on basic block sorting at 100%, the JSON and
 //! CSV reports parse and their categories add up, a policy that cannot say it is done runs
 //! every trial to its time limit and is judged as the paper's baseline ('-' wrong target),
-//! and expert episodes recorded through the recorder read back as a training dataset.
+//! expert episodes recorded through the recorder read back as a training dataset, and the reset
+//! probe: the expert returns home on a reset mid-reach, a policy that keeps reaching is judged
+//! not home, and reset episodes record the reset, the empty mask and the wait at home.
 
 use std::path::Path;
 
@@ -9,6 +11,7 @@ use vca_recorder::dataset::{Dataset, DatasetOptions};
 use vca_robot::config::RobotConfig;
 use vca_sim_scene::eval::cli::EvalArgs;
 use vca_sim_scene::eval::collect::{self, CollectConfig};
+use vca_sim_scene::eval::harness::Probe;
 use vca_sim_scene::eval::report::CSV_HEADER;
 use vca_sim_scene::eval::{
     ChunkSource, Condition, EvalPlan, Observation, PolicyLabel, Report, SourceError, TrialConfig,
@@ -38,10 +41,7 @@ fn label(name: &str) -> PolicyLabel {
 }
 
 fn basic() -> Condition {
-    Condition {
-        kind: TaskKind::BlockSorting,
-        variant: Variant::Basic,
-    }
+    Condition::task(TaskKind::BlockSorting, Variant::Basic)
 }
 
 /// Checks the JSON and CSV forms against the rows: they parse, and per row the categories add
@@ -58,7 +58,9 @@ fn check_files(report: &Report) {
                 + n("bad_grasp")
                 + n("handover_failure")
                 + n("wrong_target")
-                + n("misplacement"),
+                + n("misplacement")
+                + n("not_home")
+                + n("taken"),
             n("trials")
         );
         assert_eq!(j["trial_results"].as_array().unwrap().len(), r.trials);
@@ -85,7 +87,9 @@ fn check_files(report: &Report) {
                 + n("bad_grasp")
                 + n("handover_failure")
                 + n("wrong_target")
-                + n("misplacement"),
+                + n("misplacement")
+                + n("not_home")
+                + n("taken"),
             n("trials")
         );
         assert_eq!(n("trials"), r.trials);
@@ -257,6 +261,7 @@ fn expert_episodes_read_back_as_a_training_dataset() {
         dir: dir.path().join("episodes"),
         fixed_scene: None,
         perturb: Default::default(),
+        reset_fraction: 0.0,
     };
     let recorded = collect::collect(&cfg, &cc, &mut |_| {}).unwrap();
     assert_eq!(recorded.len(), 1);
@@ -318,6 +323,7 @@ fn perturbed_demonstrations_leave_the_plan_and_record_it() {
             joint_rad: 0.01,
             gripper: 0.1,
         },
+        reset_fraction: 0.0,
     };
     let recorded = collect::collect(&cfg, &cc, &mut |_| {}).unwrap();
     // The expert still does the task from the perturbed states.
@@ -390,5 +396,147 @@ fn perturbed_demonstrations_leave_the_plan_and_record_it() {
             // which the offsets moved by a fraction of a millimetre.
             assert!(most < 1e-3, "{k} ticks after the click: {most}");
         }
+    }
+}
+
+/// Reaches toward a fixed pose off home (shoulder pans +0.3 rad) after the click and ignores
+/// resets: what a policy that never learned the reset does.
+#[derive(Debug, Default)]
+struct Stubborn {
+    start: Option<Vec<f32>>,
+}
+
+impl ChunkSource for Stubborn {
+    fn model_id(&self) -> String {
+        "stubborn".into()
+    }
+    fn takes_target(&self) -> bool {
+        true
+    }
+    fn views(&self) -> Vec<View> {
+        Vec::new()
+    }
+    fn chunk_len(&self) -> usize {
+        10
+    }
+    fn on_prompt(&mut self, obs: &Observation<'_>, _: u16) -> Result<(), SourceError> {
+        let mut pose: Vec<f32> = obs.measured.iter().map(|&v| v as f32).collect();
+        pose[0] += 0.3;
+        pose[7] += 0.3;
+        self.start = Some(pose);
+        Ok(())
+    }
+    fn on_reset(&mut self, _: &Observation<'_>) {}
+    fn update(&mut self, _: &Observation<'_>) {}
+    fn chunk(&mut self, obs: &Observation<'_>) -> Result<Vec<f32>, SourceError> {
+        let row = match &self.start {
+            Some(p) => p.clone(),
+            None => obs.measured.iter().map(|&v| v as f32).collect(),
+        };
+        Ok(row.repeat(10))
+    }
+    fn is_idle(&self) -> Option<bool> {
+        None
+    }
+}
+
+#[test]
+fn the_reset_probe_judges_the_return_home_and_reset_episodes_record_it() {
+    let cfg = config();
+    let reset = Condition::parse_list(TaskKind::BlockSorting, "basic+reset").unwrap();
+    assert_eq!(reset[0].probe, Probe::Reset);
+    assert_eq!(reset[0].name(), "block-sorting/basic+reset");
+    let e = Condition::parse_list(TaskKind::BlockSorting, "basic+resets").unwrap_err();
+    assert!(e.to_string().contains("+reset"), "{e}");
+    let plan = EvalPlan {
+        conditions: reset,
+        trials: 3,
+        seed: 1_000_000,
+        trial: TrialConfig::default(),
+    };
+    // The expert interrupts its reach, returns home and takes nothing.
+    let rows = harness::evaluate(&cfg, &plan, &label("expert"), None, &mut |_, r| {
+        let delay = harness::reset_delay_s(r.seed);
+        assert!(harness::RESET_DELAY_S.contains(&delay));
+        assert!(
+            r.sim_s < delay + harness::RESET_SETTLE_S + 0.5,
+            "{}",
+            r.sim_s
+        );
+        assert_eq!(r.first_grasped, None, "seed {}", r.seed);
+    })
+    .unwrap();
+    assert_eq!(rows[0].success, 3, "{:?}", rows[0].trial_results);
+    // A policy that keeps reaching is not home.
+    let stubborn: Box<dyn ChunkSource> = Box::<Stubborn>::default();
+    let mut rows2 = harness::evaluate(&cfg, &plan, &label("VCA"), Some(stubborn), &mut |_, r| {
+        assert!(r.ran_to_limit);
+    })
+    .unwrap();
+    assert_eq!(rows2[0].not_home, 3, "{:?}", rows2[0].trial_results);
+    assert_eq!(rows2[0].success, 0);
+    let mut all = rows;
+    all.append(&mut rows2);
+    let report = Report { rows: all };
+    let table = report.table();
+    assert_eq!(cells(&table, "Not home"), ["0", "3"], "{table}");
+    assert_eq!(cells(&table, "Taken"), ["0", "0"], "{table}");
+    assert!(table.contains("basic+reset"), "{table}");
+    check_files(&report);
+
+    // A reset episode: the click, the reset mid-reach (the mask empty from then on), the
+    // return home and the wait there, all recorded.
+    let dir = tempfile::tempdir().unwrap();
+    let cc = CollectConfig {
+        condition: basic(),
+        episodes: 1,
+        seed: 7,
+        resolution: (32, 24),
+        frame_every: 1,
+        time_limit_s: 40.0,
+        dir: dir.path().join("episodes"),
+        fixed_scene: None,
+        perturb: Default::default(),
+        reset_fraction: 1.0,
+    };
+    let r = collect::collect(&cfg, &cc, &mut |_| {}).unwrap().remove(0);
+    let after = r.reset_after_ticks.expect("a reset episode");
+    assert_eq!(Some(after), collect::reset_tick(&cc, 0));
+    assert!((25..=125).contains(&after), "{after}");
+    assert_eq!(r.outcome, Outcome::Success, "home and nothing taken");
+    let data = Dataset::open(
+        &cc.dir,
+        DatasetOptions {
+            cameras: vec!["head".into()],
+            masked_views: vec!["head".into()],
+            mask_class: 0,
+            chunk_len: 10,
+            keep_idle: true,
+            ..DatasetOptions::default()
+        },
+    )
+    .unwrap();
+    let reset_at = (r.idle_ticks + after) as usize;
+    let before = data.get(reset_at - 5).unwrap();
+    assert!(before.masks[0].data.contains(&1), "the target's mask");
+    let home = data.get(0).unwrap().actions[..14].to_vec();
+    let reach = |i: usize| {
+        let s = data.get(i).unwrap();
+        (0..14)
+            .map(|j| (s.actions[j] - home[j]).abs())
+            .fold(0.0f32, f32::max)
+    };
+    assert!(reach(reset_at) > 0.02, "moving at the reset");
+    for i in reset_at + 2..data.len() {
+        assert!(
+            data.get(i).unwrap().masks[0].data.iter().all(|&v| v == 0),
+            "sample {i}: the mask is empty after the reset"
+        );
+    }
+    // The last second: at home, waiting.
+    let n = data.len();
+    assert!(n > reset_at + collect::RESET_WAIT_TICKS as usize);
+    for i in n - collect::RESET_WAIT_TICKS as usize..n {
+        assert!(reach(i) < 0.01, "sample {i} is {} rad from home", reach(i));
     }
 }

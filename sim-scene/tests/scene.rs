@@ -481,4 +481,9 @@ fn trials_are_judged_in_the_papers_categories() {
     // In the wrong bin: a misplacement.
     s.objects[i].place = Place::InBin(1 - bin);
     assert_eq!(task::judge(kind, &s, t, &misplaced), Outcome::Misplacement);
+    // A reset trial: any grasp is a taken object, home or not; without one, home decides.
+    assert_eq!(task::judge_reset(&wrong, true), Outcome::Taken);
+    assert_eq!(task::judge_reset(&dropped, false), Outcome::Taken);
+    assert_eq!(task::judge_reset(&[], false), Outcome::NotHome);
+    assert_eq!(task::judge_reset(&[], true), Outcome::Success);
 }

@@ -105,10 +105,17 @@ struct PipelineArgs {
     /// The collection's perturbations.
     #[command(flatten)]
     perturb: PerturbArgs,
+    /// Fraction of the episodes in which the class is reset mid-reach, 0.5..2.5 s after the
+    /// click (the expert returns home and waits there with the empty mask): the paper's reset
+    /// behaviour, evaluated with a `+reset` condition (e.g. --condition basic,basic+reset).
+    #[arg(long, default_value_t = 0.0)]
+    reset_fraction: f64,
     /// The models and their training.
     #[command(flatten)]
     train: TrainArgs,
-    /// Evaluation conditions (variants of the task, or all).
+    /// Evaluation conditions: variants of the task (basic, ...), each optionally with +reset
+    /// (the reset probe: a click, a reset 0.5..2.5 s later, judged on the arms back home and
+    /// nothing taken), or all.
     #[arg(long, default_value = "basic")]
     condition: String,
     /// Evaluation trials per condition and policy.
@@ -406,7 +413,7 @@ fn print_timings(report: &Report) {
         println!(
             "eval_{}_{}_wall_per_trial {:.2} s (simulated {:.1} s, {:.2}x real time)",
             r.policy,
-            r.condition.variant.name(),
+            r.condition.column(),
             r.wall_s / n,
             r.sim_s / n,
             if r.wall_s > 0.0 {
@@ -468,15 +475,17 @@ fn run_pipeline(a: &PipelineArgs) -> Result<()> {
     let cfg = PipelineConfig {
         robot_config: a.config.clone(),
         out: a.out.clone(),
-        collect_condition: Condition {
-            kind,
-            variant: vca_sim_scene::Variant::Basic,
-        },
+        collect_condition: Condition::task(kind, vca_sim_scene::Variant::Basic),
         episodes: a.episodes,
         collect_seed: a.collect_seed,
         frame_every: a.frame_every,
         collect_time_limit_s: 60.0,
         perturb: a.perturb.config()?,
+        reset_fraction: if (0.0..=1.0).contains(&a.reset_fraction) {
+            a.reset_fraction
+        } else {
+            bail!("--reset-fraction {}: expected 0..=1", a.reset_fraction)
+        },
         model: a.train.model(),
         train: a.train.train()?,
         device: a.train.device.clone(),
@@ -537,15 +546,25 @@ fn run_pipeline(a: &PipelineArgs) -> Result<()> {
         .filter(|e| e.outcome == vca_sim_scene::Outcome::Success)
         .count();
     let ticks: u64 = r.episodes.iter().map(|e| e.ticks).sum();
+    let resets = r
+        .episodes
+        .iter()
+        .filter(|e| e.reset_after_ticks.is_some())
+        .count();
+    let resets = if resets > 0 {
+        format!(", {resets} with a reset mid-reach")
+    } else {
+        String::new()
+    };
     if r.collected_now {
         println!(
-            "collected {} episodes ({ok} successful, {ticks} timesteps) in {:.1} s",
+            "collected {} episodes ({ok} successful{resets}, {ticks} timesteps) in {:.1} s",
             r.episodes.len(),
             r.collect_wall_s
         );
     } else {
         println!(
-            "reused the collection of {} episodes ({ok} successful, {ticks} timesteps)",
+            "reused the collection of {} episodes ({ok} successful{resets}, {ticks} timesteps)",
             r.episodes.len()
         );
     }
@@ -589,10 +608,7 @@ fn run_memorise(a: &MemoriseArgs) -> Result<()> {
     let cfg = MemoriseConfig {
         robot_config: a.config.clone(),
         out: a.out.clone(),
-        condition: Condition {
-            kind,
-            variant: vca_sim_scene::Variant::Basic,
-        },
+        condition: Condition::task(kind, vca_sim_scene::Variant::Basic),
         scene_seed: a.scene_seed,
         demos: a.demos,
         frame_every: a.frame_every,
@@ -671,10 +687,7 @@ fn run_memorise(a: &MemoriseArgs) -> Result<()> {
 
 fn run_trace(a: &TraceArgs) -> Result<()> {
     let kind = TaskKind::parse(&a.task).with_context(|| format!("unknown task {}", a.task))?;
-    let condition = Condition {
-        kind,
-        variant: vca_sim_scene::Variant::Basic,
-    };
+    let condition = Condition::task(kind, vca_sim_scene::Variant::Basic);
     let robot =
         RobotConfig::load(&a.config).with_context(|| format!("loading {}", a.config.display()))?;
     let policy = PolicySource::load(&a.checkpoint, None, &robot)

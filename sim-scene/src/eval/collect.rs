@@ -6,7 +6,8 @@
 //! Per episode: a random scene (seed; or one fixed scene for every episode), a StartEpisode
 //! command, an idle segment (the arms wait at home; 0.5..2 s, see [`idle_ticks`]), a click on a random object through the operator's Prompt,
 //! the scripted expert's pick and place until it is idle again, then StopEpisode with the
-//! judged outcome. Per policy tick: `Proprio` (rt-core's 29 features, `t_obs` = the tick),
+//! judged outcome; in a reset episode ([`CollectConfig::reset_fraction`]) the operator resets the
+//! class mid-reach, the expert returns home and waits there with the empty mask. Per policy tick: `Proprio` (rt-core's 29 features, `t_obs` = the tick),
 //! `Action` (the commanded position of that tick and its handover flag, source `scripted`; with
 //! [`CollectConfig::perturb`], the expert's plan for the tick while the arms execute it with a
 //! smooth offset, see [`crate::perturb`]); every
@@ -28,7 +29,9 @@ use vca_protocol::{AnyMessage, DecodeLimits, version};
 use vca_recorder::{Event, RecordError, Recorder, RecorderConfig, WriterOptions};
 use vca_robot::config::RobotConfig;
 
-use crate::eval::harness::{Condition, click_prompt};
+use crate::eval::harness::{
+    Condition, HOME_TOLERANCE_RAD, Probe, click_prompt, reset_delay_s, reset_prompt,
+};
 use crate::lockstep::LockstepError;
 use crate::lockstep::LockstepSim;
 use crate::perturb::{PerturbConfig, Perturbation};
@@ -64,6 +67,24 @@ pub struct CollectConfig {
     /// Offsets the executed commands get while the recorded actions stay the expert's plan
     /// (DART); the default pushes nothing and records the commanded positions.
     pub perturb: PerturbConfig,
+    /// Fraction of the episodes in which the operator resets the class mid-reach
+    /// ([`reset_tick`]): the expert returns home and waits there with the empty mask
+    /// ([`RESET_WAIT_TICKS`]), which the policy learns as the paper's reset behaviour.
+    pub reset_fraction: f64,
+}
+
+/// Policy ticks a reset episode records at home after the expert is back (1 s at 50 Hz): the
+/// mask is empty and the arms wait.
+pub const RESET_WAIT_TICKS: u64 = 50;
+
+/// The policy tick of episode `index`'s reset, counted from the click, when it is a reset
+/// episode (drawn from `cfg.seed + index` with probability [`CollectConfig::reset_fraction`];
+/// the delay is [`reset_delay_s`] of the scene's seed, as a reset trial's).
+pub fn reset_tick(cfg: &CollectConfig, index: usize) -> Option<u64> {
+    let draw = cfg.seed.wrapping_add(index as u64);
+    let u: f64 = ChaCha8Rng::seed_from_u64(draw ^ 0x5e7c_1a55_0fe5_e7a1).random();
+    let scene = cfg.fixed_scene.unwrap_or(draw);
+    (u < cfg.reset_fraction).then(|| (reset_delay_s(scene) * 50.0).round() as u64)
 }
 
 /// The shortest and longest idle segments before the click, policy ticks (0.5 s and 2 s at
@@ -101,6 +122,8 @@ pub struct Recorded {
     pub ticks: u64,
     /// Policy ticks before the click.
     pub idle_ticks: u64,
+    /// Policy ticks from the click to the reset, in a reset episode.
+    pub reset_after_ticks: Option<u64>,
 }
 
 /// Why recording failed.
@@ -174,6 +197,7 @@ fn command(kind: CommandKind, task: &str, outcome: Outcome, stamp: Time) -> Oper
             (true, Outcome::HandoverFailure) => FailureCategory::Handover,
             (true, Outcome::WrongTarget) => FailureCategory::WrongTarget,
             (true, Outcome::Misplacement) => FailureCategory::Placement,
+            (true, Outcome::NotHome | Outcome::Taken) => FailureCategory::Other,
         },
         note: if stop {
             String::new()
@@ -210,6 +234,8 @@ pub fn record_episode(
         sim.set_perturbation(Some(p));
     }
     let idle_ticks = idle_ticks(cfg, index);
+    let reset_after = reset_tick(cfg, index);
+    let reset_at = reset_after.map(|d| idle_ticks + d);
     let keys = &config.keys;
     let mut feed = Feed {
         rec: Recorder::new(RecorderConfig {
@@ -223,7 +249,14 @@ pub fn record_episode(
     };
     let t0 = EPOCH_NS + index as u64 * EPISODE_SPACING_NS;
     let stamp_of = |sim: &LockstepSim| t0 + 1_000_000 + (sim.time_s() * 1e9).round() as u64;
-    let task_name = cfg.condition.name();
+    let task_name = match reset_after {
+        Some(_) => Condition {
+            probe: Probe::Reset,
+            ..cfg.condition
+        }
+        .name(),
+        None => cfg.condition.name(),
+    };
     let start = command(
         CommandKind::StartEpisode,
         &task_name,
@@ -238,6 +271,7 @@ pub fn record_episode(
     let max_ticks = idle_ticks + (cfg.time_limit_s * 50.0) as u64;
     let mut tick = 0;
     let mut prompted = false;
+    let mut waited = 0;
     loop {
         let now = stamp_of(&sim);
         let stamp = Time::from_nanos(now as i64);
@@ -263,6 +297,13 @@ pub fn record_episode(
                 .map_err(|e| CollectError::Recorder(e.to_string()))?;
             classes.insert(0, selected.unwrap_or(target));
             prompted = true;
+        }
+        if Some(tick) == reset_at {
+            let prompt = reset_prompt(stamp, 2);
+            feed.send(prompt.clone().into(), now)?;
+            sim.prompt(&prompt)
+                .map_err(|e| CollectError::Recorder(e.to_string()))?;
+            classes.remove(&0);
         }
         let measured = sim.measured();
         let proprio = Proprio {
@@ -291,9 +332,20 @@ pub fn record_episode(
         };
         feed.send(action.into(), now + 1000)?;
         tick += 1;
-        // Record a short settled tail after the expert finishes.
-        let done = prompted && sim.expert.is_idle();
+        // Record a short settled tail after the expert finishes (a reset episode: after its
+        // return home, the wait there).
+        let done = prompted && sim.expert.is_idle() && reset_at.is_none_or(|r| tick > r);
+        let tail = if reset_at.is_some() {
+            RESET_WAIT_TICKS
+        } else {
+            0
+        };
         if tick >= max_ticks || (done && tick >= idle_ticks + 25) {
+            if done && waited < tail {
+                waited += 1;
+                sim.policy_step();
+                continue;
+            }
             if done {
                 for _ in 0..15 {
                     sim.policy_step();
@@ -304,7 +356,10 @@ pub fn record_episode(
         sim.policy_step();
     }
     let events = sim.take_events();
-    let outcome = task::judge(cfg.condition.kind, &sim.scene, target, &events);
+    let outcome = match reset_at {
+        Some(_) => task::judge_reset(&events, sim.at_home(HOME_TOLERANCE_RAD)),
+        None => task::judge(cfg.condition.kind, &sim.scene, target, &events),
+    };
     let end = stamp_of(&sim) + 20_000_000;
     let stop = command(
         CommandKind::StopEpisode,
@@ -322,6 +377,7 @@ pub fn record_episode(
         outcome,
         ticks: tick,
         idle_ticks,
+        reset_after_ticks: reset_after,
     })
 }
 

@@ -2,7 +2,8 @@
 //! from it, clicked through a [`Prompt`] at a head-camera pixel on it (the operator's path:
 //! the click is resolved through the head camera's ground-truth id buffer), the chunk source
 //! run until it is idle (the expert) or the time limit (a learned policy, which cannot say it
-//! is done), and the scene judged into the paper's categories.
+//! is done), and the scene judged into the paper's categories. A reset probe
+//! ([`Probe::Reset`]) resets the class mid-reach and judges the return home instead.
 
 use std::time::Instant;
 
@@ -17,7 +18,7 @@ use crate::lockstep::LockstepSim;
 use crate::scene::SceneEvent;
 use crate::task::{self, Outcome, TaskKind, TaskSpec, Variant};
 
-/// One evaluation condition: a task in one of its variants.
+/// One evaluation condition: a task in one of its variants, and what the trial asks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
 pub struct Condition {
     /// The task.
@@ -26,6 +27,51 @@ pub struct Condition {
     /// The visual-shift variant (basic: the training condition).
     #[serde(serialize_with = "ser_variant")]
     pub variant: Variant,
+    /// The task itself, or the reset probe.
+    pub probe: Probe,
+}
+
+/// What a trial asks of the policy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Probe {
+    /// Click the target; the policy does the task (the paper's trials).
+    #[default]
+    Task,
+    /// Click the target, reset the class after [`reset_delay_s`] (mid-reach, before the
+    /// expert's grasp), then judge after [`RESET_SETTLE_S`] whether the arms are back at their
+    /// waiting pose with nothing taken ([`task::judge_reset`]; the paper's behavioural
+    /// analysis). Named `<variant>+reset`.
+    Reset,
+}
+
+/// Seconds from the click to the reset of a reset trial or episode: drawn per seed from
+/// 0.5..2.5 s (the expert closes its gripper about 4.5 s after the click).
+pub const RESET_DELAY_S: std::ops::Range<f64> = 0.5..2.5;
+
+/// Simulated seconds from the reset to the judging of a reset trial (the expert is home
+/// within about 3 s).
+pub const RESET_SETTLE_S: f64 = 10.0;
+
+/// Largest joint error from home that a reset trial accepts as "home", rad.
+pub const HOME_TOLERANCE_RAD: f64 = 0.05;
+
+/// The reset delay of the trial or episode with scene `seed`, s (see [`RESET_DELAY_S`]).
+pub fn reset_delay_s(seed: u64) -> f64 {
+    use rand::{Rng, SeedableRng};
+    rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x7e5e_7de1_a75e_ed00).random_range(RESET_DELAY_S)
+}
+
+/// The reset prompt of class 0, as the console's reset button sends it.
+pub fn reset_prompt(stamp: Time, seq: u64) -> Prompt {
+    Prompt {
+        header: Header::new(stamp, "head"),
+        seq,
+        class_id: 0,
+        kind: PromptKind::Reset,
+        points: Vec::new(),
+        box_xyxy: [0.0; 4],
+    }
 }
 
 fn ser_task<S: serde::Serializer>(k: &TaskKind, s: S) -> Result<S::Ok, S::Error> {
@@ -37,38 +83,63 @@ fn ser_variant<S: serde::Serializer>(v: &Variant, s: S) -> Result<S::Ok, S::Erro
 }
 
 impl Condition {
-    /// `task/variant`, e.g. `block-sorting/black-block`.
-    pub fn name(&self) -> String {
-        format!("{}/{}", self.kind.name(), self.variant.name())
+    /// The task's trials in `variant`.
+    pub const fn task(kind: TaskKind, variant: Variant) -> Self {
+        Condition {
+            kind,
+            variant,
+            probe: Probe::Task,
+        }
     }
 
-    /// The conditions of `kind` listed in `list`: comma-separated variant names, or `all`
-    /// (every variant of the task, basic first).
+    /// `task/variant`, e.g. `block-sorting/black-block`; a reset probe `task/variant+reset`.
+    pub fn name(&self) -> String {
+        format!("{}/{}", self.kind.name(), self.column())
+    }
+
+    /// The variant's name, with `+reset` for the reset probe.
+    pub fn column(&self) -> String {
+        match self.probe {
+            Probe::Task => self.variant.name().to_owned(),
+            Probe::Reset => format!("{}+reset", self.variant.name()),
+        }
+    }
+
+    /// The conditions of `kind` listed in `list`: comma-separated variant names, each
+    /// optionally ending in `+reset` (the reset probe), or `all` (every variant of the task,
+    /// basic first).
     pub fn parse_list(kind: TaskKind, list: &str) -> Result<Vec<Condition>, EvalError> {
-        let variants: Vec<Variant> = if list.trim() == "all" {
-            Variant::for_task(kind).to_vec()
-        } else {
-            list.split(',')
-                .map(|s| {
-                    let s = s.trim();
-                    Variant::parse(s)
-                        .filter(|v| Variant::for_task(kind).contains(v))
-                        .ok_or_else(|| EvalError::UnknownCondition {
-                            name: s.to_owned(),
-                            task: kind.name(),
-                            known: Variant::for_task(kind)
-                                .iter()
-                                .map(|v| v.name())
-                                .collect::<Vec<_>>()
-                                .join(", "),
-                        })
-                })
-                .collect::<Result<_, _>>()?
-        };
-        Ok(variants
-            .into_iter()
-            .map(|variant| Condition { kind, variant })
-            .collect())
+        if list.trim() == "all" {
+            return Ok(Variant::for_task(kind)
+                .iter()
+                .map(|&v| Condition::task(kind, v))
+                .collect());
+        }
+        list.split(',')
+            .map(|s| {
+                let s = s.trim();
+                let (name, probe) = match s.strip_suffix("+reset") {
+                    Some(n) => (n, Probe::Reset),
+                    None => (s, Probe::Task),
+                };
+                Variant::parse(name)
+                    .filter(|v| Variant::for_task(kind).contains(v))
+                    .map(|variant| Condition {
+                        kind,
+                        variant,
+                        probe,
+                    })
+                    .ok_or_else(|| EvalError::UnknownCondition {
+                        name: s.to_owned(),
+                        task: kind.name(),
+                        known: Variant::for_task(kind)
+                            .iter()
+                            .map(|v| v.name())
+                            .collect::<Vec<_>>()
+                            .join(", "),
+                    })
+            })
+            .collect()
     }
 }
 
@@ -152,7 +223,10 @@ pub enum EvalError {
         target: u16,
     },
     /// A condition name that is not a variant of the task.
-    #[error("unknown condition {name:?} for {task} (known: {known}, or all)")]
+    #[error(
+        "unknown condition {name:?} for {task} (known: {known}, each optionally with +reset; \
+         or all)"
+    )]
     UnknownCondition {
         /// What was given.
         name: String,
@@ -229,18 +303,30 @@ fn trial_on(
     let t0 = sim.time_s();
     sim.prompt(&click_prompt(x, y, stamp, 1))
         .map_err(|source| EvalError::Source { seed, source })?;
+    let limit_s = match condition.probe {
+        Probe::Task => trial.time_limit_s,
+        Probe::Reset => {
+            sim.run_for(reset_delay_s(seed));
+            let stamp = Time::from_nanos((sim.time_s() * 1e9) as i64);
+            sim.prompt(&reset_prompt(stamp, 2))
+                .map_err(|source| EvalError::Source { seed, source })?;
+            RESET_SETTLE_S
+        }
+    };
     let finished = if learned {
-        sim.run_for(trial.time_limit_s);
+        sim.run_for(limit_s);
         false
     } else {
-        sim.run_until_idle(trial.time_limit_s)
+        sim.run_until_idle(limit_s)
     };
     let sim_s = sim.time_s() - t0;
     let events = sim.take_events();
-    let outcome = if sim.source().takes_target() {
-        task::judge(condition.kind, &sim.scene, target, &events)
-    } else {
-        task::judge_untargeted(condition.kind, &sim.scene, &events)
+    let outcome = match condition.probe {
+        Probe::Reset => task::judge_reset(&events, sim.at_home(HOME_TOLERANCE_RAD)),
+        Probe::Task if sim.source().takes_target() => {
+            task::judge(condition.kind, &sim.scene, target, &events)
+        }
+        Probe::Task => task::judge_untargeted(condition.kind, &sim.scene, &events),
     };
     Ok(TrialResult {
         seed,

@@ -4,7 +4,7 @@
 
 use serde::Serialize;
 
-use crate::eval::harness::{Condition, PolicyLabel, TrialResult};
+use crate::eval::harness::{Condition, PolicyLabel, Probe, TrialResult};
 use crate::task::Outcome;
 
 /// The results of one policy on one condition.
@@ -34,6 +34,10 @@ pub struct ConditionReport {
     pub wrong_target: Option<usize>,
     /// Trials judged misplacement.
     pub misplacement: usize,
+    /// Reset trials whose arms were not back home.
+    pub not_home: usize,
+    /// Reset trials in which an object was taken.
+    pub taken: usize,
     /// Wall-clock time of the condition's trials, s.
     pub wall_s: f64,
     /// Simulated time of its trials (click to judging), s.
@@ -71,6 +75,8 @@ impl ConditionReport {
             handover_failure: count(Outcome::HandoverFailure),
             wrong_target: targeted.then(|| count(Outcome::WrongTarget)),
             misplacement: count(Outcome::Misplacement),
+            not_home: count(Outcome::NotHome),
+            taken: count(Outcome::Taken),
             wall_s,
             sim_s: results.iter().map(|r| r.sim_s).sum(),
             trial_results: results,
@@ -82,7 +88,7 @@ impl ConditionReport {
         if with_task {
             format!("{} {}", self.policy, self.condition.name())
         } else {
-            format!("{} {}", self.policy, self.condition.variant.name())
+            format!("{} {}", self.policy, self.condition.column())
         }
     }
 }
@@ -97,12 +103,13 @@ pub struct Report {
 
 /// The CSV header of [`Report::to_csv`].
 pub const CSV_HEADER: &str = "policy,model_id,task,variant,trials,success,success_pct,\
-bad_grasp,handover_failure,wrong_target,misplacement,masks,wall_s,sim_s";
+bad_grasp,handover_failure,wrong_target,misplacement,masks,wall_s,sim_s,not_home,taken";
 
 impl Report {
     /// The paper-style table: one column per policy and condition; rows success rate (%),
     /// bad grasp, handover failure (left out when no column is block sorting, as the paper's
-    /// ring table), wrong target ('-' for a policy that takes no target), misplacement, trials.
+    /// ring table), wrong target ('-' for a policy that takes no target), misplacement, with a reset
+    /// probe among the columns not home and taken, trials.
     pub fn table(&self) -> String {
         let tasks: std::collections::BTreeSet<&str> =
             self.rows.iter().map(|r| r.condition.kind.name()).collect();
@@ -137,6 +144,10 @@ impl Report {
             "Misplacement".into(),
             counts(&|r| r.misplacement.to_string()),
         ));
+        if self.rows.iter().any(|r| r.condition.probe == Probe::Reset) {
+            lines.push(("Not home".into(), counts(&|r| r.not_home.to_string())));
+            lines.push(("Taken".into(), counts(&|r| r.taken.to_string())));
+        }
         lines.push(("Trials".into(), counts(&|r| r.trials.to_string())));
         let first = lines.iter().map(|(l, _)| l.len()).max().unwrap_or(0).max(6);
         let widths: Vec<usize> = headings
@@ -183,11 +194,11 @@ impl Report {
         out.push('\n');
         for r in &self.rows {
             out.push_str(&format!(
-                "{},{},{},{},{},{},{:.2},{},{},{},{},{},{:.3},{:.3}\n",
+                "{},{},{},{},{},{},{:.2},{},{},{},{},{},{:.3},{:.3},{},{}\n",
                 clean(&r.policy),
                 clean(&r.model_id),
                 r.condition.kind.name(),
-                r.condition.variant.name(),
+                r.condition.column(),
                 r.trials,
                 r.success,
                 r.success_pct,
@@ -198,6 +209,8 @@ impl Report {
                 clean(&r.masks),
                 r.wall_s,
                 r.sim_s,
+                r.not_home,
+                r.taken,
             ));
         }
         out
