@@ -218,10 +218,16 @@ pub struct PolicyConfig {
     /// `joint_positions` (default) or `end_effector_pose`.
     #[serde(default, with = "action_space")]
     pub action_space: ActionSpace,
-    /// Temporal ensembling coefficient m (weights exp(-m k), k = 0 the oldest chunk), >= 0.
+    /// Temporal ensembling coefficient m (weights exp(-m k), k = 0 the oldest chunk), at
+    /// least [`MIN_ENSEMBLING_COEFFICIENT`]: m > 0 favours the older chunks (ACT: 0.01), 0 is a
+    /// plain mean, m < 0 favours the newest (faster to take in what the cameras show now).
     #[serde(default = "default_m")]
     pub ensembling_coefficient: f64,
 }
+
+/// The lowest ensembling coefficient: at -1 the newest chunk already weighs e times the one
+/// before it, and the weights of a 100-chunk ensemble stay far inside f64.
+pub const MIN_ENSEMBLING_COEFFICIENT: f64 = -1.0;
 
 fn default_m() -> f64 {
     0.01
@@ -489,10 +495,10 @@ impl RobotConfig {
             );
         }
         let m = self.policy.ensembling_coefficient;
-        if !(m.is_finite() && m >= 0.0) {
+        if !(m.is_finite() && m >= MIN_ENSEMBLING_COEFFICIENT) {
             return err(
                 "policy.ensembling_coefficient".into(),
-                format!("{m} must be finite and >= 0"),
+                format!("{m} must be finite and >= {MIN_ENSEMBLING_COEFFICIENT}"),
             );
         }
         let w = self.watchdogs;
@@ -893,7 +899,7 @@ mod tests {
             ),
             (
                 "ensembling_coefficient = 0.01",
-                "ensembling_coefficient = -1.0",
+                "ensembling_coefficient = -1.5",
                 "policy.ensembling_coefficient",
             ),
             (

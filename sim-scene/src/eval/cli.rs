@@ -19,7 +19,8 @@ pub struct EvalArgs {
     pub task: String,
     /// Conditions: comma-separated visual-shift variants of the task (basic, black-block,
     /// light-checker, dark-plaid; ring placement: basic, square-rings, orange-rings,
-    /// light-checker, dark-plaid), or `all`.
+    /// light-checker, dark-plaid), each optionally with `+reset` (the reset probe: a click, a
+    /// reset 0.5..2.5 s later, judged on the arms back home with nothing taken), or `all`.
     #[arg(long, default_value = "basic")]
     pub condition: String,
     /// Trials per condition (the paper: 100).
