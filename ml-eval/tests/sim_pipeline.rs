@@ -1,6 +1,7 @@
 //! The learning pipeline in simulation at toy scale, end to end through `vca-ml-eval`: expert
 //! episodes recorded as MCAP, VCA and vanilla ACT trained on them, both evaluated on the
-//! lock-step simulation; then `vca-ml-eval eval` on the VCA checkpoint with --json/--csv. The
+//! lock-step simulation (the episodes with a reset mid-reach); then `vca-ml-eval eval` on the VCA
+//! checkpoint with --json/--csv, the reset probe among its conditions. The
 //! toy policies' success rate may be anything (it is usually 0): the test checks the report's
 //! structure, that every learned-policy trial ran to its time limit, and that the categories
 //! add up.
@@ -39,16 +40,29 @@ fn check_learned_row(row: &serde_json::Value, policy: &str, time_limit_s: f64) {
             + n("bad_grasp")
             + n("handover_failure")
             + n("wrong_target")
-            + n("misplacement"),
+            + n("misplacement")
+            + n("not_home")
+            + n("taken"),
         n("trials")
     );
     assert_eq!(row["wrong_target"].is_null(), policy == "ACT");
     let trials = row["trial_results"].as_array().unwrap();
     assert_eq!(trials.len() as u64, n("trials"));
+    let reset = row["condition"]["probe"] == "reset";
     for t in trials {
         assert_eq!(t["ran_to_limit"], true);
         let s = t["sim_s"].as_f64().unwrap();
-        assert!((s - time_limit_s).abs() < 0.05, "{s}");
+        if reset {
+            // The reset 0.5..2.5 s after the click, then 10 s to return home.
+            assert!((10.5..=12.55).contains(&s), "{s}");
+            let outcome = t["outcome"].as_str().unwrap();
+            assert!(
+                ["success", "not home", "taken"].contains(&outcome),
+                "{outcome}"
+            );
+        } else {
+            assert!((s - time_limit_s).abs() < 0.05, "{s}");
+        }
         // Every chunk came from the network and was accepted.
         assert_eq!(t["rejected_chunks"], 0);
     }
@@ -67,6 +81,8 @@ fn the_toy_pipeline_records_trains_and_evaluates_both_policies() {
         out.to_str().unwrap(),
         "--episodes",
         "2",
+        "--reset-fraction",
+        "1",
         "--frame-every",
         "10",
         "--resolution",
@@ -91,8 +107,18 @@ fn the_toy_pipeline_records_trains_and_evaluates_both_policies() {
         "--quiet",
     ]);
     assert!(stdout.contains("Success rate (%)"), "{stdout}");
-    assert!(stdout.contains("collected 2 episodes"), "{stdout}");
+    assert!(
+        stdout.contains("collected 2 episodes (2 successful, 2 with a reset mid-reach"),
+        "{stdout}"
+    );
     assert!(stdout.contains("train_step_vca"), "{stdout}");
+    let collect: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("episodes/collect.json")).unwrap())
+            .unwrap();
+    for e in collect["episodes"].as_array().unwrap() {
+        let after = e["reset_after_ticks"].as_u64().unwrap();
+        assert!((25..=125).contains(&after), "{after}");
+    }
     let episodes: Vec<_> = std::fs::read_dir(out.join("episodes"))
         .unwrap()
         .filter_map(Result::ok)
@@ -139,7 +165,7 @@ fn the_toy_pipeline_records_trains_and_evaluates_both_policies() {
         "--config",
         &config,
         "--condition",
-        "basic,black-block",
+        "basic,black-block,basic+reset",
         "--trials",
         "1",
         "--time-limit-s",
@@ -156,13 +182,19 @@ fn the_toy_pipeline_records_trains_and_evaluates_both_policies() {
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let rows = report["rows"].as_array().unwrap();
-    assert_eq!(rows.len(), 2);
+    assert_eq!(rows.len(), 3);
     for r in rows {
         check_learned_row(r, "VCA", 1.0);
     }
     assert_eq!(rows[1]["condition"]["variant"], "black-block");
+    assert_eq!(rows[2]["condition"]["probe"], "reset");
+    assert!(
+        stdout.contains("basic+reset") && stdout.contains("Not home"),
+        "{stdout}"
+    );
     let csv = std::fs::read_to_string(&csv).unwrap();
-    assert_eq!(csv.lines().count(), 3, "{csv}");
+    assert_eq!(csv.lines().count(), 4, "{csv}");
+    assert!(csv.contains(",basic+reset,"), "{csv}");
     // The ACT checkpoint is refused as --policy vca.
     let wrong = Command::new(bin())
         .args(["eval", "--policy", "vca", "--checkpoint"])
