@@ -602,6 +602,8 @@ fn every_command_in_every_state() {
             C::DiscardEpisode,
             C::FollowPolicy,
             C::FollowTeleop,
+            C::HandoverBegin,
+            C::HandoverEnd,
         ] {
             let mut l = in_state(*state);
             assert_eq!(l.command(cmd), Ok(CommandOutcome::Ignored));
