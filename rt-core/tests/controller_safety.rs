@@ -150,12 +150,7 @@ fn arms_moving_into_each_other_are_held_apart() {
     rig.enable_and_home();
     let s = rig.last.unwrap();
     let home: Vec<f64> = s.command[..14].to_vec();
-    let guard = assemble::supervision(&rig.cfg, &rig.kin).unwrap().cartesian;
-    let margin = |q: &[f64]| {
-        let mut a = [0.0; MAX_AXES];
-        a[..14].copy_from_slice(q);
-        guard.check(&a).1
-    };
+    let (guard, _) = arm_distance_guards(&rig);
     // Both shoulder pans turned toward the other arm.
     let mut target = home.clone();
     let mut best = f64::INFINITY;
@@ -163,8 +158,8 @@ fn arms_moving_into_each_other_are_held_apart() {
         let mut q = home.clone();
         q[0] += l;
         q[7] += r;
-        if margin(&q) < best {
-            best = margin(&q);
+        if margin(&guard, &q) < best {
+            best = margin(&guard, &q);
             target = q;
         }
     }
@@ -177,7 +172,7 @@ fn arms_moving_into_each_other_are_held_apart() {
         rig.cycle();
         let s = rig.last.unwrap();
         assert_ne!(s.state, RtState::EStop, "{:?}", s.estop);
-        worst = worst.min(margin(&s.command[..14]));
+        worst = worst.min(margin(&guard, &s.command[..14]));
     }
     let s = rig.last.unwrap();
     assert!(s.arm_distance_holds > 0, "held and counted");
@@ -188,20 +183,33 @@ fn arms_moving_into_each_other_are_held_apart() {
     assert_eq!(rig.allocations, 0, "the servo cycle called the allocator");
 }
 
+/// The rig's arm-distance guards: the normal one and one with the handover minimum applied.
+fn arm_distance_guards(
+    rig: &Rig,
+) -> (
+    vca_rt_core::cartesian::CartesianGuard,
+    vca_rt_core::cartesian::CartesianGuard,
+) {
+    let normal = assemble::supervision(&rig.cfg, &rig.kin).unwrap().cartesian;
+    let mut handover = normal.clone();
+    handover.set_handover(true);
+    (normal, handover)
+}
+
+/// The guard's margin (m; negative: closer than its minimum) for the 14 commanded positions `q`.
+fn margin(guard: &vca_rt_core::cartesian::CartesianGuard, q: &[f64]) -> f64 {
+    let mut a = [0.0; MAX_AXES];
+    a[..14].copy_from_slice(q);
+    guard.check(&a).1
+}
+
 #[test]
 fn a_handover_chunk_gets_the_handover_minimum_and_nothing_else() {
     let mut rig = Rig::new(&HOME, "");
     rig.enable_and_home();
     let s = rig.last.unwrap();
     let home: Vec<f64> = s.command[..14].to_vec();
-    let normal = assemble::supervision(&rig.cfg, &rig.kin).unwrap().cartesian;
-    let mut handover = normal.clone();
-    handover.set_handover(true);
-    let margin = |g: &vca_rt_core::cartesian::CartesianGuard, q: &[f64]| {
-        let mut a = [0.0; MAX_AXES];
-        a[..14].copy_from_slice(q);
-        g.check(&a).1
-    };
+    let (normal, handover) = arm_distance_guards(&rig);
     let (min, hand) = (
         rig.cfg.safety.min_arm_distance,
         rig.cfg.safety.handover_min_arm_distance,
@@ -519,14 +527,7 @@ fn teleoperated_swing(label: bool) -> (Rig, f64, f64) {
         )
     });
     rig.enable_and_home();
-    let normal = assemble::supervision(&rig.cfg, &rig.kin).unwrap().cartesian;
-    let mut handover = normal.clone();
-    handover.set_handover(true);
-    let margin = |g: &vca_rt_core::cartesian::CartesianGuard, q: &[f64]| {
-        let mut a = [0.0; MAX_AXES];
-        a[..14].copy_from_slice(q);
-        g.check(&a).1
-    };
+    let (normal, handover) = arm_distance_guards(&rig);
     rig.command(CommandKind::HandoverBegin);
     rig.command(CommandKind::FollowTeleop);
     rig.until("teleop", 10, |s| s.teleop);

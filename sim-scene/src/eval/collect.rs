@@ -271,6 +271,13 @@ pub fn record_episode(
     let max_ticks = idle_ticks + (cfg.time_limit_s * 50.0) as u64;
     let mut tick = 0;
     let mut prompted = false;
+    // The settled tail recorded after the expert finishes: a reset episode records its wait at
+    // home after the return.
+    let settled_tail = if reset_at.is_some() {
+        RESET_WAIT_TICKS
+    } else {
+        0
+    };
     let mut waited = 0;
     loop {
         let now = stamp_of(&sim);
@@ -332,16 +339,9 @@ pub fn record_episode(
         };
         feed.send(action.into(), now + 1000)?;
         tick += 1;
-        // Record a short settled tail after the expert finishes (a reset episode: after its
-        // return home, the wait there).
         let done = prompted && sim.expert.is_idle() && reset_at.is_none_or(|r| tick > r);
-        let tail = if reset_at.is_some() {
-            RESET_WAIT_TICKS
-        } else {
-            0
-        };
         if tick >= max_ticks || (done && tick >= idle_ticks + 25) {
-            if done && waited < tail {
+            if done && waited < settled_tail {
                 waited += 1;
                 sim.policy_step();
                 continue;
