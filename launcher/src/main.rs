@@ -86,6 +86,11 @@ enum Cmd {
         /// A scripted operator: once rt-core is up, click head-camera pixel X,Y for class 0.
         #[arg(long, value_parser = parse_xy)]
         click: Option<(f32, f32)>,
+        /// A scripted operator that clicks the object a trial of `vca eval` on this seed would
+        /// target (the harness's choice), at its head-camera pixel in the scene `--seed` builds
+        /// (at `--resolution` if given): the real processes on the eval's scenes and targets.
+        #[arg(long, conflicts_with = "click")]
+        click_target: bool,
         /// End the demo once an object has been released at its goal (for scripted sessions).
         #[arg(long)]
         exit_after_place: bool,
@@ -290,7 +295,7 @@ struct DemoArgs {
     seed: u64,
     fps: f64,
     resolution: Option<(u32, u32)>,
-    click: Option<(f32, f32)>,
+    click: Option<Click>,
     exit_after_place: bool,
     console: Option<PathBuf>,
     console_bind: String,
@@ -574,7 +579,18 @@ async fn demo(a: DemoArgs) -> Result<()> {
     while let Ok(Some(_)) = proprio.try_recv() {}
     let first = proprio.next().await?.msg;
     tracing::info!(axes = first.joint_positions.len(), "rt-core is up");
-    if let Some((x, y)) = a.click {
+    if let Some(c) = a.click {
+        let (x, y, what) = match c {
+            Click::At(x, y) => (x, y, String::new()),
+            Click::Target => {
+                let (id, x, y) = eval_target(&a)?;
+                (
+                    x,
+                    y,
+                    format!(" (object {id}, the eval's target for seed {})", a.seed),
+                )
+            }
+        };
         if !prompts
             .wait_for_subscribers(Duration::from_secs(20))
             .await?
@@ -583,7 +599,7 @@ async fn demo(a: DemoArgs) -> Result<()> {
         }
         let p = click(0, x, y);
         prompts.put(&p).await?;
-        println!("clicked class 0 at {x},{y}");
+        println!("clicked class 0 at {x},{y}{what}");
     }
     let base = first.joint_positions.clone();
     let start = Instant::now();
@@ -745,6 +761,40 @@ async fn demo(a: DemoArgs) -> Result<()> {
     Ok(())
 }
 
+/// The scripted operator's click in `vca demo`.
+#[derive(Debug, Clone, Copy)]
+enum Click {
+    /// Head-camera pixel (x, y).
+    At(f32, f32),
+    /// The object a `vca eval` trial of the demo's seed targets.
+    Target,
+}
+
+/// The object a `vca eval` trial of the demo's task, variant and seed targets
+/// (`task::choose_target`) and its head-camera pixel in the scene `vca-sim-scene` builds for
+/// them, at the home pose and the demo's resolution: (id, x, y).
+fn eval_target(a: &DemoArgs) -> Result<(u16, f32, f32)> {
+    use vca_sim_scene::task::{self, TaskKind, TaskSpec, Variant};
+    let spec = TaskSpec {
+        kind: TaskKind::parse(&a.task)
+            .with_context(|| format!("--task {}: no such task", a.task))?,
+        variant: Variant::parse(&a.variant)
+            .with_context(|| format!("--variant {}: no such variant", a.variant))?,
+        seed: a.seed,
+    };
+    let robot = vca_robot::config::RobotConfig::load(&a.config)?;
+    let mut scene = vca_sim_scene::scene::Scene::from_config(&robot)?;
+    task::populate(&mut scene, &spec);
+    let target = task::choose_target(&scene, a.seed);
+    let mut renderer = vca_sim_scene::service::Renderer::new(&scene, a.resolution);
+    let head = renderer.head();
+    let (x, y) = renderer
+        .render(&mut scene, head)
+        .click_point(target)
+        .with_context(|| format!("object {target} is not visible in the head camera"))?;
+    Ok((target, x, y))
+}
+
 /// A click prompt for `class` at head-camera pixel (x, y).
 fn click(class: u8, x: f32, y: f32) -> Prompt {
     Prompt {
@@ -807,6 +857,7 @@ async fn main() -> Result<()> {
             fps,
             resolution,
             click,
+            click_target,
             exit_after_place,
             console,
             no_console,
@@ -833,7 +884,11 @@ async fn main() -> Result<()> {
                 seed,
                 fps,
                 resolution,
-                click,
+                click: match (click, click_target) {
+                    (Some((x, y)), _) => Some(Click::At(x, y)),
+                    (None, true) => Some(Click::Target),
+                    (None, false) => None,
+                },
                 exit_after_place,
                 console,
                 console_bind,

@@ -137,7 +137,8 @@ fn the_demo_runs_the_ml_worker_with_a_trained_policy_checkpoint() {
 /// that memorised block 4 of scene 0) across the real processes, on the simulator's
 /// ground-truth masks (`--masks ground-truth`: vca-sim-scene publishes them, vca-ml runs the
 /// policy alone), with frames rendered at the policy's 64x48 as in training: the click on block
-/// 4 sorts it, and the demo and the worker's health say where the masks came from.
+/// 4 (`--click-target`: the one an eval trial of seed 0 targets) sorts it, and the demo and the
+/// worker's health say where the masks came from.
 #[test]
 fn a_trained_policy_sorts_the_clicked_block_across_the_real_processes() {
     let vca = demo_binaries();
@@ -162,8 +163,8 @@ fn a_trained_policy_sorts_the_clicked_block_across_the_real_processes() {
             "25",
             "--no-console",
         ])
-        .arg("--click")
-        .arg(format!("{x},{y}"))
+        // The scripted operator clicks what a `vca eval` trial of seed 0 targets: block 4.
+        .arg("--click-target")
         .args(["--exit-after-place", "--duration-s", "120"])
         .output()
         .unwrap();
@@ -183,6 +184,12 @@ fn a_trained_policy_sorts_the_clicked_block_across_the_real_processes() {
         "{stdout}"
     );
     assert!(!stdout.contains("scripted expert"), "{stdout}");
+    assert!(
+        stdout.contains(&format!(
+            "clicked class 0 at {x},{y} (object {target}, the eval's target for seed 0)"
+        )),
+        "the click lands on block {target}'s pixel in the 64x48 head render:\n{stdout}"
+    );
     assert!(
         stdout.contains(&format!("event prompt class=0 object={target}")),
         "{stdout}"
