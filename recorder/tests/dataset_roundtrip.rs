@@ -292,6 +292,58 @@ fn every_sample_equals_what_was_recorded() {
 }
 
 #[test]
+fn timesteps_that_are_no_sample_are_counted_by_reason_with_what_to_change() {
+    let dir = tempfile::tempdir().unwrap();
+    record(dir.path());
+    let ds = Dataset::open(dir.path(), options()).unwrap();
+    let d = ds.dropped();
+    assert_eq!((d.timesteps, d.no_action, d.idle), (STEPS, 0, 0));
+    assert_eq!(d.no_frame, [0, 0]);
+    assert_eq!(d.episodes_without_class, [0]);
+    assert!(!d.any());
+    assert_eq!(d.to_string(), "no timestep dropped");
+    let recorded: Vec<&str> = d.recorded_cameras.iter().map(String::as_str).collect();
+    assert_eq!(recorded, ["head", "wrist_left"]);
+
+    // A camera nobody recorded, frames allowed 1 ms of age (the head's are 5 ms old), a class
+    // never recorded, idle timesteps left out: nothing is left, and each reason is counted.
+    let none = Dataset::open(
+        dir.path(),
+        DatasetOptions {
+            cameras: vec!["overhead".into(), "head".into()],
+            mask_class: 2,
+            keep_idle: false,
+            max_image_age_ns: 1_000_000,
+            ..options()
+        },
+    )
+    .unwrap();
+    assert!(none.is_empty());
+    let d = none.dropped();
+    let active = STEPS - PROMPT_AT;
+    assert_eq!((d.timesteps, d.idle), (STEPS, PROMPT_AT));
+    assert_eq!(d.no_frame, [active, active]);
+    assert_eq!(d.episodes_without_camera, [1, 0]);
+    assert_eq!(d.episodes_without_class, [1]);
+    let text = d.to_string();
+    for clause in [
+        format!(
+            "{active} of {STEPS} timesteps have no frame of camera overhead within 1 ms (no \
+             episode records it; they record head, wrist_left: name the model's cameras as \
+             recorded)"
+        ),
+        format!(
+            "{active} of {STEPS} timesteps have no frame of camera head within 1 ms (its frames \
+             are older than that"
+        ),
+        format!("{PROMPT_AT} idle timesteps left out"),
+        "1 of 1 episodes have no mask of class 2 in view head".to_owned(),
+    ] {
+        assert!(text.contains(&clause), "{clause:?} not in {text:?}");
+    }
+}
+
+#[test]
 fn split_by_episode_and_damaged_files_are_skipped_with_their_offsets() {
     let dir = tempfile::tempdir().unwrap();
     let (path, _) = record(dir.path());

@@ -9,7 +9,7 @@
 //! without one is left out. A timestep is idle when its receive time lies in the episode's
 //! `vca_idle` segment.
 
-use std::collections::HashMap;
+use std::collections::{BTreeSet, HashMap};
 use std::path::Path;
 
 use vca_protocol::msg::{Action, Masks, Proprio};
@@ -61,6 +61,12 @@ pub struct EpisodeIndex {
     pub compressed: Vec<Vec<bool>>,
     /// Per masked view, its `Masks` messages in stamp order.
     pub masks: Vec<Vec<MessageRef>>,
+    /// Per masked view, the class ids present in at least one of its masks.
+    pub mask_classes: Vec<BTreeSet<u8>>,
+    /// Every camera the episode records (the names after `camera/`), configured or not.
+    pub recorded_cameras: BTreeSet<String>,
+    /// `Proprio` messages with no `Action` of the same `t_obs` (no timestep: nothing commanded).
+    pub unpaired_proprio: usize,
 }
 
 /// The part of a topic after `vca/{robot}/`.
@@ -106,6 +112,8 @@ impl EpisodeIndex {
         let mut images = vec![Vec::new(); cameras.len()];
         let mut compressed = vec![Vec::new(); cameras.len()];
         let mut masks = vec![Vec::new(); masked_views.len()];
+        let mut mask_classes = vec![BTreeSet::new(); masked_views.len()];
+        let mut recorded_cameras = BTreeSet::new();
         let mut proprio: Vec<(u64, u64, Proprio)> = Vec::new();
         let mut actions: HashMap<u64, (Vec<f32>, bool)> = HashMap::new();
         let chunk_indexes = file.summary.chunk_indexes.clone();
@@ -126,6 +134,9 @@ impl EpisodeIndex {
                     log_time: *log_time,
                     message,
                 };
+                if let Some(name) = topic.strip_prefix("camera/") {
+                    recorded_cameras.insert(name.to_owned());
+                }
                 if let Some(c) = camera_topics.iter().position(|t| t == topic) {
                     match ty.as_str() {
                         "sensor_msgs/msg/Image" => compressed[c].push(false),
@@ -138,6 +149,8 @@ impl EpisodeIndex {
                         vca_protocol::decode(data, limits).map_err(|e| bad(e.to_string()))?;
                     if let Some(v) = masked_views.iter().position(|v| *v == m.header.frame_id) {
                         masks[v].push(at);
+                        mask_classes[v]
+                            .extend(m.classes.iter().filter(|c| c.present).map(|c| c.class_id));
                     }
                 } else if topic == "proprio" && ty == Proprio::DEF.name {
                     let p: Proprio =
@@ -153,7 +166,8 @@ impl EpisodeIndex {
             }
         }
         proprio.sort_by_key(|(_, stamp, _)| *stamp);
-        let steps = proprio
+        let proprio_count = proprio.len();
+        let steps: Vec<Step> = proprio
             .into_iter()
             .filter_map(|(log_ns, stamp, p)| {
                 let (action, handover) = actions.get(&p.t_obs)?.clone();
@@ -178,10 +192,13 @@ impl EpisodeIndex {
         }
         Ok(EpisodeIndex {
             file,
+            unpaired_proprio: proprio_count - steps.len(),
             steps,
             images,
             compressed,
             masks,
+            mask_classes,
+            recorded_cameras,
         })
     }
 

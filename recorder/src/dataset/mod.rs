@@ -16,6 +16,7 @@
 //! a train/validation split by episode ([`Dataset::split`]).
 
 pub mod cache;
+pub mod dropped;
 pub mod error;
 pub mod file;
 pub mod index;
@@ -27,6 +28,7 @@ use std::sync::Mutex;
 use vca_protocol::msg::{CompressedImage, Image, Masks};
 use vca_protocol::{DecodeLimits, rle};
 
+pub use dropped::Dropped;
 pub use error::DatasetError;
 pub use stats::{FieldStats, NormStats, STATS_FILE};
 
@@ -120,6 +122,7 @@ pub struct Dataset {
     samples: Vec<(u32, u32)>,
     cache: Mutex<ChunkCache>,
     skipped: Vec<DatasetError>,
+    dropped: Dropped,
     proprio_dim: usize,
     action_dim: usize,
 }
@@ -156,7 +159,30 @@ impl Dataset {
         }
         let (mut proprio_dim, mut action_dim) = (None, None);
         let mut samples = Vec::new();
+        let mut dropped = Dropped {
+            episodes: episodes.len(),
+            no_frame: vec![0; options.cameras.len()],
+            episodes_without_camera: vec![0; options.cameras.len()],
+            episodes_without_class: vec![0; options.masked_views.len()],
+            cameras: options.cameras.clone(),
+            masked_views: options.masked_views.clone(),
+            mask_class: options.mask_class,
+            max_image_age_ns: options.max_image_age_ns,
+            ..Dropped::default()
+        };
         for (ei, ep) in episodes.iter().enumerate() {
+            dropped.timesteps += ep.steps.len() + ep.unpaired_proprio;
+            dropped.no_action += ep.unpaired_proprio;
+            dropped
+                .recorded_cameras
+                .extend(ep.recorded_cameras.iter().cloned());
+            for (c, refs) in ep.images.iter().enumerate() {
+                dropped.episodes_without_camera[c] += usize::from(refs.is_empty());
+            }
+            for (v, classes) in ep.mask_classes.iter().enumerate() {
+                dropped.episodes_without_class[v] +=
+                    usize::from(!classes.contains(&options.mask_class));
+            }
             for (si, step) in ep.steps.iter().enumerate() {
                 for (dim, len, what) in [
                     (&mut proprio_dim, step.proprio.len(), "proprio"),
@@ -171,13 +197,17 @@ impl Dataset {
                     }
                 }
                 if step.idle && !options.keep_idle {
+                    dropped.idle += 1;
                     continue;
                 }
-                let has_frames = ep.images.iter().all(|refs| {
-                    EpisodeIndex::latest_at(refs, step.t_obs_ns).is_some_and(|i| {
+                let mut has_frames = true;
+                for (c, refs) in ep.images.iter().enumerate() {
+                    let fresh = EpisodeIndex::latest_at(refs, step.t_obs_ns).is_some_and(|i| {
                         step.t_obs_ns - refs[i].stamp_ns <= options.max_image_age_ns
-                    })
-                });
+                    });
+                    dropped.no_frame[c] += usize::from(!fresh);
+                    has_frames &= fresh;
+                }
                 if has_frames {
                     samples.push((ei as u32, si as u32));
                 }
@@ -190,6 +220,7 @@ impl Dataset {
             episodes,
             samples,
             skipped,
+            dropped,
             proprio_dim: proprio_dim.unwrap_or(0),
             action_dim: action_dim.unwrap_or(0),
         })
@@ -208,6 +239,11 @@ impl Dataset {
     /// The files that could not be loaded, with why (file and offset).
     pub fn skipped(&self) -> &[DatasetError] {
         &self.skipped
+    }
+
+    /// The timesteps that are no sample, counted by reason (see [`Dropped`]'s `Display`).
+    pub fn dropped(&self) -> &Dropped {
+        &self.dropped
     }
 
     /// The loaded episode files, in episode-number order.
