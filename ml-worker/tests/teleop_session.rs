@@ -12,6 +12,8 @@
 //! - masks of the clicked class exist at every timestep after the prompt, none before it, and
 //!   the timesteps before it are marked idle,
 //! - the episode metadata holds task, notes and outcome; the discarded episode is absent;
+//! - `vca-train --robot` fits vca-small to the robot and the recording and its checkpoint
+//!   predicts chunks the robot's action bounds hold (the workflow's plumbing, two steps),
 //! - the Python `mcap` stream reader decodes every message
 //!   (python/crosscheck/mcap_truncated_read.py).
 //!
@@ -24,10 +26,14 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
 
+use vca_ml_worker::policy::vca::{Observation, VcaPolicy};
+use vca_ml_worker::train::{Dataset as _, EpisodeDataset, EpisodeOptions};
 use vca_protocol::msg::{Masks, Proprio};
 use vca_protocol::{DecodeLimits, decode};
 use vca_recorder::dataset::index::EpisodeIndex;
 use vca_recorder::dataset::{Dataset, DatasetOptions};
+use vca_robot::action_bounds::ActionBounds;
+use vca_robot::config::RobotConfig;
 
 /// The scripted master motion's period and amplitude (launcher/src/sim_masters.rs).
 const PERIOD_NS: u64 = 4_000_000_000;
@@ -502,6 +508,66 @@ fn a_teleoperated_episode_is_recorded_with_masks_after_the_prompt_and_a_discarde
         .filter(|m| m.classes.iter().any(|c| c.class_id == 0 && c.present))
         .count();
     assert_eq!(mono8, present, "mono8 mask images for Foxglove");
+
+    // From the recording to a policy for this robot, as the README's collecting section says:
+    // vca-train fits the named model to the robot config and the recording (no hand-written
+    // model config), resizing the 160x120 frames to 64x48; the checkpoint predicts, on a
+    // recorded sample, chunks of the robot's 14 actions that its bounds (the rule vca-ml clamps
+    // with and vca-rt accepts by) hold once clamped. Two steps: the plumbing, not the task.
+    let ckpt = dir.path().join("ckpt");
+    let run = Command::new(env!("CARGO_BIN_EXE_vca-train"))
+        .args(["--episodes", out.to_str().unwrap()])
+        .args(["--robot", config.to_str().unwrap()])
+        .args(["--model", "vca-small", "--resolution", "64x48"])
+        .args(["--out", ckpt.to_str().unwrap()])
+        .args([
+            "--steps",
+            "2",
+            "--batch-size",
+            "2",
+            "--val-every",
+            "2",
+            "--quiet",
+        ])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "vca-train --robot failed:\n{stderr}");
+    let policy = VcaPolicy::load(&ckpt, None).unwrap();
+    let fitted = policy.config();
+    let names: Vec<&str> = fitted.cameras.iter().map(|c| c.name.as_str()).collect();
+    assert_eq!(names, cameras);
+    assert!(
+        fitted
+            .cameras
+            .iter()
+            .all(|c| (c.width, c.height) == (64, 48))
+    );
+    assert_eq!((fitted.proprio_dim, fitted.action_dim), (29, 14));
+    let trained = EpisodeDataset::open(&out, fitted, &EpisodeOptions::default()).unwrap();
+    let s = trained.get(trained.len() - 1).unwrap();
+    let obs = Observation {
+        images: names
+            .iter()
+            .map(|n| n.to_string())
+            .zip(s.images.clone())
+            .collect(),
+        masks: [("head".to_owned(), s.masks[0].clone())].into(),
+        proprio: s.proprio.clone(),
+    };
+    let mut chunk = policy.predict_chunk(&obs).unwrap();
+    let robot = RobotConfig::load(&config).unwrap();
+    let bounds = ActionBounds::from_config(&robot);
+    assert_eq!(bounds.dim(), 14);
+    bounds.clamp(&mut chunk.actions);
+    for row in chunk.actions.chunks(14) {
+        for ((v, lo), hi) in row.iter().zip(&bounds.lower).zip(&bounds.upper) {
+            assert!(
+                v.is_finite() && f64::from(*v) >= *lo && f64::from(*v) <= *hi,
+                "{v}"
+            );
+        }
+    }
 
     // The Python `mcap` package reads every message and the same policy ticks.
     let Some(python) = vca_test_support::oracle_python("the mcap teleop-session cross-check")

@@ -4,12 +4,16 @@
 //! segment), trained on through the `vca-train --episodes` binary. The adapter's samples are
 //! checked against what was recorded (camera, selected mask class, chunk length and padding),
 //! validation L1 must go down, the checkpoint must load and predict a chunk of the config's
-//! dimensions, and a truncated episode is skipped by name while training goes on.
+//! dimensions, and a truncated episode is skipped by name while training goes on. Frames of
+//! another size are resized as vca-ml resizes live frames; a camera the episodes do not record
+//! is an error that names it and what was recorded.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use vca_ml_worker::policy::vca::observation::{Image as ModelImage, Mask as ModelMask};
 use vca_ml_worker::policy::vca::{Observation, VcaConfig, VcaPolicy};
+use vca_ml_worker::service::frames::{resize_image, resize_mask};
 use vca_ml_worker::train::{
     Dataset, EpisodeDataset, EpisodeError, EpisodeOptions, TrainConfig, Trainer,
 };
@@ -426,6 +430,91 @@ fn a_truncated_episode_is_skipped_by_name_and_training_goes_on() {
     assert_eq!(state["step"], 4);
 }
 
+/// `vca-train --robot robot.toml --model vca-small`: the views come from the robot config's
+/// cameras (the mask on the tracker's camera), the proprio and action sizes from the episodes,
+/// the size from `--resolution`; 40x40 recordings are resized to it; the checkpoint says so and
+/// predicts. A robot config whose tracker camera it lacks is refused, naming both.
+#[test]
+fn vca_train_fits_the_named_model_to_the_robot_and_its_recordings() {
+    let dir = tempfile::tempdir().unwrap();
+    let episodes = dir.path().join("episodes");
+    std::fs::create_dir(&episodes).unwrap();
+    record(&episodes, 2, 40);
+    let robot = dir.path().join("robot.toml");
+    let robot_toml = |tracker: &str| {
+        format!(
+            "[ml]\ntracker_camera = \"{tracker}\"\n\n[[camera]]\nname = \"{CAMERA}\"\nwidth = 40\nheight = 40\n"
+        )
+    };
+    std::fs::write(&robot, robot_toml(CAMERA)).unwrap();
+    let out = dir.path().join("ckpt");
+    let train = |out: &Path| {
+        vca_train(&[
+            "--episodes",
+            episodes.to_str().unwrap(),
+            "--robot",
+            robot.to_str().unwrap(),
+            "--model",
+            "vca-small",
+            "--resolution",
+            "32x24",
+            "--out",
+            out.to_str().unwrap(),
+            "--steps",
+            "2",
+            "--batch-size",
+            "4",
+            "--val-every",
+            "2",
+            "--quiet",
+        ])
+    };
+    let run = train(&out);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "vca-train --robot failed:\n{stderr}");
+    assert!(stderr.contains("model fitted to the robot"), "{stderr}");
+    assert!(stderr.contains("frames resized"), "{stderr}");
+    let config: VcaConfig =
+        serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
+    assert_eq!(config.cameras.len(), 1);
+    let cam = &config.cameras[0];
+    assert_eq!(
+        (cam.name.as_str(), cam.width, cam.height, cam.masked),
+        (CAMERA, 32, 24, true)
+    );
+    assert_eq!((config.proprio_dim, config.action_dim), (10, 2));
+    let named = VcaConfig::named("vca-small").unwrap();
+    assert_eq!(
+        (config.image_encoder, config.dim_model, config.chunk_size),
+        (named.image_encoder, named.dim_model, named.chunk_size)
+    );
+    let policy = VcaPolicy::load(&out, None).unwrap();
+    let obs = Observation {
+        images: [(
+            CAMERA.to_owned(),
+            ModelImage {
+                height: 24,
+                width: 32,
+                data: vec![90; 24 * 32 * 3],
+            },
+        )]
+        .into(),
+        masks: [(CAMERA.to_owned(), ModelMask::empty(24, 32))].into(),
+        proprio: vec![0.0; 10],
+    };
+    let chunk = policy.predict_chunk(&obs).unwrap();
+    assert_eq!(chunk.actions.len(), named.chunk_size as usize * 2);
+
+    std::fs::write(&robot, robot_toml("head")).unwrap();
+    let run = train(&dir.path().join("ckpt2"));
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success());
+    assert!(
+        stderr.contains("\"head\"") && stderr.contains(&format!("robot's cameras: {CAMERA}")),
+        "{stderr}"
+    );
+}
+
 #[test]
 fn missing_empty_and_mismatched_folders_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
@@ -451,15 +540,45 @@ fn missing_empty_and_mismatched_folders_are_clear_errors() {
     }
     assert!(!out.exists());
 
-    // 24x24 frames for a config of 32x32 images.
+    // 24x24 frames for a config of 32x32 images: resized as vca-ml resizes live frames
+    // (bilinear images, nearest masks), so each sample is what serving feeds the network.
     let wrong = dir.path().join("wrong_size");
     std::fs::create_dir(&wrong).unwrap();
     record(&wrong, 1, 24);
-    let err = EpisodeDataset::open(&wrong, &small(), &EpisodeOptions::default()).unwrap_err();
-    assert!(matches!(err, EpisodeError::Size(_)), "{err}");
+    let resized = EpisodeDataset::open(&wrong, &small(), &EpisodeOptions::default()).unwrap();
+    let raw = resized.recorded();
+    for i in [0, raw.len() / 2, raw.len() - 1] {
+        let (s, r) = (resized.get(i).unwrap(), raw.get(i).unwrap());
+        let recorded = ModelImage {
+            height: r.images[0].height,
+            width: r.images[0].width,
+            data: r.images[0].data.clone(),
+        };
+        assert_eq!((recorded.height, recorded.width), (24, 24));
+        assert_eq!(s.images[0], resize_image(&recorded, 32, 32), "sample {i}");
+        let mask = ModelMask {
+            height: r.masks[0].height,
+            width: r.masks[0].width,
+            data: r.masks[0].data.clone(),
+        };
+        assert_eq!(s.masks[0], resize_mask(&mask, 32, 32), "sample {i}");
+        assert!(
+            s.masks[0].data.contains(&1) == mask.data.contains(&1),
+            "sample {i}: the mask survives the resize"
+        );
+    }
+    // A config whose camera is not one the episodes record (the first try: the model's
+    // `overhead` against a robot's `head`): no sample, and the error says which camera, what
+    // was recorded and what to change, counted.
+    let mut head = small();
+    head.cameras[0].name = "head".into();
+    let err = EpisodeDataset::open(&wrong, &head, &EpisodeOptions::default()).unwrap_err();
+    assert!(matches!(err, EpisodeError::NoSamples { .. }), "{err}");
     let text = err.to_string();
     assert!(
-        text.contains("camera overhead") && text.contains("24x24") && text.contains("32x32"),
+        text.contains("timesteps have no frame of camera head within 200 ms")
+            && text.contains("no episode records it; they record overhead")
+            && text.contains("name the model's cameras as recorded"),
         "{text}"
     );
     // A config whose action dimension is not the recorded one.

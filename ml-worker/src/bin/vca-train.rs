@@ -6,7 +6,9 @@ use anyhow::{Context, Result, bail};
 use clap::Parser;
 use vca_ml_worker::policy::vca::VcaConfig;
 use vca_ml_worker::policy::vca::policy::CONFIG_FILE;
+use vca_ml_worker::service::config::MlConfig;
 use vca_ml_worker::train::dataset::sample_bytes;
+use vca_ml_worker::train::episodes::recorded_dims;
 use vca_ml_worker::train::synthetic::MaskTask;
 use vca_ml_worker::train::{
     Dataset, EpisodeDataset, EpisodeOptions, LrDecay, TrainConfig, Trainer, VecDataset,
@@ -15,6 +17,12 @@ use vca_ml_worker::train::{
 /// Train a VCA policy (`vca`, `vca-nomask`, `vca-small`, `vca-nomask-small`, or a config
 /// file) and write a checkpoint directory (config.json, model.safetensors, stats.json,
 /// optimizer.safetensors, train_state.json; see docs/vca-checkpoint.md).
+///
+/// The model fitted to a robot: `--robot robot.toml` takes the views from the robot config's
+/// cameras (names and order; the mask on the tracker's camera, `[ml] tracker_camera`) and the
+/// proprio and action sizes from the episodes; the named `--model` gives the architecture and
+/// the resolution (or `--resolution WxH`). Recorded frames of another size are resized as
+/// vca-ml resizes live frames, so the checkpoint serves on that robot as trained.
 ///
 /// Data: `--episodes DIR` trains on the MCAP episodes that vca-record wrote into DIR (the
 /// config's cameras in config order, the masks of its masked cameras for --mask-class, action
@@ -35,8 +43,20 @@ use vca_ml_worker::train::{
 struct Args {
     /// A named model configuration (vca, vca-nomask, vca-small, vca-nomask-small), or a JSON
     /// configuration file (a path ending in .json, e.g. a checkpoint's config.json).
-    #[arg(long, default_value = "vca-small", conflicts_with = "config_file")]
+    #[arg(
+        long,
+        visible_alias = "model",
+        default_value = "vca-small",
+        conflicts_with = "config_file"
+    )]
     config: String,
+    /// Fit the model to this robot config (its cameras; with --episodes, the recorded proprio
+    /// and action sizes): see above.
+    #[arg(long, value_name = "ROBOT_TOML", requires = "episodes", conflicts_with_all = ["config_file", "resume"])]
+    robot: Option<PathBuf>,
+    /// With --robot: every view's size in pixels (default: the named model's).
+    #[arg(long, value_name = "WxH", requires = "robot", value_parser = parse_size)]
+    resolution: Option<(u32, u32)>,
     /// A model configuration file (the config.json of a checkpoint).
     #[arg(long)]
     config_file: Option<PathBuf>,
@@ -144,6 +164,47 @@ struct Args {
     quiet: bool,
 }
 
+/// `WxH` in pixels, both positive.
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once('x')
+        .ok_or_else(|| format!("{s:?}: expected WIDTHxHEIGHT, e.g. 64x48"))?;
+    let parse = |v: &str| {
+        v.parse::<u32>()
+            .ok()
+            .filter(|&n| n > 0)
+            .ok_or_else(|| format!("{s:?}: {v:?} is not a positive number of pixels"))
+    };
+    Ok((parse(w)?, parse(h)?))
+}
+
+/// The named model fitted to the robot config at `robot` and the episodes of `dir`.
+fn fitted(
+    model: &VcaConfig,
+    robot: &Path,
+    dir: &Path,
+    resolution: Option<(u32, u32)>,
+) -> Result<VcaConfig> {
+    let ml = MlConfig::load(robot)?;
+    let cameras: Vec<String> = ml.cameras.iter().map(|c| c.name.clone()).collect();
+    let (proprio, action) =
+        recorded_dims(dir).with_context(|| format!("reading the episodes of {}", dir.display()))?;
+    let config = model
+        .fitted(&cameras, &ml.ml.tracker_camera, resolution, proprio, action)
+        .with_context(|| format!("fitting {} to {}", model.name, robot.display()))?;
+    tracing::info!(
+        model = %model.name,
+        robot = %robot.display(),
+        cameras = %cameras.join(","),
+        masked = %ml.ml.tracker_camera,
+        size = %format!("{}x{}", config.cameras[0].width, config.cameras[0].height),
+        proprio,
+        action,
+        "model fitted to the robot"
+    );
+    Ok(config)
+}
+
 /// A model configuration file (JSON).
 fn read_config(p: &Path) -> Result<VcaConfig> {
     serde_json::from_str(
@@ -171,6 +232,9 @@ fn main() -> Result<()> {
         None if args.config.ends_with(".json") => read_config(Path::new(&args.config))?,
         None => VcaConfig::named(&args.config)?,
     };
+    if let (Some(robot), Some(dir)) = (&args.robot, &args.episodes) {
+        config = fitted(&config, robot, dir, args.resolution)?;
+    }
     if let Some(d) = &args.device {
         config.device = d.clone();
     }
@@ -190,6 +254,10 @@ fn main() -> Result<()> {
                 samples = data.len(),
                 "episodes"
             );
+            let dropped = data.recorded().dropped();
+            if dropped.any() {
+                tracing::warn!(%dropped, "timesteps that are no sample, and episodes without the mask class");
+            }
             let bytes = data.len() as u64 * sample_bytes(&config);
             if bytes as f64 <= args.preload_gb * 1e9 {
                 let started = std::time::Instant::now();

@@ -5,9 +5,10 @@
 //! The adapter asks the recorder's reader for exactly what the model config describes: the
 //! config's cameras in config order, the masks of its masked cameras (0/1 of one selected
 //! class), and action chunks of the config's `chunk_size` with their padding flags. It checks
-//! what comes back against the config (proprio and action dimensions when the folder is
-//! opened; image and mask sizes of the first sample of every episode when opened and of every
-//! sample read), each error naming the camera, the episode file and both sizes.
+//! the proprio and action dimensions against the config when the folder is opened. Images and
+//! masks recorded at another size than the config's camera are resized to it by the functions
+//! vca-ml resizes live frames with ([`resize_image`] bilinear, [`resize_mask`] nearest), so a
+//! recorded frame is the same network input in training and in serving.
 //!
 //! Episodes are numbered in file-name order (vca-record names them by start time), so the
 //! trainer's split, which holds out the last episodes, validates on the newest recordings.
@@ -22,13 +23,16 @@
 
 use std::path::{Path, PathBuf};
 
+use vca_protocol::DecodeLimits;
+use vca_recorder::dataset::index::EpisodeIndex;
 use vca_recorder::dataset::{
-    Dataset as RecordedEpisodes, DatasetError as RecordError, DatasetOptions, Hwc,
+    Dataset as RecordedEpisodes, DatasetError as RecordError, DatasetOptions,
 };
 
 use super::dataset::{Dataset, DatasetError, Sample, SampleMeta};
 use crate::policy::vca::VcaConfig;
 use crate::policy::vca::observation::{Image, Mask};
+use crate::service::frames::{resize_image, resize_mask};
 
 /// How to read the episodes (what the model config does not say).
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -63,7 +67,9 @@ pub enum EpisodeError {
     #[error("episode folder {0} holds no *.mcap episode")]
     NoEpisodes(PathBuf),
     /// Every episode was skipped, or none has a usable timestep.
-    #[error("no training sample in {dir}: {loaded} episodes loaded, {skipped} skipped{why}")]
+    #[error(
+        "no training sample in {dir}: {loaded} episodes loaded, {skipped} skipped{why}{dropped}"
+    )]
     NoSamples {
         /// The folder.
         dir: PathBuf,
@@ -73,6 +79,9 @@ pub enum EpisodeError {
         skipped: usize,
         /// The skip reasons, `; `-separated, with a leading `: ` (empty when none).
         why: String,
+        /// Why the loaded episodes' timesteps are no sample, by reason, with a leading `. `
+        /// (empty when no episode loaded); see [`vca_recorder::dataset::Dropped`].
+        dropped: String,
     },
     /// The recorder's reader failed.
     #[error(transparent)]
@@ -93,9 +102,46 @@ pub enum EpisodeError {
         /// Config name.
         config: String,
     },
-    /// A recorded image or mask has another size than the config's camera.
-    #[error("{0}")]
-    Size(String),
+}
+
+/// The (proprio, action) dimensions the episodes of `dir` record, from the first episode (in
+/// name order) that loads and has a timestep: what a model fitted to the recording takes
+/// ([`VcaConfig::fitted`]). [`EpisodeDataset::open`] then checks every episode against them.
+pub fn recorded_dims(dir: &Path) -> Result<(usize, usize), EpisodeError> {
+    if !dir.is_dir() {
+        return Err(EpisodeError::NoFolder(dir.to_owned()));
+    }
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|source| RecordError::Io {
+            file: dir.to_owned(),
+            source,
+        })?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(EpisodeError::NoEpisodes(dir.to_owned()));
+    }
+    let mut why = Vec::new();
+    for f in &files {
+        match EpisodeIndex::build(f, &[], &[], DecodeLimits::DEFAULT) {
+            Ok(index) => {
+                if let Some(step) = index.steps.first() {
+                    return Ok((step.proprio.len(), step.action.len()));
+                }
+                why.push(format!("{}: no timestep", f.display()));
+            }
+            Err(e) => why.push(e.to_string()),
+        }
+    }
+    Err(EpisodeError::NoSamples {
+        dir: dir.to_owned(),
+        loaded: 0,
+        skipped: files.len(),
+        why: format!(": {}", why.join("; ")),
+        dropped: String::new(),
+    })
 }
 
 /// The recorded episodes of one folder as the trainer's [`Dataset`] for one model config.
@@ -151,6 +197,11 @@ impl EpisodeDataset {
                 } else {
                     format!(": {}", skipped.join("; "))
                 },
+                dropped: if inner.episode_files().is_empty() {
+                    String::new()
+                } else {
+                    format!(". {}", inner.dropped())
+                },
             });
         }
         let (proprio, action) = inner.dims();
@@ -173,13 +224,17 @@ impl EpisodeDataset {
             config: config.clone(),
             skipped,
         };
-        let mut seen = None;
-        for i in 0..data.inner.len() {
-            let episode = data.inner.locate(i).map(|(e, _)| e);
-            if episode != seen {
-                seen = episode;
-                let s = data.inner.get(i)?;
-                data.check_sizes(&s).map_err(EpisodeError::Size)?;
+        // Said once, from the first sample: training on frames resized from another size is
+        // what serving does too, but the user should know it happens.
+        let first = data.inner.get(0)?;
+        for (img, cam) in first.images.iter().zip(&config.cameras) {
+            if (img.height as i64, img.width as i64) != (cam.height, cam.width) {
+                tracing::info!(
+                    camera = %cam.name,
+                    recorded = %format!("{}x{}", img.width, img.height),
+                    model = %format!("{}x{}", cam.width, cam.height),
+                    "frames resized to the model's size (bilinear; masks nearest), as vca-ml resizes live frames"
+                );
             }
         }
         Ok(data)
@@ -199,34 +254,11 @@ impl EpisodeDataset {
     pub fn recorded(&self) -> &RecordedEpisodes {
         &self.inner
     }
+}
 
-    /// Checks the image and mask sizes of a recorded sample against the config's cameras.
-    fn check_sizes(&self, s: &vca_recorder::dataset::Sample) -> Result<(), String> {
-        let check = |what: &str, hwc: &Hwc, cam: &crate::policy::vca::CameraConfig| {
-            let want = (cam.height, cam.width);
-            if (hwc.height as i64, hwc.width as i64) == want {
-                Ok(())
-            } else {
-                let file = self
-                    .inner
-                    .episode_files()
-                    .get(s.episode as usize)
-                    .map(|p| p.display().to_string())
-                    .unwrap_or_default();
-                Err(format!(
-                    "{file}: camera {} records {what}s of {}x{} (HxW), config {} expects {}x{}",
-                    cam.name, hwc.height, hwc.width, self.config.name, want.0, want.1
-                ))
-            }
-        };
-        for (img, cam) in s.images.iter().zip(&self.config.cameras) {
-            check("image", img, cam)?;
-        }
-        for (mask, cam) in s.masks.iter().zip(self.config.masked_cameras()) {
-            check("mask", mask, cam)?;
-        }
-        Ok(())
-    }
+/// The size of `cam` as `(height, width)`.
+fn size(cam: &crate::policy::vca::CameraConfig) -> (usize, usize) {
+    (cam.height as usize, cam.width as usize)
 }
 
 impl Dataset for EpisodeDataset {
@@ -239,25 +271,41 @@ impl Dataset for EpisodeDataset {
             index,
             message: e.to_string(),
         })?;
-        self.check_sizes(&s)
-            .map_err(|message| DatasetError::Shape { index, message })?;
         Ok(Sample {
             images: s
                 .images
                 .into_iter()
-                .map(|h| Image {
-                    height: h.height,
-                    width: h.width,
-                    data: h.data,
+                .zip(&self.config.cameras)
+                .map(|(h, cam)| {
+                    let (height, width) = size(cam);
+                    let img = Image {
+                        height: h.height,
+                        width: h.width,
+                        data: h.data,
+                    };
+                    if (img.height, img.width) == (height, width) {
+                        img
+                    } else {
+                        resize_image(&img, height, width)
+                    }
                 })
                 .collect(),
             masks: s
                 .masks
                 .into_iter()
-                .map(|h| Mask {
-                    height: h.height,
-                    width: h.width,
-                    data: h.data,
+                .zip(self.config.masked_cameras())
+                .map(|(h, cam)| {
+                    let (height, width) = size(cam);
+                    let mask = Mask {
+                        height: h.height,
+                        width: h.width,
+                        data: h.data,
+                    };
+                    if (mask.height, mask.width) == (height, width) {
+                        mask
+                    } else {
+                        resize_mask(&mask, height, width)
+                    }
                 })
                 .collect(),
             proprio: s.proprio,

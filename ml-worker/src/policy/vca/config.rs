@@ -257,6 +257,60 @@ impl VcaConfig {
         }
     }
 
+    /// This configuration's architecture fitted to a robot: one view per camera of `cameras`
+    /// (the robot config's order and names), each `width x height` pixels (`resolution`; by
+    /// default this configuration's first view's size), the mask on `masked_camera` when this
+    /// configuration reads masks, and the recorded `proprio_dim` and `action_dim`. Errors name
+    /// what does not fit (no camera, a masked camera the robot lacks, sizes the trunks cannot
+    /// take).
+    pub fn fitted(
+        &self,
+        cameras: &[String],
+        masked_camera: &str,
+        resolution: Option<(u32, u32)>,
+        proprio_dim: usize,
+        action_dim: usize,
+    ) -> Result<VcaConfig, VcaConfigError> {
+        let Some(first) = self.cameras.first() else {
+            return Err(VcaConfigError::Invalid(format!(
+                "{} has no camera",
+                self.name
+            )));
+        };
+        if cameras.is_empty() {
+            return Err(VcaConfigError::Invalid(
+                "the robot has no camera ([[camera]] tables)".into(),
+            ));
+        }
+        let masked = self.has_masks();
+        if masked && !cameras.iter().any(|c| c == masked_camera) {
+            return Err(VcaConfigError::Invalid(format!(
+                "the masked camera {masked_camera:?} (the tracker's, [ml] tracker_camera) is not \
+                 one of the robot's cameras: {}",
+                cameras.join(", ")
+            )));
+        }
+        let (width, height) = resolution.map_or((first.width, first.height), |(w, h)| {
+            (i64::from(w), i64::from(h))
+        });
+        let fitted = VcaConfig {
+            cameras: cameras
+                .iter()
+                .map(|name| CameraConfig {
+                    name: name.clone(),
+                    height,
+                    width,
+                    masked: masked && name == masked_camera,
+                })
+                .collect(),
+            proprio_dim: proprio_dim as i64,
+            action_dim: action_dim as i64,
+            ..self.clone()
+        };
+        fitted.validate()?;
+        Ok(fitted)
+    }
+
     /// Checks the rules the network relies on.
     pub fn validate(&self) -> Result<(), VcaConfigError> {
         let invalid = |m: String| Err(VcaConfigError::Invalid(m));
