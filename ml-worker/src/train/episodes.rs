@@ -26,7 +26,7 @@ use std::path::{Path, PathBuf};
 use vca_protocol::DecodeLimits;
 use vca_recorder::dataset::index::EpisodeIndex;
 use vca_recorder::dataset::{
-    Dataset as RecordedEpisodes, DatasetError as RecordError, DatasetOptions,
+    Dataset as RecordedEpisodes, DatasetError as RecordError, DatasetOptions, episode_files,
 };
 
 use super::dataset::{Dataset, DatasetError, Sample, SampleMeta};
@@ -111,15 +111,7 @@ pub fn recorded_dims(dir: &Path) -> Result<(usize, usize), EpisodeError> {
     if !dir.is_dir() {
         return Err(EpisodeError::NoFolder(dir.to_owned()));
     }
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|source| RecordError::Io {
-            file: dir.to_owned(),
-            source,
-        })?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .collect();
-    files.sort();
+    let files = episode_files(dir)?;
     if files.is_empty() {
         return Err(EpisodeError::NoEpisodes(dir.to_owned()));
     }
@@ -165,14 +157,7 @@ impl EpisodeDataset {
         if !dir.is_dir() {
             return Err(EpisodeError::NoFolder(dir.to_owned()));
         }
-        let has_mcap = std::fs::read_dir(dir)
-            .map_err(|source| RecordError::Io {
-                file: dir.to_owned(),
-                source,
-            })?
-            .filter_map(Result::ok)
-            .any(|e| e.path().extension().is_some_and(|x| x == "mcap"));
-        if !has_mcap {
+        if episode_files(dir)?.is_empty() {
             return Err(EpisodeError::NoEpisodes(dir.to_owned()));
         }
         let dataset_options = DatasetOptions {

@@ -35,6 +35,20 @@ pub use stats::{FieldStats, NormStats, STATS_FILE};
 use cache::ChunkCache;
 use index::{EpisodeIndex, MessageRef};
 
+/// The episode files (`*.mcap`) of `dir`, in name order (vca-record names them by start time).
+pub fn episode_files(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|source| DatasetError::Io {
+            file: dir.to_owned(),
+            source,
+        })?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
 /// What to sample.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DatasetOptions {
@@ -137,15 +151,7 @@ impl Dataset {
                 "chunk_len and the camera list must not be empty".into(),
             ));
         }
-        let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-            .map_err(|source| DatasetError::Io {
-                file: dir.to_owned(),
-                source,
-            })?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-            .collect();
-        files.sort();
+        let files = episode_files(dir)?;
         let mut episodes = Vec::new();
         let mut skipped = Vec::new();
         for f in &files {
