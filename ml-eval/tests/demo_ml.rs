@@ -18,7 +18,7 @@ use vca_robot::action_bounds::ActionBounds;
 use vca_robot::config::RobotConfig;
 use vca_sim_scene::lockstep::LockstepSim;
 use vca_sim_scene::task::{TaskKind, TaskSpec, Variant};
-use vca_test_support::figure;
+use vca_test_support::{demo_rejected_for, figure};
 
 /// `target/<profile>/` of this test binary (where `vca` and its siblings are built).
 fn target_dir() -> PathBuf {
@@ -129,7 +129,7 @@ fn the_demo_runs_the_ml_worker_with_a_trained_policy_checkpoint() {
     // 210), not the acceptance path this tests.
     assert!(figure(&stdout, "demo_chunks_accepted ") >= 10.0, "{stdout}");
     for reason in ["malformed", "non_finite", "wrong_dimension", "out_of_range"] {
-        assert_eq!(rejected_for(&stdout, reason), 0, "{reason}:\n{stdout}");
+        assert_eq!(demo_rejected_for(&stdout, reason), 0, "{reason}:\n{stdout}");
     }
 }
 
@@ -208,7 +208,7 @@ fn a_trained_policy_sorts_the_clicked_block_across_the_real_processes() {
         "{stdout}"
     );
     for reason in ["malformed", "non_finite", "wrong_dimension", "out_of_range"] {
-        assert_eq!(rejected_for(&stdout, reason), 0, "{reason}:\n{stdout}");
+        assert_eq!(demo_rejected_for(&stdout, reason), 0, "{reason}:\n{stdout}");
     }
 }
 
@@ -228,21 +228,6 @@ fn click_at_64x48(config: &Path, seed: u64, id: u16) -> (f32, f32) {
     let mut renderer = vca_sim_scene::service::Renderer::new(&scene, Some((64, 48)));
     let head = renderer.head();
     renderer.render(&mut scene, head).click_point(id).unwrap()
-}
-
-/// The count of `reason` in the demo's `rejected chunks by reason:` line (printed when any
-/// chunk was rejected).
-fn rejected_for(stdout: &str, reason: &str) -> u64 {
-    let Some(line) = stdout
-        .lines()
-        .find_map(|l| l.strip_prefix("rejected chunks by reason: "))
-    else {
-        assert_eq!(figure(stdout, "demo_chunks_rejected "), 0.0, "{stdout}");
-        return 0;
-    };
-    line.split(", ")
-        .find_map(|kv| kv.strip_prefix(reason)?.trim().parse().ok())
-        .unwrap_or_else(|| panic!("no {reason} in {line}"))
 }
 
 /// The same checkpoint in the lock-step evaluation: its chunks go through rt-core's own chunk

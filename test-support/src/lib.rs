@@ -19,6 +19,23 @@ pub fn figure(out: &str, name: &str) -> f64 {
         .unwrap_or_else(|| panic!("no figure {name} in:\n{out}"))
 }
 
+/// How many chunks `vca demo` reports rejected for `reason` (`malformed`, `non_finite`,
+/// `wrong_dimension`, `out_of_range`, ...) in its `rejected chunks by reason:` line; 0 when
+/// the line is absent, which the demo prints whenever any chunk was rejected (its
+/// `demo_chunks_rejected` figure must then be 0).
+pub fn demo_rejected_for(stdout: &str, reason: &str) -> u64 {
+    let Some(line) = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("rejected chunks by reason: "))
+    else {
+        assert_eq!(figure(stdout, "demo_chunks_rejected "), 0.0, "{stdout}");
+        return 0;
+    };
+    line.split(", ")
+        .find_map(|kv| kv.strip_prefix(reason)?.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no {reason} in {line}"))
+}
+
 /// The workspace root (the folder of the root `Cargo.toml` and `Cargo.lock`).
 ///
 /// Found at run time from `CARGO_MANIFEST_DIR`, which cargo and nextest set for every test
