@@ -392,6 +392,20 @@ fn ml_worker(a: &DemoArgs, rt_endpoints: &[String]) -> Result<Process> {
 
 async fn demo(a: DemoArgs) -> Result<()> {
     let config = a.config.as_path();
+    // Where the scripted operator clicks, worked out before anything starts: a target that
+    // cannot be clicked is an error now, not after the processes came up.
+    let operator_click = match a.click {
+        Some(Click::At(x, y)) => Some((x, y, String::new())),
+        Some(Click::Target) => {
+            let (id, x, y) = eval_target(&a)?;
+            Some((
+                x,
+                y,
+                format!(" (object {id}, the eval's target for seed {})", a.seed),
+            ))
+        }
+        None => None,
+    };
     let buses = udp_buses(config)?;
     let mut processes = Vec::new();
     for (name, hub) in &buses {
@@ -579,18 +593,7 @@ async fn demo(a: DemoArgs) -> Result<()> {
     while let Ok(Some(_)) = proprio.try_recv() {}
     let first = proprio.next().await?.msg;
     tracing::info!(axes = first.joint_positions.len(), "rt-core is up");
-    if let Some(c) = a.click {
-        let (x, y, what) = match c {
-            Click::At(x, y) => (x, y, String::new()),
-            Click::Target => {
-                let (id, x, y) = eval_target(&a)?;
-                (
-                    x,
-                    y,
-                    format!(" (object {id}, the eval's target for seed {})", a.seed),
-                )
-            }
-        };
+    if let Some((x, y, what)) = operator_click {
         if !prompts
             .wait_for_subscribers(Duration::from_secs(20))
             .await?
@@ -791,7 +794,13 @@ fn eval_target(a: &DemoArgs) -> Result<(u16, f32, f32)> {
     let (x, y) = renderer
         .render(&mut scene, head)
         .click_point(target)
-        .with_context(|| format!("object {target} is not visible in the head camera"))?;
+        .with_context(|| {
+            format!(
+                "--click-target: object {target}, the eval's target for seed {}, is not visible \
+                 in the head camera at this resolution",
+                a.seed
+            )
+        })?;
     Ok((target, x, y))
 }
 
