@@ -13,7 +13,9 @@
 //!   the timesteps before it are marked idle,
 //! - the episode metadata holds task, notes and outcome; the discarded episode is absent;
 //! - `vca-train --robot` fits vca-small to the robot and the recording and its checkpoint
-//!   predicts chunks the robot's action bounds hold (the workflow's plumbing, two steps),
+//!   predicts chunks the robot's action bounds hold (the workflow's plumbing, two steps); in the
+//!   slow tier (`VCA_SLOW=1`) `vca demo --policy ml` serves it through vca-ml to vca-rt, which
+//!   accepts its chunks,
 //! - the Python `mcap` stream reader decodes every message
 //!   (python/crosscheck/mcap_truncated_read.py).
 //!
@@ -297,6 +299,69 @@ fn fit_lag(actions: &[(u64, &[f32])], homes: &[Vec<f64>]) -> (u64, f64, f64) {
     (lag, r, e[(e.len() * 99 / 100).min(e.len() - 1)])
 }
 
+/// `vca demo --policy ml --masks ground-truth` with the checkpoint trained on this session's
+/// recording, on the session's config: the simulated drives, vca-rt, the tabletop
+/// (`vca-sim-scene --masks-only`: its 160x120 cameras and the simulator's masks of the click)
+/// and vca-ml serving the checkpoint (its frames resized to the model's 64x48), all separate
+/// processes. rt-core accepts the worker's chunks and refuses none for its contents; the demo
+/// names the fitted model.
+fn serve_through_rt_core(config: &Path, ckpt: &Path) {
+    if !target_dir().join("vca-sim-scene").exists() {
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let status = Command::new(cargo)
+            .args(["build", "-p", "vca-sim-scene", "--bins"])
+            .status()
+            .unwrap();
+        assert!(status.success(), "building vca-sim-scene");
+    }
+    let out = Command::new(target_dir().join("vca"))
+        .arg("demo")
+        .arg("--config")
+        .arg(config)
+        .args(["--policy", "ml", "--masks", "ground-truth"])
+        .arg("--policy-checkpoint")
+        .arg(ckpt)
+        // The middle of the 160x120 head camera: whatever is there, the policy's chunks flow
+        // (what this checks is the path, not the task).
+        .args([
+            "--seed",
+            "1",
+            "--fps",
+            "10",
+            "--no-console",
+            "--click",
+            "80,60",
+        ])
+        .args(["--duration-s", "20"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "vca demo --policy ml failed:\n{stdout}\n{stderr}"
+    );
+    println!("{stdout}");
+    assert!(
+        stdout.contains(&format!(
+            "policy: vca-small:{} (vca-ml on cpu",
+            ckpt.display()
+        )),
+        "{stdout}"
+    );
+    assert!(
+        vca_test_support::figure(&stdout, "demo_chunks_accepted ") >= 10.0,
+        "{stdout}"
+    );
+    for reason in ["malformed", "non_finite", "wrong_dimension", "out_of_range"] {
+        assert_eq!(
+            vca_test_support::demo_rejected_for(&stdout, reason),
+            0,
+            "{reason}:\n{stdout}"
+        );
+    }
+}
+
 #[test]
 fn a_teleoperated_episode_is_recorded_with_masks_after_the_prompt_and_a_discarded_one_is_gone() {
     build_binaries();
@@ -567,6 +632,10 @@ fn a_teleoperated_episode_is_recorded_with_masks_after_the_prompt_and_a_discarde
                 "{v}"
             );
         }
+    }
+    // The slow tier serves that checkpoint across the real processes (scripts/test --slow).
+    if std::env::var_os("VCA_SLOW").is_some() {
+        serve_through_rt_core(&config, &ckpt);
     }
 
     // The Python `mcap` package reads every message and the same policy ticks.
