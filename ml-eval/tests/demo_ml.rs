@@ -18,7 +18,7 @@ use vca_robot::action_bounds::ActionBounds;
 use vca_robot::config::RobotConfig;
 use vca_sim_scene::lockstep::LockstepSim;
 use vca_sim_scene::task::{TaskKind, TaskSpec, Variant};
-use vca_test_support::{demo_rejected_for, figure};
+use vca_test_support::{assert_no_chunk_refused_for_its_contents, figure};
 
 /// `target/<profile>/` of this test binary (where `vca` and its siblings are built).
 fn target_dir() -> PathBuf {
@@ -128,9 +128,7 @@ fn the_demo_runs_the_ml_worker_with_a_trained_policy_checkpoint() {
     // refused as stale: that is the CPU worker's latency on a loaded 2-core host (seen: 3 of
     // 210), not the acceptance path this tests.
     assert!(figure(&stdout, "demo_chunks_accepted ") >= 10.0, "{stdout}");
-    for reason in ["malformed", "non_finite", "wrong_dimension", "out_of_range"] {
-        assert_eq!(demo_rejected_for(&stdout, reason), 0, "{reason}:\n{stdout}");
-    }
+    assert_no_chunk_refused_for_its_contents(&stdout);
 }
 
 /// The committed trained checkpoint (`ml-eval/checkpoints/sim-vca-small-scene0`: a VCA policy
@@ -207,9 +205,7 @@ fn a_trained_policy_sorts_the_clicked_block_across_the_real_processes() {
         1.0,
         "{stdout}"
     );
-    for reason in ["malformed", "non_finite", "wrong_dimension", "out_of_range"] {
-        assert_eq!(demo_rejected_for(&stdout, reason), 0, "{reason}:\n{stdout}");
-    }
+    assert_no_chunk_refused_for_its_contents(&stdout);
 }
 
 /// The head-camera pixel of object `id` of the block-sorting scene `seed` of `config`, in a

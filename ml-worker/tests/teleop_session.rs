@@ -353,13 +353,7 @@ fn serve_through_rt_core(config: &Path, ckpt: &Path) {
         vca_test_support::figure(&stdout, "demo_chunks_accepted ") >= 10.0,
         "{stdout}"
     );
-    for reason in ["malformed", "non_finite", "wrong_dimension", "out_of_range"] {
-        assert_eq!(
-            vca_test_support::demo_rejected_for(&stdout, reason),
-            0,
-            "{reason}:\n{stdout}"
-        );
-    }
+    vca_test_support::assert_no_chunk_refused_for_its_contents(&stdout);
 }
 
 #[test]

@@ -19,6 +19,15 @@ pub fn figure(out: &str, name: &str) -> f64 {
         .unwrap_or_else(|| panic!("no figure {name} in:\n{out}"))
 }
 
+/// Asserts that `vca demo` (its stdout) reports no chunk rejected for its contents: none
+/// `malformed`, `non_finite`, `wrong_dimension` or `out_of_range`. (A chunk that arrived after
+/// its last action's tick is refused as stale: the worker's latency, not its contents.)
+pub fn assert_no_chunk_refused_for_its_contents(stdout: &str) {
+    for reason in ["malformed", "non_finite", "wrong_dimension", "out_of_range"] {
+        assert_eq!(demo_rejected_for(stdout, reason), 0, "{reason}:\n{stdout}");
+    }
+}
+
 /// How many chunks `vca demo` reports rejected for `reason` (`malformed`, `non_finite`,
 /// `wrong_dimension`, `out_of_range`, ...) in its `rejected chunks by reason:` line; 0 when
 /// the line is absent, which the demo prints whenever any chunk was rejected (its

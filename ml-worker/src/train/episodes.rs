@@ -26,12 +26,12 @@ use std::path::{Path, PathBuf};
 use vca_protocol::DecodeLimits;
 use vca_recorder::dataset::index::EpisodeIndex;
 use vca_recorder::dataset::{
-    Dataset as RecordedEpisodes, DatasetError as RecordError, DatasetOptions, episode_files,
+    Dataset as RecordedEpisodes, DatasetError as RecordError, DatasetOptions, Hwc, episode_files,
 };
 
 use super::dataset::{Dataset, DatasetError, Sample, SampleMeta};
-use crate::policy::vca::VcaConfig;
 use crate::policy::vca::observation::{Image, Mask};
+use crate::policy::vca::{CameraConfig, VcaConfig};
 use crate::service::frames::{resize_image, resize_mask};
 
 /// How to read the episodes (what the model config does not say).
@@ -241,9 +241,35 @@ impl EpisodeDataset {
     }
 }
 
-/// The size of `cam` as `(height, width)`.
-fn size(cam: &crate::policy::vca::CameraConfig) -> (usize, usize) {
-    (cam.height as usize, cam.width as usize)
+/// A recorded frame as the network takes it for `cam`: resized to its size when it has another.
+fn image_for(h: Hwc, cam: &CameraConfig) -> Image {
+    let img = Image {
+        height: h.height,
+        width: h.width,
+        data: h.data,
+    };
+    let (height, width) = (cam.height as usize, cam.width as usize);
+    if (img.height, img.width) == (height, width) {
+        img
+    } else {
+        resize_image(&img, height, width)
+    }
+}
+
+/// A recorded mask (0/1) as the network takes it for `cam`: resized to its size when it has
+/// another.
+fn mask_for(h: Hwc, cam: &CameraConfig) -> Mask {
+    let mask = Mask {
+        height: h.height,
+        width: h.width,
+        data: h.data,
+    };
+    let (height, width) = (cam.height as usize, cam.width as usize);
+    if (mask.height, mask.width) == (height, width) {
+        mask
+    } else {
+        resize_mask(&mask, height, width)
+    }
 }
 
 impl Dataset for EpisodeDataset {
@@ -261,37 +287,13 @@ impl Dataset for EpisodeDataset {
                 .images
                 .into_iter()
                 .zip(&self.config.cameras)
-                .map(|(h, cam)| {
-                    let (height, width) = size(cam);
-                    let img = Image {
-                        height: h.height,
-                        width: h.width,
-                        data: h.data,
-                    };
-                    if (img.height, img.width) == (height, width) {
-                        img
-                    } else {
-                        resize_image(&img, height, width)
-                    }
-                })
+                .map(|(h, cam)| image_for(h, cam))
                 .collect(),
             masks: s
                 .masks
                 .into_iter()
                 .zip(self.config.masked_cameras())
-                .map(|(h, cam)| {
-                    let (height, width) = size(cam);
-                    let mask = Mask {
-                        height: h.height,
-                        width: h.width,
-                        data: h.data,
-                    };
-                    if (mask.height, mask.width) == (height, width) {
-                        mask
-                    } else {
-                        resize_mask(&mask, height, width)
-                    }
-                })
+                .map(|(h, cam)| mask_for(h, cam))
                 .collect(),
             proprio: s.proprio,
             actions: s.actions,
