@@ -223,6 +223,68 @@ pub struct PolicyConfig {
     /// plain mean, m < 0 favours the newest (faster to take in what the cameras show now).
     #[serde(default = "default_m")]
     pub ensembling_coefficient: f64,
+    /// How the stored chunks become one target per policy tick (default: ACT's temporal
+    /// ensembling).
+    #[serde(default)]
+    pub aggregator: AggregatorKind,
+    /// `rtc-blend`: each new chunk's frozen prefix, ms from its `t_obs` (the inference delay it
+    /// is expected to arrive after): the previous plan executes there. A multiple of the policy
+    /// period.
+    #[serde(default = "default_rtc_delay_ms")]
+    pub rtc_delay_ms: u32,
+    /// `rtc-blend`: how long, after the frozen prefix, the new chunk's weight rises linearly
+    /// from the previous plan to itself, ms. A multiple of the policy period.
+    #[serde(default = "default_rtc_horizon_ms")]
+    pub rtc_horizon_ms: u32,
+}
+
+/// How rt-core turns the stored action chunks into one target per policy tick.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AggregatorKind {
+    /// ACT's temporal ensembling: a weighted mean of every stored chunk's action for the
+    /// tick, weights `exp(-m k)` (`ensembling_coefficient`).
+    #[default]
+    TemporalEnsembling,
+    /// The newest chunk that covers the tick, alone.
+    Latest,
+    /// Real-time-chunking-style: each newer chunk laid over the plan before it after a frozen
+    /// prefix (`rtc_delay_ms`), blended in over `rtc_horizon_ms`.
+    RtcBlend,
+}
+
+impl AggregatorKind {
+    /// The name used in the config.
+    pub fn name(self) -> &'static str {
+        match self {
+            AggregatorKind::TemporalEnsembling => "temporal-ensembling",
+            AggregatorKind::Latest => "latest",
+            AggregatorKind::RtcBlend => "rtc-blend",
+        }
+    }
+}
+
+impl std::str::FromStr for AggregatorKind {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        [
+            AggregatorKind::TemporalEnsembling,
+            AggregatorKind::Latest,
+            AggregatorKind::RtcBlend,
+        ]
+        .into_iter()
+        .find(|k| k.name() == s)
+        .ok_or_else(|| {
+            format!("unknown aggregator {s:?}: use temporal-ensembling, latest or rtc-blend")
+        })
+    }
+}
+
+impl std::fmt::Display for AggregatorKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// The lowest ensembling coefficient: at -1 the newest chunk already weighs e times the one
@@ -233,11 +295,25 @@ fn default_m() -> f64 {
     0.01
 }
 
+fn default_rtc_delay_ms() -> u32 {
+    100
+}
+
+fn default_rtc_horizon_ms() -> u32 {
+    200
+}
+
+/// The longest frozen prefix or blend of `rtc-blend`, ms (longer than any chunk rt-core stores).
+pub const MAX_RTC_MS: u32 = 10_000;
+
 impl Default for PolicyConfig {
     fn default() -> Self {
         PolicyConfig {
             action_space: ActionSpace::JointPositions,
             ensembling_coefficient: default_m(),
+            aggregator: AggregatorKind::default(),
+            rtc_delay_ms: default_rtc_delay_ms(),
+            rtc_horizon_ms: default_rtc_horizon_ms(),
         }
     }
 }
@@ -500,6 +576,22 @@ impl RobotConfig {
                 "policy.ensembling_coefficient".into(),
                 format!("{m} must be finite and >= {MIN_ENSEMBLING_COEFFICIENT}"),
             );
+        }
+        let period_ms = 1000 / r.policy_hz.max(1);
+        for (name, v) in [
+            ("rtc_delay_ms", self.policy.rtc_delay_ms),
+            ("rtc_horizon_ms", self.policy.rtc_horizon_ms),
+        ] {
+            if v > MAX_RTC_MS || (1000 % r.policy_hz == 0 && v % period_ms != 0) {
+                return err(
+                    format!("policy.{name}"),
+                    format!(
+                        "{v} ms must be at most {MAX_RTC_MS} ms and a multiple of the policy \
+                         period ({period_ms} ms at rates.policy_hz = {} Hz)",
+                        r.policy_hz
+                    ),
+                );
+            }
         }
         let w = self.watchdogs;
         for (name, v) in [
@@ -861,6 +953,35 @@ mod tests {
     }
 
     #[test]
+    fn the_aggregator_is_one_of_three_names() {
+        let text = std::fs::read_to_string(example()).unwrap();
+        let with = |v: &str| {
+            text.replacen(
+                "aggregator = \"temporal-ensembling\"",
+                &format!("aggregator = \"{v}\""),
+                1,
+            )
+        };
+        for kind in [
+            AggregatorKind::TemporalEnsembling,
+            AggregatorKind::Latest,
+            AggregatorKind::RtcBlend,
+        ] {
+            let c = RobotConfig::parse(&with(kind.name()), &example()).unwrap();
+            assert_eq!(c.policy.aggregator, kind);
+            assert_eq!(kind.name().parse::<AggregatorKind>(), Ok(kind));
+        }
+        let e = RobotConfig::parse(&with("fastest"), &example())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("aggregator") && e.contains("fastest") && e.contains("rtc-blend"),
+            "{e}"
+        );
+        assert!("fastest".parse::<AggregatorKind>().is_err());
+    }
+
+    #[test]
     fn inconsistent_configs_are_refused_naming_the_field() {
         let cases = [
             ("policy_hz = 50", "policy_hz = 60", "rates.policy_hz"),
@@ -901,6 +1022,16 @@ mod tests {
                 "ensembling_coefficient = 0.01",
                 "ensembling_coefficient = -1.5",
                 "policy.ensembling_coefficient",
+            ),
+            (
+                "rtc_delay_ms = 100",
+                "rtc_delay_ms = 30",
+                "policy.rtc_delay_ms",
+            ),
+            (
+                "rtc_horizon_ms = 200",
+                "rtc_horizon_ms = 20000",
+                "policy.rtc_horizon_ms",
             ),
             (
                 "drive_feedback_ms = 20",

@@ -11,7 +11,9 @@ use vca_protocol::msg::ActionSpace;
 use crate::capacity::{DIM_CAPACITY, MAX_AXES};
 use crate::cartesian::{ArmAxes, CartesianError, CartesianGuard};
 use crate::chunk::Executor;
-use crate::chunk::{ExecutorConfig, InboxConfig, TemporalEnsembler};
+use crate::chunk::{
+    ChunkAggregator, ExecutorConfig, InboxConfig, LatestOnly, RtcBlend, TemporalEnsembler,
+};
 use crate::lifecycle::{Lifecycle, LifecycleConfig, LifecycleError};
 use crate::safety::arm_distance::ArmDistanceConfig;
 use crate::safety::contact::{ContactConfig, ContactDetector, ContactError};
@@ -21,7 +23,7 @@ use crate::safety::{JointLimits, Limiter, LimitsError};
 use crate::supervision::Supervision;
 use crate::task_space::TaskSpace;
 use vca_robot::action_bounds::ActionBounds;
-use vca_robot::config::RobotConfig;
+use vca_robot::config::{AggregatorKind, RobotConfig};
 use vca_robot::kinematics::ArmKinematics;
 
 /// Why the controller's parts cannot be built from a (checked) config.
@@ -165,11 +167,25 @@ pub fn executor(cfg: &RobotConfig, initial: &[f64]) -> Executor {
         *u = hi as f32;
     }
     let exec = ExecutorConfig::new(inbox, cfg.substeps());
-    Executor::new(
-        exec,
-        TemporalEnsembler::new(cfg.policy.ensembling_coefficient),
-        initial,
-    )
+    Executor::new(exec, aggregator(cfg), initial)
+}
+
+/// The aggregator `[policy] aggregator` selects, with its parameters (the rtc-blend's times in
+/// policy ticks, rounded to the nearest).
+pub fn aggregator(cfg: &RobotConfig) -> ChunkAggregator {
+    let p = &cfg.policy;
+    let ticks = |ms: u32| (u64::from(ms) * u64::from(cfg.rates.policy_hz) + 500) / 1000;
+    match p.aggregator {
+        AggregatorKind::TemporalEnsembling => {
+            TemporalEnsembler::new(p.ensembling_coefficient).into()
+        }
+        AggregatorKind::Latest => LatestOnly.into(),
+        AggregatorKind::RtcBlend => RtcBlend {
+            delay_ticks: ticks(p.rtc_delay_ms),
+            horizon_ticks: ticks(p.rtc_horizon_ms),
+        }
+        .into(),
+    }
 }
 
 /// The IK of end-effector chunks when the config's action space is `end_effector_pose`.

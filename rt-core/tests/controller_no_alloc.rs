@@ -103,7 +103,7 @@ fn the_servo_cycle_neither_allocates_nor_frees() {
     let inbox = InboxConfig::new(7, ActionSpace::JointPositions, 50.0);
     let executor = vca_rt_core::chunk::Executor::new(
         ExecutorConfig::new(inbox, 5),
-        TemporalEnsembler::new(0.01),
+        TemporalEnsembler::new(0.01).into(),
         &start,
     );
     let (handoff, ends) = handoff::handoff(clock.clone());

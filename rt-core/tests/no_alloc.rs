@@ -8,7 +8,8 @@
 
 use vca_protocol::msg::{ActionChunk, ActionSpace};
 use vca_rt_core::chunk::{
-    Aggregator, ChunkExecutor, ExecutorConfig, InboxConfig, LatestOnly, RtcBlend, TemporalEnsembler,
+    Aggregator, ChunkAggregator, ChunkExecutor, ExecutorConfig, InboxConfig, LatestOnly, RtcBlend,
+    TemporalEnsembler,
 };
 use vca_rt_core::safety::{JointLimits, Limiter};
 
@@ -110,5 +111,14 @@ fn the_executor_and_limiter_allocate_nothing_per_tick() {
         }),
         0,
         "rtc"
+    );
+    // The config's choice, dispatched per tick.
+    assert_eq!(
+        run(ChunkAggregator::from(RtcBlend {
+            delay_ticks: 5,
+            horizon_ticks: 10
+        })),
+        0,
+        "the config's aggregator"
     );
 }

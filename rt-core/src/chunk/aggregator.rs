@@ -1,6 +1,7 @@
-//! How the stored chunks become one target per policy tick: the [`Aggregator`] trait and two of
+//! How the stored chunks become one target per policy tick: the [`Aggregator`] trait, two of
 //! its implementations, [`LatestOnly`] and [`RtcBlend`] (real-time-chunking-style prefix
-//! freezing). ACT's temporal ensembling, the default, is [`crate::chunk::TemporalEnsembler`].
+//! freezing), and [`ChunkAggregator`], the one a robot config selects. ACT's temporal
+//! ensembling, the default, is [`crate::chunk::TemporalEnsembler`].
 //!
 //! An aggregator is a pure function of the stored chunks and the policy tick (plus its own
 //! parameters): it reads no clock and keeps no per-tick history, so a late chunk is aligned by
@@ -10,6 +11,7 @@
 //! **Real-time safety**: every `aggregate` is real-time safe: no allocation, no locks,
 //! `O(S * D)` for `S` stored chunks of dimension `D`.
 
+use crate::chunk::ensembler::TemporalEnsembler;
 use crate::chunk::inbox::Inbox;
 
 /// Produces the target for one policy tick from the stored chunks.
@@ -118,6 +120,57 @@ impl Aggregator for RtcBlend {
             any = true;
         }
         any
+    }
+}
+
+/// The aggregator a robot config selects (`[policy] aggregator`): one of the three, chosen at
+/// start and dispatched per tick without allocation or indirection through a trait object.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ChunkAggregator {
+    /// ACT's temporal ensembling.
+    TemporalEnsembling(TemporalEnsembler),
+    /// The newest covering chunk alone.
+    Latest(LatestOnly),
+    /// Real-time-chunking-style prefix freezing and blending.
+    RtcBlend(RtcBlend),
+}
+
+impl Default for ChunkAggregator {
+    fn default() -> Self {
+        ChunkAggregator::TemporalEnsembling(TemporalEnsembler::default())
+    }
+}
+
+impl From<TemporalEnsembler> for ChunkAggregator {
+    fn from(a: TemporalEnsembler) -> Self {
+        ChunkAggregator::TemporalEnsembling(a)
+    }
+}
+
+impl From<LatestOnly> for ChunkAggregator {
+    fn from(a: LatestOnly) -> Self {
+        ChunkAggregator::Latest(a)
+    }
+}
+
+impl From<RtcBlend> for ChunkAggregator {
+    fn from(a: RtcBlend) -> Self {
+        ChunkAggregator::RtcBlend(a)
+    }
+}
+
+impl Aggregator for ChunkAggregator {
+    fn aggregate<const K: usize, const D: usize, const S: usize>(
+        &self,
+        inbox: &Inbox<K, D, S>,
+        tick: u64,
+        out: &mut [f64],
+    ) -> bool {
+        match self {
+            ChunkAggregator::TemporalEnsembling(a) => a.aggregate(inbox, tick, out),
+            ChunkAggregator::Latest(a) => a.aggregate(inbox, tick, out),
+            ChunkAggregator::RtcBlend(a) => a.aggregate(inbox, tick, out),
+        }
     }
 }
 

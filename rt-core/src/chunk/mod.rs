@@ -12,7 +12,7 @@ pub mod ensembler;
 pub mod executor;
 pub mod inbox;
 
-pub use aggregator::{Aggregator, LatestOnly, RtcBlend};
+pub use aggregator::{Aggregator, ChunkAggregator, LatestOnly, RtcBlend};
 pub use ensembler::{ACT_COEFF, TemporalEnsembler};
 pub use executor::{ChunkExecutor, ExecutorConfig, ExecutorStatus};
 pub use inbox::{Accepted, Inbox, InboxConfig, InboxCounters, MAX_SOURCES, Rejection, StoredChunk};
@@ -20,5 +20,5 @@ pub use inbox::{Accepted, Inbox, InboxConfig, InboxCounters, MAX_SOURCES, Reject
 use crate::capacity::{CHUNK_CAPACITY, DIM_CAPACITY, SLOTS};
 
 /// The executor at rt-core's capacities, as the servo cycle and the lock-step simulation run it
-/// (ACT's temporal ensembling).
-pub type Executor = ChunkExecutor<TemporalEnsembler, CHUNK_CAPACITY, DIM_CAPACITY, SLOTS>;
+/// (with the config's aggregator).
+pub type Executor = ChunkExecutor<ChunkAggregator, CHUNK_CAPACITY, DIM_CAPACITY, SLOTS>;
