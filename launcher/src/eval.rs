@@ -7,7 +7,6 @@ use std::process::Command;
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use vca_robot::config::RobotConfig;
 use vca_sim_scene::eval::cli::{EvalCommand, PolicyKind};
 use vca_sim_scene::eval::{GROUND_TRUTH_MASKS, PolicyLabel, Report, harness};
 
@@ -32,7 +31,8 @@ pub(crate) fn run(cmd: &EvalCommand, raw: &[String]) -> Result<()> {
     }
     let args = &cmd.eval;
     let plan = args.plan()?;
-    let config = RobotConfig::load(&args.config)
+    let config = args
+        .robot_config()
         .with_context(|| format!("loading {}", args.config.display()))?;
     let label = PolicyLabel {
         name: PolicyKind::Expert.label().into(),
@@ -71,6 +71,9 @@ pub(crate) fn run(cmd: &EvalCommand, raw: &[String]) -> Result<()> {
             r.wall_s / r.trials.max(1) as f64,
             r.sim_s / r.trials.max(1) as f64
         );
+        for l in r.command_lines() {
+            println!("{l}");
+        }
     }
     args.write(&report).context("writing --json/--csv")?;
     Ok(())

@@ -9,10 +9,12 @@
 //! for simulated episodes, and [`pipeline`] the whole learning pipeline (expert episodes as
 //! MCAP, training of both policies, evaluation, the paper's tables; resumable), [`curve`] and
 //! [`plot`] its learning curves (CSV and PNG), [`memorise`] the memorisation check of the data
-//! path. `vca-ml-eval` drives them.
+//! path, [`aggregators`] the chunk aggregators under inference latency. `vca-ml-eval` drives
+//! them.
 //!
 //! [`ChunkSource`]: vca_sim_scene::eval::ChunkSource
 
+pub mod aggregators;
 pub mod configs;
 pub mod curve;
 pub mod memorise;

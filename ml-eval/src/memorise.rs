@@ -156,6 +156,7 @@ pub fn run(cfg: &MemoriseConfig) -> Result<MemoriseResult, PipelineError> {
         idle_s: ticks as f64 / policy_hz,
         time_limit_s: cfg.time_limit_s,
         query_every: cfg.query_every,
+        ..TrialConfig::default()
     };
     let (expert, _) = run_trial(
         &robot,

@@ -153,6 +153,93 @@ pub fn plot_curves(curves: &[(&str, &Curve)], title: &str, path: &Path) -> Resul
     Ok(())
 }
 
+/// Draws the aggregator sweep into the PNG `path`: four panels against the latency (success,
+/// largest acceleration before the limiter, limiter ticks per trial, mean tracking error at a
+/// chunk switch), one line per aggregator, `title` above.
+pub fn plot_sweep(
+    cells: &[crate::aggregators::SweepCell],
+    title: &str,
+    path: &Path,
+) -> Result<(), PlotError> {
+    register_font();
+    let draw = |e: String| PlotError::Draw(path.to_owned(), e);
+    if cells.is_empty() {
+        return Err(PlotError::Empty(path.to_owned()));
+    }
+    let mut names: Vec<&str> = Vec::new();
+    for c in cells {
+        if !names.contains(&c.aggregator.as_str()) {
+            names.push(&c.aggregator);
+        }
+    }
+    let x_max = cells
+        .iter()
+        .map(|c| c.latency_ms)
+        .fold(0.0, f64::max)
+        .max(1.0)
+        * 1.05;
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw(e.to_string()))?;
+    let root = root
+        .titled(title, ("sans-serif", 20))
+        .map_err(|e| draw(e.to_string()))?;
+    type Figure = fn(&crate::aggregators::SweepCell) -> f64;
+    let panels: [(&str, Figure); 4] = [
+        ("success (%)", |c| c.success_pct),
+        ("max acceleration (rad/s^2)", |c| c.max_acceleration),
+        ("limiter ticks per trial", |c| c.limiter_per_trial),
+        ("switch error mean (rad)", |c| c.switch_error_mean),
+    ];
+    for (area, (desc, f)) in root.split_evenly((2, 2)).iter().zip(panels) {
+        let y_max = if desc.starts_with("success") {
+            100.0
+        } else {
+            cells.iter().map(f).fold(0.0, f64::max).max(1e-6) * 1.1
+        };
+        let mut chart = ChartBuilder::on(area)
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(64)
+            .build_cartesian_2d(0.0..x_max, 0.0..y_max)
+            .map_err(|e| draw(e.to_string()))?;
+        chart
+            .configure_mesh()
+            .x_desc("inference latency (ms)")
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .y_desc(desc)
+            .label_style(("sans-serif", 13))
+            .draw()
+            .map_err(|e| draw(e.to_string()))?;
+        for (i, name) in names.iter().enumerate() {
+            let colour = COLOURS[i % COLOURS.len()];
+            let pts: Vec<(f64, f64)> = cells
+                .iter()
+                .filter(|c| c.aggregator == *name)
+                .map(|c| (c.latency_ms, f(c)))
+                .collect();
+            chart
+                .draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2)))
+                .map_err(|e| draw(e.to_string()))?
+                .label(*name)
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 18, y)], colour.stroke_width(2))
+                });
+            chart
+                .draw_series(pts.iter().map(|&p| Circle::new(p, 3, colour.filled())))
+                .map_err(|e| draw(e.to_string()))?;
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 12))
+            .draw()
+            .map_err(|e| draw(e.to_string()))?;
+    }
+    root.present().map_err(|e| draw(e.to_string()))?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -21,6 +21,7 @@
 //!   puts it on zenoh.
 
 pub mod arm;
+pub mod command_stats;
 pub mod eval;
 pub mod expert;
 pub mod lockstep;

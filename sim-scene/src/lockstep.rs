@@ -6,7 +6,11 @@
 //! each joint and gripper towards it under the config's velocity and acceleration limits; the
 //! scene takes the measured positions (grasp rules). Per policy tick: the chunk source updates;
 //! every [`LockstepSim::chunk_every`] policy ticks it gives a chunk for the current tick (after
-//! the views it asks for are rendered), which the executor takes at once (zero latency).
+//! the views it asks for are rendered), which the executor takes at once, or
+//! [`LockstepSim::latency_ticks`] policy ticks later (an inference latency on the simulated
+//! clock: the chunk keeps its `t_obs`, so the aggregator aligns it as rt-core does a late one).
+//! The executor's aggregator is the config's `[policy] aggregator`; what the executed plan
+//! asks of the arms is measured before the limiter ([`LockstepSim::command_stats`]).
 //!
 //! The chunk source is a [`ChunkSource`]: the scripted expert ([`LockstepSim::expert`]) unless
 //! [`LockstepSim::set_source`] put a learned policy in its place. Prompts take the operator's
@@ -37,6 +41,7 @@ use vca_rt_core::safety::limiter::Limiter;
 use vca_rt_core::safety::workspace::WorkspaceConfig;
 use vca_sim_mock::dynamics::{JointSim, MotionLimits};
 
+use crate::command_stats::{CommandStats, CommandSummary};
 use crate::eval::source::{ChunkSource, Observation, SourceError, View};
 use crate::expert::{Expert, ExpertConfig, ExpertError};
 use crate::perturb::Perturbation;
@@ -160,6 +165,11 @@ pub struct LockstepSim {
     pub expert: Expert,
     /// Policy ticks between chunks (>= 1).
     pub chunk_every: u64,
+    /// Policy ticks from a chunk's observation to its arrival at the executor (0: at once).
+    pub latency_ticks: u64,
+    /// Chunks computed but not yet arrived (with `latency_ticks > 0`), oldest first.
+    in_flight: std::collections::VecDeque<ActionChunk>,
+    command_stats: CommandStats,
     source: Option<Box<dyn ChunkSource>>,
     /// The source's views: scene camera index, the camera at the view's resolution, its frame.
     views: Vec<(usize, PinholeCamera)>,
@@ -237,6 +247,13 @@ impl LockstepSim {
             .collect::<Vec<_>>();
         let safety = Box::new(Safety::new(config, &kinematics, scene.positions())?);
         let home = scene.positions().to_vec();
+        let joint_axes: Vec<bool> = (0..scene.arms.len())
+            .flat_map(|a| {
+                let n = scene.arm_slice(&home, a).len();
+                (0..n).map(move |j| j + 1 < n)
+            })
+            .collect();
+        let command_stats = CommandStats::new(1.0 / f64::from(config.rates.policy_hz), joint_axes);
         Ok(LockstepSim {
             source: None,
             views: Vec::new(),
@@ -253,6 +270,9 @@ impl LockstepSim {
             scene,
             expert,
             chunk_every: 5,
+            latency_ticks: 0,
+            in_flight: std::collections::VecDeque::new(),
+            command_stats,
             executor,
             safety,
             joints,
@@ -413,6 +433,12 @@ impl LockstepSim {
         self.safety.counts
     }
 
+    /// What the executed plan asked of the arms since the start, before rt-core's limiter
+    /// (largest acceleration and jerk, tracking error at chunk switches).
+    pub fn command_stats(&self) -> CommandSummary {
+        self.command_stats.summary()
+    }
+
     /// Chunks the executor refused (wrong size, NaN, ...), since the start.
     pub fn rejected_chunks(&self) -> u64 {
         self.rejected
@@ -563,10 +589,43 @@ impl LockstepSim {
             action_space: ActionSpace::JointPositions,
             actions,
             model_id: self.source().model_id(),
-            inference_time_us: 0,
+            inference_time_us: (self.latency_ticks as f64 * 1e6 / self.policy_hz) as u32,
             handover: self.source().handover(t),
         };
-        if let Err(e) = self.executor.on_chunk(&chunk, t) {
+        if self.latency_ticks == 0 {
+            self.deliver(&chunk, t);
+        } else {
+            self.in_flight.push_back(chunk);
+        }
+    }
+
+    /// The chunks in flight whose latency has passed at policy tick `t` reach the executor.
+    fn deliver_arrived(&mut self, t: u64) {
+        while let Some(c) = self.in_flight.front() {
+            if c.t_obs + self.latency_ticks > t {
+                break;
+            }
+            let c = self.in_flight.pop_front().expect("front exists");
+            self.deliver(&c, t);
+        }
+    }
+
+    /// `chunk` reaches the executor at policy tick `t`; a chunk that meets an earlier plan
+    /// covering `t` is a switch, measured against where the arms are.
+    fn deliver(&mut self, chunk: &ActionChunk, t: u64) {
+        let dim = chunk.dim as usize;
+        let row = t.saturating_sub(chunk.t_obs) as usize;
+        let mut plan = [0.0; MAX_AXES];
+        if dim <= MAX_AXES
+            && row < chunk.length as usize
+            && self.executor.plan(t, &mut plan[..dim])
+            && let Some(action) = chunk.actions.get(row * dim..(row + 1) * dim)
+        {
+            let action: Vec<f64> = action.iter().map(|&a| f64::from(a)).collect();
+            let measured = self.measured();
+            self.command_stats.switch(&action, &measured);
+        }
+        if let Err(e) = self.executor.on_chunk(chunk, t) {
             tracing::warn!(?e, "lockstep: chunk rejected");
             self.rejected += 1;
         }
@@ -577,6 +636,7 @@ impl LockstepSim {
         let n = u64::from(self.substeps);
         if self.servo_tick % n == 0 {
             let t = self.policy_tick();
+            self.deliver_arrived(t);
             self.with_observation(false, |source, obs| source.update(obs));
             if t % self.chunk_every.max(1) == 0 {
                 self.send_chunk();
@@ -586,6 +646,9 @@ impl LockstepSim {
             Some(t) => t.to_vec(),
             None => self.executor.held().to_vec(),
         };
+        if self.servo_tick % n == 0 {
+            self.command_stats.sample(&desired);
+        }
         self.last_planned.copy_from_slice(&desired);
         if let Some(p) = &self.perturbation {
             p.apply(self.time_s(), &mut desired);

@@ -212,6 +212,8 @@ fn a_policy_without_target_runs_to_the_time_limit_and_is_judged_as_the_baseline(
         time_limit_s: 1.0,
         idle_s: 0.2,
         query_every: 5,
+        latency_ms: 0.0,
+        aggregator: None,
         json: None,
         csv: None,
         quiet: true,

@@ -50,6 +50,59 @@ enum Cmd {
     /// positions per policy tick) and the scene's events, to see where a policy leaves the
     /// demonstrated path.
     Trace(TraceArgs),
+    /// The chunk aggregators under inference latency: the same trials once per aggregator and
+    /// simulated latency (each chunk reaching rt-core's executor that long after its
+    /// observation); per cell success, the largest acceleration and jerk of the plan before
+    /// the limiter, the limiter's interventions and the tracking error at chunk switches.
+    /// Writes sweep.csv, sweep.md, sweep.json and sweep.png into --out.
+    Aggregators(AggregatorsArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct AggregatorsArgs {
+    /// Robot config of the simulated robot (its aggregator is replaced cell by cell).
+    #[arg(long, default_value = "config/sim.toml")]
+    config: PathBuf,
+    /// The policy: expert (the scripted expert), vca or act (a checkpoint).
+    #[arg(long, value_enum, default_value_t = PolicyKind::Expert)]
+    policy: PolicyKind,
+    /// The checkpoint directory of a vca or act policy.
+    #[arg(long, required_if_eq_any([("policy", "vca"), ("policy", "act")]))]
+    checkpoint: Option<PathBuf>,
+    /// Aggregators to compare.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "temporal-ensembling,latest,rtc-blend"
+    )]
+    aggregators: Vec<vca_robot::config::AggregatorKind>,
+    /// Simulated inference latencies, ms.
+    #[arg(long, value_delimiter = ',', default_value = "0,100,300,600")]
+    latency_ms: Vec<f64>,
+    /// Task.
+    #[arg(long, default_value = "block-sorting")]
+    task: String,
+    /// The condition (one variant of the task).
+    #[arg(long, default_value = "basic")]
+    condition: String,
+    /// Trials per cell (the same seeds in every cell).
+    #[arg(long, default_value_t = 20)]
+    trials: usize,
+    /// Seed of trial 0 (unseen scenes: away from the collection's seeds).
+    #[arg(long, default_value_t = 1_000_000)]
+    seed: u64,
+    /// Simulated seconds per trial of a learned policy.
+    #[arg(long, default_value_t = 60.0)]
+    time_limit_s: f64,
+    /// Policy ticks between a learned policy's chunks.
+    #[arg(long, default_value_t = 2)]
+    query_every: u64,
+    /// libtorch intra-op threads for a learned policy (0: libtorch's default).
+    #[arg(long, default_value_t = 1)]
+    threads: i32,
+    /// Output folder.
+    #[arg(long, short)]
+    out: PathBuf,
 }
 
 #[derive(Debug, clap::Args)]
@@ -362,7 +415,8 @@ fn eval(cmd: &EvalCommand) -> Result<()> {
     }
     let args: &EvalArgs = &cmd.eval;
     let plan = args.plan()?;
-    let config = RobotConfig::load(&args.config)
+    let config = args
+        .robot_config()
         .with_context(|| format!("loading {}", args.config.display()))?;
     let source: Option<Box<dyn ChunkSource>> = match (cmd.policy, &cmd.checkpoint) {
         (PolicyKind::Expert, _) => None,
@@ -402,6 +456,9 @@ fn eval(cmd: &EvalCommand) -> Result<()> {
     let report = Report { rows };
     print!("{}", report.table());
     print_timings(&report);
+    for l in report.rows.iter().flat_map(|r| r.command_lines()) {
+        println!("{l}");
+    }
     args.write(&report).context("writing --json/--csv")?;
     Ok(())
 }
@@ -717,6 +774,115 @@ fn run_trace(a: &TraceArgs) -> Result<()> {
     Ok(())
 }
 
+fn run_aggregators(a: &AggregatorsArgs) -> Result<()> {
+    use vca_ml_eval::aggregators;
+    if a.threads > 0 {
+        tch::set_num_threads(a.threads);
+    }
+    let kind = TaskKind::parse(&a.task).with_context(|| format!("unknown task {}", a.task))?;
+    let conditions = Condition::parse_list(kind, &a.condition)?;
+    if conditions.len() != 1 {
+        bail!("--condition {}: expected one condition", a.condition);
+    }
+    let robot =
+        RobotConfig::load(&a.config).with_context(|| format!("loading {}", a.config.display()))?;
+    let plan = EvalPlan {
+        conditions,
+        trials: a.trials,
+        seed: a.seed,
+        trial: TrialConfig {
+            time_limit_s: a.time_limit_s,
+            query_every: a.query_every,
+            ..TrialConfig::default()
+        },
+    };
+    let label = vca_sim_scene::eval::PolicyLabel {
+        name: a.policy.label().into(),
+        masks: GROUND_TRUTH_MASKS.into(),
+    };
+    let mut source = || -> Result<Option<Box<dyn ChunkSource>>, vca_sim_scene::eval::EvalError> {
+        match (a.policy, &a.checkpoint) {
+            (PolicyKind::Expert, _) | (_, None) => Ok(None),
+            (_, Some(dir)) => PolicySource::load(dir, None, &robot)
+                .map(|s| Some(Box::new(s) as Box<dyn ChunkSource>))
+                .map_err(|e| vca_sim_scene::eval::EvalError::Source {
+                    seed: a.seed,
+                    source: vca_sim_scene::eval::SourceError::Policy(format!(
+                        "loading {}: {e}",
+                        dir.display()
+                    )),
+                }),
+        }
+    };
+    if a.policy != PolicyKind::Expert && a.checkpoint.is_none() {
+        bail!("--policy {:?} needs --checkpoint DIR", a.policy);
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    println!(
+        "aggregators: {} on {} x {} trials (seeds {}..{}), latencies {:?} ms, aggregators {}",
+        a.policy.label(),
+        plan.conditions[0].name(),
+        a.trials,
+        a.seed,
+        a.seed + a.trials as u64,
+        a.latency_ms,
+        a.aggregators
+            .iter()
+            .map(|k| k.name())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let started = std::time::Instant::now();
+    let cells = aggregators::sweep(
+        &robot,
+        &plan,
+        &label,
+        &a.aggregators,
+        &a.latency_ms,
+        &mut source,
+        &mut |c| {
+            println!(
+                "{} at {} ms: {:.0} % success, max acceleration {:.2} rad/s^2, limiter {:.1} \
+                 ticks per trial, switch error {:.4} rad",
+                c.aggregator,
+                c.latency_ms,
+                c.success_pct,
+                c.max_acceleration,
+                c.limiter_per_trial,
+                c.switch_error_mean
+            )
+        },
+    )?;
+    let prefix = format!("aggregators_{}", a.policy.label());
+    for l in aggregators::figure_lines(&prefix, &cells) {
+        println!("{l}");
+    }
+    println!("{prefix}_wall {:.1} s", started.elapsed().as_secs_f64());
+    let write = |name: &str, text: String| -> Result<()> {
+        let p = a.out.join(name);
+        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
+    };
+    write("sweep.csv", aggregators::to_csv(&cells))?;
+    write("sweep.md", aggregators::to_markdown(&cells))?;
+    write(
+        "sweep.json",
+        serde_json::to_string_pretty(&cells).expect("cells are plain data"),
+    )?;
+    let png = a.out.join("sweep.png");
+    vca_ml_eval::plot::plot_sweep(
+        &cells,
+        &format!(
+            "{} on {}: chunk aggregators under inference latency ({} trials per point)",
+            a.policy.label(),
+            plan.conditions[0].name(),
+            a.trials
+        ),
+        &png,
+    )?;
+    println!("sweep: {}", a.out.display());
+    Ok(())
+}
+
 fn main() -> Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -729,5 +895,6 @@ fn main() -> Result<()> {
         Cmd::Pipeline(a) => run_pipeline(&a),
         Cmd::Memorise(a) => run_memorise(&a),
         Cmd::Trace(a) => run_trace(&a),
+        Cmd::Aggregators(a) => run_aggregators(&a),
     }
 }

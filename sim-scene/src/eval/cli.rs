@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use crate::eval::harness::{Condition, EvalError, EvalPlan, TrialConfig};
 use crate::eval::report::Report;
 use crate::task::TaskKind;
+use vca_robot::config::{AggregatorKind, ConfigError, RobotConfig};
 
 /// The trials, the conditions and the output files.
 #[derive(Debug, Clone, clap::Args)]
@@ -40,6 +41,14 @@ pub struct EvalArgs {
     /// Policy ticks between a learned policy's chunks.
     #[arg(long, default_value_t = 2)]
     pub query_every: u64,
+    /// Simulated inference latency: each chunk reaches rt-core's executor this many ms after
+    /// the observation it was computed from (rounded to policy ticks; it keeps its t_obs).
+    #[arg(long, default_value_t = 0.0)]
+    pub latency_ms: f64,
+    /// The chunk aggregator (temporal-ensembling, latest, rtc-blend) in place of the robot
+    /// config's `[policy] aggregator`.
+    #[arg(long)]
+    pub aggregator: Option<AggregatorKind>,
     /// Write the results (every trial included) as JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -67,8 +76,18 @@ impl EvalArgs {
                 idle_s: self.idle_s,
                 time_limit_s: self.time_limit_s,
                 query_every: self.query_every,
+                latency_s: self.latency_ms / 1000.0,
             },
         })
+    }
+
+    /// The robot config of `--config`, with `--aggregator` in place of its own.
+    pub fn robot_config(&self) -> Result<RobotConfig, ConfigError> {
+        let mut c = RobotConfig::load(&self.config)?;
+        if let Some(a) = self.aggregator {
+            c.policy.aggregator = a;
+        }
+        Ok(c)
     }
 
     /// Writes `report` to the `--json` and `--csv` files given.

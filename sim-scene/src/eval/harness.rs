@@ -11,6 +11,7 @@ use serde::Serialize;
 use vca_protocol::msg::{Header, Prompt, PromptKind, PromptPoint, Time};
 use vca_robot::config::RobotConfig;
 
+use crate::command_stats::CommandSummary;
 use crate::eval::report::ConditionReport;
 use crate::eval::source::{ChunkSource, SourceError};
 use crate::lockstep::LockstepError;
@@ -152,6 +153,9 @@ pub struct TrialConfig {
     pub time_limit_s: f64,
     /// Policy ticks between chunks of a learned policy (the expert keeps its own cadence of 5).
     pub query_every: u64,
+    /// Simulated seconds from each chunk's observation to its arrival at the executor (an
+    /// inference latency, rounded to policy ticks; 0: at once).
+    pub latency_s: f64,
 }
 
 impl Default for TrialConfig {
@@ -162,6 +166,7 @@ impl Default for TrialConfig {
             idle_s: 0.5,
             time_limit_s: 60.0,
             query_every: 2,
+            latency_s: 0.0,
         }
     }
 }
@@ -194,6 +199,10 @@ pub struct TrialResult {
     pub handover_ticks: u64,
     /// Of those, ticks at which no gripper held an object (flagged outside any handover).
     pub handover_ticks_unheld: u64,
+    /// Servo ticks at which rt-core's joint limiter changed the command.
+    pub limiter_interventions: u64,
+    /// What the executed plan asked of the arms before the limiter.
+    pub command: CommandSummary,
 }
 
 fn ser_outcome<S: serde::Serializer>(o: &Outcome, s: S) -> Result<S::Ok, S::Error> {
@@ -273,6 +282,8 @@ pub fn run_trial(
         Err(e) => return (Err(e.into()), source),
     };
     let learned = source.is_some();
+    sim.latency_ticks =
+        (trial.latency_s.max(0.0) * f64::from(config.rates.policy_hz)).round() as u64;
     if let Some(s) = source {
         sim.chunk_every = trial.query_every.max(1);
         if let Err(e) = sim.set_source(s) {
@@ -340,6 +351,8 @@ fn trial_on(
         rejected_chunks: sim.rejected_chunks(),
         handover_ticks: sim.safety().handover_ticks,
         handover_ticks_unheld: sim.safety().handover_ticks_unheld,
+        limiter_interventions: sim.safety().limiter_interventions,
+        command: sim.command_stats(),
     })
 }
 

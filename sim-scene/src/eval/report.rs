@@ -4,6 +4,7 @@
 
 use serde::Serialize;
 
+use crate::command_stats::CommandSummary;
 use crate::eval::harness::{Condition, PolicyLabel, Probe, TrialResult};
 use crate::task::Outcome;
 
@@ -42,6 +43,11 @@ pub struct ConditionReport {
     pub wall_s: f64,
     /// Simulated time of its trials (click to judging), s.
     pub sim_s: f64,
+    /// Servo ticks at which rt-core's joint limiter changed the command, all trials.
+    pub limiter_interventions: u64,
+    /// What the executed plans asked of the arms before the limiter, over all trials (largest
+    /// acceleration and jerk of any trial; switch error mean over every trial's switches).
+    pub command: CommandSummary,
     /// Every trial.
     pub trial_results: Vec<TrialResult>,
 }
@@ -79,8 +85,27 @@ impl ConditionReport {
             taken: count(Outcome::Taken),
             wall_s,
             sim_s: results.iter().map(|r| r.sim_s).sum(),
+            limiter_interventions: results.iter().map(|r| r.limiter_interventions).sum(),
+            command: combined(results.iter().map(|r| &r.command)),
             trial_results: results,
         }
+    }
+
+    /// `name value unit` lines of the command figures (see [`crate::command_stats`]), named
+    /// `eval_<policy>_<column>_...`.
+    pub fn command_lines(&self) -> Vec<String> {
+        let p = format!("eval_{}_{}", self.policy, self.condition.column());
+        let c = &self.command;
+        vec![
+            format!("{p}_max_acceleration {:.2} rad/s^2", c.max_acceleration),
+            format!("{p}_max_jerk {:.1} rad/s^3", c.max_jerk),
+            format!(
+                "{p}_limiter_interventions_per_trial {:.1} ticks",
+                self.limiter_interventions as f64 / self.trials.max(1) as f64
+            ),
+            format!("{p}_switch_error_mean {:.4} rad", c.switch_error_mean),
+            format!("{p}_switch_error_max {:.4} rad", c.switch_error_max),
+        ]
     }
 
     /// The column's heading: `policy condition` (the task left out when all columns share it).
@@ -91,6 +116,24 @@ impl ConditionReport {
             format!("{} {}", self.policy, self.condition.column())
         }
     }
+}
+
+/// Trials' command figures as one: the largest maxima, the switch errors' mean over every
+/// switch.
+fn combined<'a>(trials: impl Iterator<Item = &'a CommandSummary>) -> CommandSummary {
+    let mut out = CommandSummary::default();
+    let mut sum = 0.0;
+    for t in trials {
+        out.max_acceleration = out.max_acceleration.max(t.max_acceleration);
+        out.max_jerk = out.max_jerk.max(t.max_jerk);
+        out.switch_error_max = out.switch_error_max.max(t.switch_error_max);
+        out.switches += t.switches;
+        sum += t.switch_error_mean * t.switches as f64;
+    }
+    if out.switches > 0 {
+        out.switch_error_mean = sum / out.switches as f64;
+    }
+    out
 }
 
 /// Every column of one evaluation (or of several: the pipeline puts VCA and ACT side by
