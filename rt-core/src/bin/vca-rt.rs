@@ -193,6 +193,11 @@ async fn main() -> Result<()> {
     let task_space = assemble::task_space(&cfg, &kinematics)?;
     // The executor starts at the measured pose, in its action space.
     let initial = assemble::initial_command(task_space.as_ref(), &positions);
+    tracing::info!(
+        aggregator = %cfg.policy.aggregator,
+        aggregation = ?assemble::aggregator(&cfg),
+        "chunk aggregation"
+    );
     let mut controller = Controller::new(
         masters,
         assemble::executor(&cfg, &initial),
