@@ -41,8 +41,8 @@ use vca_ml_worker::policy::vca::{VcaCheckpointError, VcaConfigError};
 use vca_ml_worker::train::dataset::sample_bytes;
 use vca_ml_worker::train::trainer::TRAIN_STATE_FILE;
 use vca_ml_worker::train::{
-    Dataset, EpisodeDataset, EpisodeError, EpisodeOptions, TrainConfig, TrainError, TrainState,
-    Trainer, VecDataset,
+    Dataset, EpisodeDataset, EpisodeError, EpisodeOptions, Strided, TrainConfig, TrainError,
+    TrainState, Trainer, VecDataset,
 };
 use vca_sim_scene::task::Outcome;
 
@@ -239,7 +239,16 @@ impl TrainJob<'_> {
         } else {
             None
         };
-        let episodes = EpisodeDataset::open(dir, &config, &EpisodeOptions::default())?;
+        let recorded = EpisodeDataset::open(dir, &config, &EpisodeOptions::default())?;
+        let episodes = Strided::new(&recorded, self.train.sample_every);
+        if self.train.sample_every > 1 {
+            tracing::info!(
+                recorded = recorded.len(),
+                kept = episodes.len(),
+                every = self.train.sample_every,
+                "training on every n-th recorded sample"
+            );
+        }
         let bytes = episodes.len() as u64 * sample_bytes(&config);
         let preloaded;
         let data: &dyn Dataset = if bytes <= self.preload_max_bytes {

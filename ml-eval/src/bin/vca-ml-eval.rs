@@ -257,6 +257,11 @@ struct TrainArgs {
     /// Extra draws of every onset sample in the batches (0: every sample equally likely).
     #[arg(long, default_value_t = 0)]
     onset_repeat: usize,
+    /// Train on every this-many-th recorded sample (1: all): consecutive ticks are nearly the
+    /// same sample, so a stride fits more episodes' scenes into the preload's memory. The
+    /// onset (--onset-ticks) is then counted in strided samples.
+    #[arg(long, default_value_t = 1)]
+    sample_every: usize,
     /// From this step on, both learning rates fall along a half cosine to zero at the last
     /// step (default: constant rates); with --resume it may be set or moved while the decay
     /// has not begun.
@@ -308,6 +313,7 @@ impl TrainArgs {
                 from,
                 to: self.steps,
             }),
+            sample_every: self.sample_every.max(1),
             seed: self.train_seed,
             val_fraction: self.val_fraction,
             val_every: (self.steps / 4).max(1),

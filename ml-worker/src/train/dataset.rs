@@ -107,6 +107,49 @@ impl Dataset for VecDataset {
     }
 }
 
+/// Every `every`-th sample of a dataset (indices 0, `every`, 2 `every`, ...): consecutive
+/// policy ticks of an episode are nearly the same sample, so a stride lets the memory of a
+/// preload (or the steps of a run) cover more episodes' scenes. Samples keep their episode, so
+/// train/validation splits stay by episode.
+#[derive(Clone, Copy)]
+pub struct Strided<'a> {
+    inner: &'a dyn Dataset,
+    every: usize,
+}
+
+impl<'a> Strided<'a> {
+    /// Every `every`-th sample of `inner` (`every` 0 is taken as 1).
+    pub fn new(inner: &'a dyn Dataset, every: usize) -> Self {
+        Strided {
+            inner,
+            every: every.max(1),
+        }
+    }
+}
+
+impl std::fmt::Debug for Strided<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Strided")
+            .field("len", &self.inner.len())
+            .field("every", &self.every)
+            .finish()
+    }
+}
+
+impl Dataset for Strided<'_> {
+    fn len(&self) -> usize {
+        self.inner.len().div_ceil(self.every)
+    }
+
+    fn get(&self, index: usize) -> Result<Sample, DatasetError> {
+        self.inner.get(index * self.every)
+    }
+
+    fn meta(&self, index: usize) -> Result<SampleMeta, DatasetError> {
+        self.inner.meta(index * self.every)
+    }
+}
+
 impl VecDataset {
     /// Every sample of `data`, read once in index order (sequential reads: a recorded episode's
     /// MCAP chunks are each decompressed once) and then held in memory, so that a trainer's
@@ -244,5 +287,20 @@ mod tests {
         assert!(data.len() > 4);
         let err = VecDataset::preload(&FailsAt(data, 4), &mut |_| {}).unwrap_err();
         assert!(err.to_string().contains("sample 4: damaged"), "{err}");
+    }
+
+    #[test]
+    fn a_stride_keeps_every_nth_sample_and_its_episode() {
+        let config = VcaConfig::named("vca-small").unwrap();
+        let data = MaskTask::for_config(&config).dataset(&config, 3, 4);
+        let n = data.len();
+        let strided = Strided::new(&data, 3);
+        assert_eq!(strided.len(), n.div_ceil(3));
+        for i in 0..strided.len() {
+            let (a, b) = (strided.get(i).unwrap(), data.get(3 * i).unwrap());
+            assert_eq!((a.episode, &a.proprio, &a.actions), (b.episode, &b.proprio, &b.actions));
+            assert_eq!(strided.meta(i).unwrap(), data.meta(3 * i).unwrap());
+        }
+        assert_eq!(Strided::new(&data, 0).len(), n, "0 is taken as 1");
     }
 }

@@ -11,7 +11,7 @@ pub mod optim;
 pub mod synthetic;
 pub mod trainer;
 
-pub use dataset::{Dataset, DatasetError, Sample, SampleMeta, VecDataset};
+pub use dataset::{Dataset, DatasetError, Sample, SampleMeta, Strided, VecDataset};
 pub use episodes::{EpisodeDataset, EpisodeError, EpisodeOptions};
 pub use trainer::{
     LrDecay, StepLosses, TrainConfig, TrainError, TrainState, Trainer, lr_factor,

@@ -90,6 +90,16 @@ pub struct TrainConfig {
     /// Annealing trades the noise of small batches for precision.
     #[serde(default)]
     pub lr_decay: Option<LrDecay>,
+    /// The run trains on every this-many-th recorded sample (1: all), chosen by the data
+    /// source before the trainer sees it ([`super::Strided`]; the pipeline applies it before
+    /// its preload), kept here so that a resumed run reads the same samples. Onset samples are
+    /// then counted in strided samples.
+    #[serde(default = "default_sample_every")]
+    pub sample_every: usize,
+}
+
+fn default_sample_every() -> usize {
+    1
 }
 
 /// Both learning rates fall from their set values along a half cosine between two steps.
@@ -162,6 +172,7 @@ impl Default for TrainConfig {
             onset_ticks: 0,
             onset_repeat: 0,
             lr_decay: None,
+            sample_every: 1,
         }
     }
 }
