@@ -82,24 +82,29 @@ pub fn sweep(
     Ok(cells)
 }
 
+/// A cell's fields in [`CSV_HEADER`]'s order, as the CSV and the Markdown table print them.
+fn fields(c: &SweepCell) -> [String; 10] {
+    [
+        c.aggregator.clone(),
+        c.latency_ms.to_string(),
+        c.trials.to_string(),
+        format!("{:.1}", c.success_pct),
+        format!("{:.3}", c.max_acceleration),
+        format!("{:.1}", c.max_jerk),
+        format!("{:.1}", c.limiter_per_trial),
+        format!("{:.5}", c.switch_error_mean),
+        format!("{:.5}", c.switch_error_max),
+        c.rejected_chunks.to_string(),
+    ]
+}
+
 /// One CSV line per cell under [`CSV_HEADER`].
 pub fn to_csv(cells: &[SweepCell]) -> String {
     let mut out = String::from(CSV_HEADER);
     out.push('\n');
     for c in cells {
-        out.push_str(&format!(
-            "{},{},{},{:.1},{:.3},{:.2},{:.2},{:.5},{:.5},{}\n",
-            c.aggregator,
-            c.latency_ms,
-            c.trials,
-            c.success_pct,
-            c.max_acceleration,
-            c.max_jerk,
-            c.limiter_per_trial,
-            c.switch_error_mean,
-            c.switch_error_max,
-            c.rejected_chunks
-        ));
+        out.push_str(&fields(c).join(","));
+        out.push('\n');
     }
     out
 }
@@ -112,19 +117,7 @@ pub fn to_markdown(cells: &[SweepCell]) -> String {
          refused chunks |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
     );
     for c in cells {
-        out.push_str(&format!(
-            "| {} | {} | {} | {:.0} | {:.2} | {:.1} | {:.1} | {:.4} | {:.4} | {} |\n",
-            c.aggregator,
-            c.latency_ms,
-            c.trials,
-            c.success_pct,
-            c.max_acceleration,
-            c.max_jerk,
-            c.limiter_per_trial,
-            c.switch_error_mean,
-            c.switch_error_max,
-            c.rejected_chunks
-        ));
+        out.push_str(&format!("| {} |\n", fields(c).join(" | ")));
     }
     out
 }

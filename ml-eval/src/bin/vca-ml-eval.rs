@@ -878,7 +878,7 @@ fn run_aggregators(a: &AggregatorsArgs) -> Result<()> {
     vca_ml_eval::plot::plot_sweep(
         &cells,
         &format!(
-            "{} on {}: chunk aggregators under inference latency ({} trials per point)",
+            "{} on {}: aggregators under latency, {} trials a point",
             a.policy.label(),
             plan.conditions[0].name(),
             a.trials

@@ -298,7 +298,10 @@ mod tests {
         assert_eq!(strided.len(), n.div_ceil(3));
         for i in 0..strided.len() {
             let (a, b) = (strided.get(i).unwrap(), data.get(3 * i).unwrap());
-            assert_eq!((a.episode, &a.proprio, &a.actions), (b.episode, &b.proprio, &b.actions));
+            assert_eq!(
+                (a.episode, &a.proprio, &a.actions),
+                (b.episode, &b.proprio, &b.actions)
+            );
             assert_eq!(strided.meta(i).unwrap(), data.meta(3 * i).unwrap());
         }
         assert_eq!(Strided::new(&data, 0).len(), n, "0 is taken as 1");
