@@ -114,7 +114,7 @@ mod tests {
         let dt = 0.02;
         let mut s = CommandStats::new(dt, vec![true, false]);
         for i in 0..=50 {
-            let t = i as f64 * dt;
+            let t = f64::from(i) * dt;
             s.sample(&[t.powi(3), if i % 2 == 0 { 0.0 } else { 1.0 }]);
         }
         let m = s.summary();

@@ -49,11 +49,7 @@ impl ChunkSource for Dithering {
         if self.start.is_empty() {
             self.start = obs.measured.to_vec();
         }
-        let sign = if self.chunks.is_multiple_of(2) {
-            1.0
-        } else {
-            -1.0
-        };
+        let sign = if self.chunks % 2 == 0 { 1.0 } else { -1.0 };
         self.chunks += 1;
         let mut row: Vec<f32> = self.start.iter().map(|&v| v as f32).collect();
         row[0] += 0.05 * sign;
