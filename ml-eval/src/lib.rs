@@ -9,7 +9,8 @@
 //! for simulated episodes, and [`pipeline`] the whole learning pipeline (expert episodes as
 //! MCAP, training of both policies, evaluation, the paper's tables; resumable), [`curve`] and
 //! [`plot`] its learning curves (CSV and PNG), [`memorise`] the memorisation check of the data
-//! path, [`aggregators`] the chunk aggregators under inference latency. `vca-ml-eval` drives
+//! path, [`aggregators`] the chunk aggregators under inference latency, [`recipe`] the named
+//! pipeline recipes. `vca-ml-eval` drives
 //! them.
 //!
 //! [`ChunkSource`]: vca_sim_scene::eval::ChunkSource
@@ -20,6 +21,7 @@ pub mod curve;
 pub mod memorise;
 pub mod pipeline;
 pub mod plot;
+pub mod recipe;
 pub mod source;
 pub mod trace;
 

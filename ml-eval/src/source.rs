@@ -7,6 +7,7 @@ use std::path::Path;
 use tch::Device;
 use vca_sim_scene::eval::{ChunkSource, Observation, SourceError, View};
 
+use vca_ml_worker::policy::act::InferenceOptions;
 use vca_ml_worker::policy::vca::observation::{Image, Mask, Observation as PolicyObservation};
 use vca_ml_worker::policy::vca::policy::VcaCheckpointError;
 use vca_ml_worker::policy::vca::{VcaConfig, VcaPolicy};
@@ -47,7 +48,9 @@ impl PolicySource {
         device: Option<Device>,
         robot: &RobotConfig,
     ) -> Result<Self, VcaCheckpointError> {
-        let policy = VcaPolicy::load(dir, device)?;
+        let mut policy = VcaPolicy::load(dir, device)?;
+        // What vca-ml serves by default, so the figures are those of the deployed network.
+        policy.optimize_for_inference(InferenceOptions::ALL);
         let id = format!(
             "{}:{}",
             policy.config().name,

@@ -7,7 +7,8 @@
 use std::path::Path;
 
 use tch::{Device, Tensor, nn};
-use vca_ml_worker::policy::vca::{NormStats, VcaConfig, VcaPolicy};
+use vca_ml_worker::policy::act::InferenceOptions;
+use vca_ml_worker::policy::vca::{EncoderKind, NormStats, VcaConfig, VcaPolicy};
 use vca_ml_worker::service::config::MlConfig;
 use vca_ml_worker::service::models::{self, ModelError, blank_observation};
 use vca_ml_worker::tracker::{EfficientTam, Tracker, TrackerConfig, TrackerPrompt};
@@ -133,6 +134,51 @@ fn policy_checkpoint_at_each_precision_on_the_cpu() {
             }
             (p, other) => panic!("precision {p}: unexpected {other:?}"),
         }
+    }
+}
+
+#[test]
+fn the_policy_is_served_with_its_inference_rewrites_unless_turned_off() {
+    let dir = tempfile::tempdir().unwrap();
+    tch::manual_seed(9);
+    // ResNet trunks (frozen batch norms to fold) at a small view size.
+    let mut c = VcaConfig::named("vca-small").unwrap();
+    c.device = "cpu".into();
+    c.image_encoder = EncoderKind::Resnet18;
+    c.mask_encoder = EncoderKind::Resnet18;
+    c.proprio_dim = vca_protocol::msg::state_dim(1) as i64;
+    c.action_dim = 7;
+    let stats = NormStats::identity(c.cameras.len(), c.proprio_dim as usize, 7);
+    let policy = VcaPolicy::new(c.clone(), stats).unwrap();
+    policy.save(&dir.path().join("ckpt")).unwrap();
+    let mut obs = blank_observation(&c);
+    for (i, v) in obs.proprio.iter_mut().enumerate() {
+        *v = i as f32 * 0.05 - 0.3;
+    }
+    for img in obs.images.values_mut() {
+        for (i, p) in img.data.iter_mut().enumerate() {
+            *p = ((i * 37) % 251) as u8;
+        }
+    }
+    let want = policy.predict_chunk(&obs).unwrap().actions;
+    let cameras: Vec<&str> = c.cameras.iter().map(|v| v.name.as_str()).collect();
+    for (ml, rewrites) in [
+        ("", InferenceOptions::ALL),
+        ("inference_rewrites = false", InferenceOptions::default()),
+    ] {
+        let cfg = config(
+            dir.path(),
+            &format!("policy_checkpoint = \"ckpt\"\n{ml}"),
+            &cameras,
+            1,
+        );
+        let p = models::load_policy(&cfg, None, Device::Cpu).unwrap();
+        assert_eq!(p.policy.rewrites(), rewrites, "[ml] {ml:?}");
+        let got = p.policy.predict_chunk(&obs).unwrap().actions;
+        let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let diff = max_abs_diff(&got, &want);
+        println!("[ml] {ml:?}: largest difference {diff:e} (largest action {scale})");
+        assert!(diff <= 1e-5 * scale.max(1.0), "[ml] {ml:?}: {diff}");
     }
 }
 

@@ -2,15 +2,18 @@
 //! and the whole learning pipeline in simulation. `vca eval --policy vca|act` and
 //! `vca pipeline` run this binary with their arguments.
 
+use std::ffi::OsString;
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use clap::{Parser, Subcommand};
+use clap::parser::ValueSource;
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand, ValueEnum};
 use vca_ml_eval::PolicySource;
 use vca_ml_eval::configs::SimModel;
 use vca_ml_eval::memorise::{self, MemoriseConfig};
 use vca_ml_eval::pipeline::{self, PipelineConfig};
+use vca_ml_eval::recipe::Recipe;
 use vca_ml_worker::policy::vca::EncoderKind;
 use vca_ml_worker::train::{LrDecay, TrainConfig};
 use vca_robot::config::RobotConfig;
@@ -135,6 +138,11 @@ struct TraceArgs {
 
 #[derive(Debug, clap::Args)]
 struct PipelineArgs {
+    /// A named set of the options below, filled in where the command line leaves them out
+    /// (an option given wins): cpu is the CI machine's recipe (docs/results/README.md has its
+    /// figures).
+    #[arg(long, value_enum)]
+    recipe: Option<Recipe>,
     /// Robot config of the simulated robot.
     #[arg(long, default_value = "config/sim.toml")]
     config: PathBuf,
@@ -581,6 +589,19 @@ fn run_pipeline(a: &PipelineArgs) -> Result<()> {
         a.train.batch_size,
         a.trials
     );
+    if let Some(r) = a.recipe {
+        let set: Vec<String> = r
+            .settings()
+            .iter()
+            .map(|(id, v)| format!("{id}={v}"))
+            .collect();
+        println!(
+            "recipe {}: {} (options given on the command line win)",
+            r.to_possible_value()
+                .map_or("?".into(), |v| v.get_name().to_owned()),
+            set.join(" ")
+        );
+    }
     println!("{}", a.perturb.describe(a.train.shift_pixels));
     if a.train.onset_repeat > 0 {
         println!(
@@ -889,6 +910,22 @@ fn run_aggregators(a: &AggregatorsArgs) -> Result<()> {
     Ok(())
 }
 
+/// The command line, with a pipeline `--recipe`'s options added where it leaves them out.
+fn parse_with_recipe(argv: Vec<OsString>) -> Result<Cli> {
+    let matches = Cli::command().get_matches_from(argv.clone());
+    let recipe = match matches.subcommand() {
+        Some(("pipeline", m)) => m.get_one::<Recipe>("recipe").map(|r| (*r, m)),
+        _ => None,
+    };
+    let Some((recipe, m)) = recipe else {
+        return Ok(Cli::from_arg_matches(&matches)?);
+    };
+    let given = |id: &str| m.value_source(id) == Some(ValueSource::CommandLine);
+    let mut argv = argv;
+    argv.extend(recipe.arguments(given));
+    Ok(Cli::try_parse_from(argv)?)
+}
+
 fn main() -> Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -896,11 +933,57 @@ fn main() -> Result<()> {
         )
         .with_writer(std::io::stderr)
         .init();
-    match Cli::parse().command {
+    match parse_with_recipe(std::env::args_os().collect())?.command {
         Cmd::Eval(cmd) => eval(&cmd),
         Cmd::Pipeline(a) => run_pipeline(&a),
         Cmd::Memorise(a) => run_memorise(&a),
         Cmd::Trace(a) => run_trace(&a),
         Cmd::Aggregators(a) => run_aggregators(&a),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pipeline(args: &[&str]) -> PipelineArgs {
+        let argv = ["vca-ml-eval", "pipeline", "--out", "x"]
+            .iter()
+            .chain(args)
+            .map(OsString::from)
+            .collect();
+        match parse_with_recipe(argv).unwrap().command {
+            Cmd::Pipeline(a) => a,
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_recipe_fills_in_what_the_command_line_leaves_out() {
+        let plain = pipeline(&[]);
+        assert_eq!(
+            (plain.episodes, plain.train.steps, plain.trials),
+            (50, 2000, 20)
+        );
+        let cpu = pipeline(&["--recipe", "cpu"]);
+        assert_eq!(cpu.episodes, 300);
+        assert_eq!(cpu.reset_fraction, 0.2);
+        assert_eq!(cpu.train.steps, 32_000);
+        assert_eq!(cpu.train.lr, 3e-4);
+        assert_eq!(cpu.train.backbone_lr, 3e-4);
+        assert_eq!(cpu.train.lr_decay_from, Some(16_000));
+        assert_eq!(cpu.train.onset_repeat, 8);
+        assert_eq!(cpu.curve_every, 8000);
+        assert_eq!(
+            (cpu.trials, cpu.condition.as_str()),
+            (100, "basic,basic+reset")
+        );
+        let mine = pipeline(&["--steps", "400", "--recipe", "cpu", "--trials", "5"]);
+        assert_eq!(
+            (mine.train.steps, mine.trials, mine.episodes),
+            (400, 5, 300)
+        );
+        // Checked like a user's values: the recipe's decay start must precede the given steps.
+        assert!(mine.train.train().is_err());
     }
 }

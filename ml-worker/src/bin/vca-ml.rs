@@ -87,6 +87,10 @@ struct Args {
     /// The tracker architecture, instead of `[ml] tracker_config`.
     #[arg(long, value_name = "NAME")]
     tracker_config: Option<String>,
+    /// Serve the policy as trained, without its inference rewrites (batch norm folding,
+    /// channels-last convolutions), instead of `[ml] inference_rewrites`.
+    #[arg(long)]
+    no_inference_rewrites: bool,
     /// Stop after this many seconds (default: run until Ctrl-C).
     #[arg(long)]
     seconds: Option<f64>,
@@ -117,6 +121,9 @@ fn main() -> anyhow::Result<()> {
     }
     if let Some(n) = &args.tracker_config {
         config.ml.tracker_config = n.clone();
+    }
+    if args.no_inference_rewrites {
+        config.ml.inference_rewrites = false;
     }
     let (random_tracker, random_policy) = match (&args.random_weights, &args.random_tracker) {
         (Some(s), _) => {

@@ -70,6 +70,11 @@ pub struct MlSection {
     /// Most policy steps per second (default `[rates] policy_hz`, else 10).
     #[serde(default)]
     pub policy_rate_hz: Option<f64>,
+    /// Serve the policy with its inference rewrites (batch norm folded into the convolutions,
+    /// channels-last convolutions; equal to the plain network within float rounding). On by
+    /// default; `false` serves the network as trained (`vca-ml --no-inference-rewrites`).
+    #[serde(default = "default_inference_rewrites")]
+    pub inference_rewrites: bool,
 }
 
 fn default_tracker_config() -> String {
@@ -84,6 +89,9 @@ fn default_tracker_camera() -> String {
 fn default_classes() -> usize {
     4
 }
+fn default_inference_rewrites() -> bool {
+    true
+}
 
 impl Default for MlSection {
     fn default() -> Self {
@@ -97,6 +105,7 @@ impl Default for MlSection {
             tracker_camera: default_tracker_camera(),
             classes: default_classes(),
             policy_rate_hz: None,
+            inference_rewrites: default_inference_rewrites(),
         }
     }
 }

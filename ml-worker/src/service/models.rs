@@ -9,6 +9,7 @@ use super::config::MlConfig;
 use super::fatal::{first_line, guarded};
 use super::precision::{ServicePrecision, apply_tracker_precision, policy_precision};
 use crate::device::DeviceRequest;
+use crate::policy::act::InferenceOptions;
 use crate::policy::vca::{Image, Mask, NormStats, Observation, Vca, VcaConfig, VcaPolicy};
 use crate::tracker::{EfficientTam, Tracker, TrackerConfig};
 
@@ -171,7 +172,8 @@ pub fn precision(config: &MlConfig) -> Result<ServicePrecision, ModelError> {
 /// The policy: from `[ml] policy_checkpoint`, or random weights of the named config (e.g.
 /// `vca-small`, its proprio and action dimensions sized for the robot's arms) with identity
 /// statistics. Refused when its cameras, proprio or action
-/// dimensions do not fit the robot config.
+/// dimensions do not fit the robot config. Served with every inference rewrite unless
+/// `[ml] inference_rewrites = false`.
 pub fn load_policy(
     config: &MlConfig,
     random: Option<&str>,
@@ -221,6 +223,11 @@ pub fn load_policy(
             }
         }
     };
+    let mut policy = policy;
+    if config.ml.inference_rewrites {
+        policy.optimize_for_inference(InferenceOptions::ALL);
+    }
+    tracing::info!(model = %model_id, rewrites = ?policy.rewrites(), "policy inference rewrites");
     check_fit(config, policy.config(), &model_id)?;
     probe_policy(&policy, &model_id)?;
     Ok(LoadedPolicy { policy, model_id })

@@ -76,6 +76,22 @@ pub struct InferenceOptions {
     pub channels_last: bool,
 }
 
+impl InferenceOptions {
+    /// Every rewrite: what vca-ml and the evaluation serve by default.
+    pub const ALL: InferenceOptions = InferenceOptions {
+        fold_batch_norm: true,
+        channels_last: true,
+    };
+
+    /// Both sets of rewrites (a rewrite once applied stays applied).
+    pub fn union(self, other: InferenceOptions) -> InferenceOptions {
+        InferenceOptions {
+            fold_batch_norm: self.fold_batch_norm || other.fold_batch_norm,
+            channels_last: self.channels_last || other.channels_last,
+        }
+    }
+}
+
 /// (N, C, H, W) with NHWC strides (PyTorch's `channels_last` memory format).
 pub fn to_channels_last(x: &Tensor) -> Tensor {
     x.permute([0, 2, 3, 1]).contiguous().permute([0, 3, 1, 2])
@@ -252,10 +268,7 @@ impl ResNet {
         for b in self.layers.iter_mut().flatten() {
             b.optimize(options);
         }
-        self.options = InferenceOptions {
-            fold_batch_norm: self.options.fold_batch_norm || options.fold_batch_norm,
-            channels_last: self.options.channels_last || options.channels_last,
-        };
+        self.options = self.options.union(options);
     }
 
     /// conv1, bn1, relu, maxpool: (B, C, H, W) -> (B, 64, H/4, W/4).

@@ -149,6 +149,8 @@ pub struct VcaPolicy {
     model: Vca,
     stats: NormStats,
     device: Device,
+    /// The inference rewrites applied so far (none after loading).
+    rewrites: InferenceOptions,
 }
 
 impl VcaPolicy {
@@ -181,6 +183,7 @@ impl VcaPolicy {
             model,
             stats,
             device,
+            rewrites: InferenceOptions::default(),
         }
     }
 
@@ -237,8 +240,16 @@ impl VcaPolicy {
     }
 
     /// Inference-only rewrites of the ResNet trunks (batch norm folding, channels-last).
+    /// They change the network's outputs by float rounding only (about 1e-6 relative); the
+    /// var store keeps the loaded weights, so saving still writes them.
     pub fn optimize_for_inference(&mut self, options: InferenceOptions) {
         self.model.optimize_for_inference(options);
+        self.rewrites = self.rewrites.union(options);
+    }
+
+    /// The inference rewrites applied (see [`VcaPolicy::optimize_for_inference`]).
+    pub fn rewrites(&self) -> InferenceOptions {
+        self.rewrites
     }
 
     /// The network's inputs for one observation (batch of 1, on the policy's device, in the
