@@ -101,13 +101,7 @@ fn main() {
                 channels_last: false,
             },
         ),
-        (
-            "fold_cl",
-            InferenceOptions {
-                fold_batch_norm: true,
-                channels_last: true,
-            },
-        ),
+        ("fold_cl", InferenceOptions::ALL),
     ];
     let policies: Vec<(&str, LerobotAct)> = variants
         .iter()

@@ -224,10 +224,7 @@ fn bench_full(device: &str, n: usize, threads: usize) {
             println!("vca_full_parameters {} params", policy.parameter_count());
         }
         if optimise {
-            policy.optimize_for_inference(InferenceOptions {
-                fold_batch_norm: true,
-                channels_last: true,
-            });
+            policy.optimize_for_inference(InferenceOptions::ALL);
         }
         policy.predict_chunk(&obs).expect("warm-up");
         let mut times = Vec::new();

@@ -99,17 +99,33 @@ fn tracker_checkpoint_at_each_precision_on_the_cpu() {
     }
 }
 
-#[test]
-fn policy_checkpoint_at_each_precision_on_the_cpu() {
-    let dir = tempfile::tempdir().unwrap();
-    tch::manual_seed(5);
+/// vca-small on the CPU, sized for one arm (its proprio features, 6 joints and a gripper).
+fn one_arm_vca_small() -> VcaConfig {
     let mut c = VcaConfig::named("vca-small").unwrap();
     c.device = "cpu".into();
     c.proprio_dim = vca_protocol::msg::state_dim(1) as i64;
     c.action_dim = 7;
-    let stats = NormStats::identity(1, c.proprio_dim as usize, 7);
+    c
+}
+
+/// A freshly initialised policy of `c` with identity statistics, saved as `dir/ckpt`.
+fn saved_policy(c: &VcaConfig, dir: &Path) -> VcaPolicy {
+    let stats = NormStats::identity(
+        c.cameras.len(),
+        c.proprio_dim as usize,
+        c.action_dim as usize,
+    );
     let policy = VcaPolicy::new(c.clone(), stats).unwrap();
-    policy.save(&dir.path().join("ckpt")).unwrap();
+    policy.save(&dir.join("ckpt")).unwrap();
+    policy
+}
+
+#[test]
+fn policy_checkpoint_at_each_precision_on_the_cpu() {
+    let dir = tempfile::tempdir().unwrap();
+    tch::manual_seed(5);
+    let c = one_arm_vca_small();
+    let policy = saved_policy(&c, dir.path());
     let mut obs = blank_observation(&c);
     obs.proprio
         .iter_mut()
@@ -142,15 +158,10 @@ fn the_policy_is_served_with_its_inference_rewrites_unless_turned_off() {
     let dir = tempfile::tempdir().unwrap();
     tch::manual_seed(9);
     // ResNet trunks (frozen batch norms to fold) at a small view size.
-    let mut c = VcaConfig::named("vca-small").unwrap();
-    c.device = "cpu".into();
+    let mut c = one_arm_vca_small();
     c.image_encoder = EncoderKind::Resnet18;
     c.mask_encoder = EncoderKind::Resnet18;
-    c.proprio_dim = vca_protocol::msg::state_dim(1) as i64;
-    c.action_dim = 7;
-    let stats = NormStats::identity(c.cameras.len(), c.proprio_dim as usize, 7);
-    let policy = VcaPolicy::new(c.clone(), stats).unwrap();
-    policy.save(&dir.path().join("ckpt")).unwrap();
+    let policy = saved_policy(&c, dir.path());
     let mut obs = blank_observation(&c);
     for (i, v) in obs.proprio.iter_mut().enumerate() {
         *v = i as f32 * 0.05 - 0.3;

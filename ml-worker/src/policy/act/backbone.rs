@@ -363,10 +363,7 @@ mod tests {
         });
         let x = Tensor::randn([1, 3, 64, 64], (Kind::Float, Device::Cpu));
         let plain = tch::no_grad(|| net.layer4(&x));
-        net.optimize_for_inference(InferenceOptions {
-            fold_batch_norm: true,
-            channels_last: true,
-        });
+        net.optimize_for_inference(InferenceOptions::ALL);
         let fast = tch::no_grad(|| net.layer4(&x));
         let rel =
             (&fast - &plain).abs().max().double_value(&[]) / plain.abs().max().double_value(&[]);
