@@ -314,6 +314,8 @@ fn operator_actions_in_a_real_browser_reach_the_bus() {
                     header: Header::new(Time::now(), "worker"),
                     device: "cpu".into(),
                     fallback: "ground-truth-masks".into(),
+                    selected_class: 0,
+                    queued_classes: vec![2, 1],
                     ..WorkerHealth::default()
                 };
                 for _ in 0..3 {
@@ -338,7 +340,9 @@ fn operator_actions_in_a_real_browser_reach_the_bus() {
                 .and_then(|()| {
                     ensure(
                         text("worker").contains("ground-truth-masks")
-                            && text("worker").contains("cpu"),
+                            && text("worker").contains("cpu")
+                            // The target queue, 1-based as the class buttons.
+                            && text("worker").contains("next: 3, 2"),
                         || format!("ml-worker panel {:?}", text("worker")),
                     )
                 })

@@ -439,6 +439,7 @@
       ['chunks published', h.chunks_published],
       ['input skew', `${fmt(h.input_skew_ms)} ms`],
       ['policy class', h.selected_class === 255 ? 'none' : h.selected_class + 1],
+      ['target queue', (h.queued_classes || []).length ? 'next: ' + h.queued_classes.map((c) => c + 1).join(', ') : 'empty'],
       ['fallback', h.fallback || 'none', h.fallback ? 'bad' : ''],
       ['last error', h.last_error || '-', h.last_error ? 'bad' : ''],
     ]);

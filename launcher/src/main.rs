@@ -83,15 +83,18 @@ enum Cmd {
         /// as it was trained on, not resized ones); clicks are in these pixels.
         #[arg(long, value_name = "WxH", value_parser = vca_sim_scene::render::parse_size)]
         resolution: Option<(u32, u32)>,
-        /// A scripted operator: once rt-core is up, click head-camera pixel X,Y for class 0.
+        /// A scripted operator: once rt-core is up, click head-camera pixel X,Y for class 0;
+        /// given again, the next click is class 1, and so on (several need `[policy] targets =
+        /// "queue"` in the config: the clicks are then worked in click order).
         #[arg(long, value_parser = parse_xy)]
-        click: Option<(f32, f32)>,
+        click: Vec<(f32, f32)>,
         /// A scripted operator that clicks the object a trial of `vca eval` on this seed would
         /// target (the harness's choice), at its head-camera pixel in the scene `--seed` builds
         /// (at `--resolution` if given): the real processes on the eval's scenes and targets.
         #[arg(long, conflicts_with = "click")]
         click_target: bool,
-        /// End the demo once an object has been released at its goal (for scripted sessions).
+        /// End the demo once an object has been released at its goal, or as many as there are
+        /// `--click`s (for scripted sessions).
         #[arg(long)]
         exit_after_place: bool,
         /// The operator console binary; by default `vca-console` next to this binary when it
@@ -295,7 +298,7 @@ struct DemoArgs {
     seed: u64,
     fps: f64,
     resolution: Option<(u32, u32)>,
-    click: Option<Click>,
+    clicks: Vec<Click>,
     exit_after_place: bool,
     console: Option<PathBuf>,
     console_bind: String,
@@ -394,18 +397,32 @@ async fn demo(a: DemoArgs) -> Result<()> {
     let config = a.config.as_path();
     // Where the scripted operator clicks, worked out before anything starts: a target that
     // cannot be clicked is an error now, not after the processes came up.
-    let operator_click = match a.click {
-        Some(Click::At(x, y)) => Some((x, y, String::new())),
-        Some(Click::Target) => {
-            let (id, x, y) = eval_target(&a)?;
-            Some((
-                x,
-                y,
-                format!(" (object {id}, the eval's target for seed {})", a.seed),
-            ))
+    let mut operator_clicks = Vec::new();
+    for c in &a.clicks {
+        operator_clicks.push(match c {
+            Click::At(x, y) => (*x, *y, String::new()),
+            Click::Target => {
+                let (id, x, y) = eval_target(&a)?;
+                (
+                    x,
+                    y,
+                    format!(" (object {id}, the eval's target for seed {})", a.seed),
+                )
+            }
+        });
+    }
+    if operator_clicks.len() > 1 {
+        let robot = vca_robot::config::RobotConfig::load(config)?;
+        if robot.policy.targets != vca_robot::targets::TargetMode::Queue {
+            bail!(
+                "--click given {} times, but {} has [policy] targets = \"{}\": each click would \
+                 replace the one before; set targets = \"queue\" to work them in click order",
+                operator_clicks.len(),
+                config.display(),
+                robot.policy.targets.name()
+            );
         }
-        None => None,
-    };
+    }
     let buses = udp_buses(config)?;
     let mut processes = Vec::new();
     for (name, hub) in &buses {
@@ -593,17 +610,20 @@ async fn demo(a: DemoArgs) -> Result<()> {
     while let Ok(Some(_)) = proprio.try_recv() {}
     let first = proprio.next().await?.msg;
     tracing::info!(axes = first.joint_positions.len(), "rt-core is up");
-    if let Some((x, y, what)) = operator_click {
-        if !prompts
+    if !operator_clicks.is_empty()
+        && !prompts
             .wait_for_subscribers(Duration::from_secs(20))
             .await?
-        {
-            bail!("nobody subscribes to prompts within 20 s (vca-sim-scene not linked?)");
-        }
-        let p = click(0, x, y);
-        prompts.put(&p).await?;
-        println!("clicked class 0 at {x},{y}{what}");
+    {
+        bail!("nobody subscribes to prompts within 20 s (vca-sim-scene not linked?)");
     }
+    for (class, (x, y, what)) in operator_clicks.iter().enumerate() {
+        let class = u8::try_from(class).context("more --click than classes")?;
+        let p = click(class, *x, *y);
+        prompts.put(&p).await?;
+        println!("clicked class {class} at {x},{y}{what}");
+    }
+    let to_place = operator_clicks.len().max(1) as u64;
     let base = first.joint_positions.clone();
     let start = Instant::now();
     let mut next_chunk = Instant::now();
@@ -635,7 +655,7 @@ async fn demo(a: DemoArgs) -> Result<()> {
                 }
             }
         }
-        if a.exit_after_place && placed > 0 {
+        if a.exit_after_place && placed >= to_place {
             break;
         }
         while let Ok(Some(p)) = proprio.try_recv() {
@@ -758,8 +778,8 @@ async fn demo(a: DemoArgs) -> Result<()> {
     if s.chunks_accepted == 0 {
         bail!("rt-core accepted no chunk");
     }
-    if a.exit_after_place && placed == 0 {
-        bail!("no object reached its goal");
+    if a.exit_after_place && placed < to_place {
+        bail!("{placed} of {to_place} objects reached their goals");
     }
     Ok(())
 }
@@ -893,10 +913,10 @@ async fn main() -> Result<()> {
                 seed,
                 fps,
                 resolution,
-                click: match (click, click_target) {
-                    (Some((x, y)), _) => Some(Click::At(x, y)),
-                    (None, true) => Some(Click::Target),
-                    (None, false) => None,
+                clicks: if click_target {
+                    vec![Click::Target]
+                } else {
+                    click.into_iter().map(|(x, y)| Click::At(x, y)).collect()
                 },
                 exit_after_place,
                 console,

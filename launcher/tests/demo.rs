@@ -183,3 +183,82 @@ fn a_block_that_needs_a_handover_ends_in_its_bin_through_the_real_processes() {
     );
     assert_eq!(figure(&stdout, "demo_chunks_rejected "), 0.0, "{stdout}");
 }
+
+/// The target queue end to end (`[policy] targets = "queue"`): three blocks clicked at once, as
+/// classes 0, 1 and 2, through the real processes. The scripted expert works them in click
+/// order, the next one starting when the arms rest at home after the one before (the rule
+/// vca-ml applies to a learned policy), and all three end in their bins in that order.
+#[test]
+fn three_clicked_blocks_are_sorted_in_click_order_through_the_queue() {
+    siblings_built(&["vca-rt", "vca-sim-drives", "vca-sim-scene"]);
+    let dir = tempfile::tempdir().unwrap();
+    let config = sim_config(dir.path());
+    let text = std::fs::read_to_string(&config).unwrap();
+    assert!(text.contains("targets = \"last\""));
+    std::fs::write(
+        &config,
+        text.replace("targets = \"last\"", "targets = \"queue\""),
+    )
+    .unwrap();
+    let mut scene = scene_for(&config, 1);
+    // One-arm picks first (the shortest), in reverse scene order so that click order is not
+    // scene order.
+    let mut ids: Vec<u16> = scene.objects.iter().map(|o| o.id).rev().collect();
+    ids.sort_by_key(|&id| needs_handover(&scene, id));
+    let order: Vec<u16> = ids.into_iter().take(3).collect();
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_vca"));
+    cmd.arg("demo").arg("--config").arg(&config).args([
+        "--seed",
+        "1",
+        "--fps",
+        "2",
+        "--duration-s",
+        "200",
+        "--no-console",
+    ]);
+    for &id in &order {
+        let (x, y) = click_point(&mut scene, id);
+        cmd.arg("--click").arg(format!("{x},{y}"));
+    }
+    let out = cmd.arg("--exit-after-place").output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "vca demo failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for (class, id) in order.iter().enumerate() {
+        let expected = if class == 0 {
+            format!("event prompt class=0 object={id}")
+        } else {
+            format!("event queued class={class} object={id} ahead={class}")
+        };
+        assert!(stdout.contains(&expected), "no {expected:?}:\n{stdout}");
+    }
+    let placed: Vec<u16> = stdout
+        .lines()
+        .filter(|l| l.contains("event released object=") && l.contains("at_goal=true"))
+        .map(|l| {
+            l.split("object=")
+                .nth(1)
+                .unwrap()
+                .split(' ')
+                .next()
+                .unwrap()
+                .parse()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(placed, order, "sorted in click order:\n{stdout}");
+    // Each next target began when the one before was done (the arms at rest at home).
+    for (class, next) in [(0, "1"), (1, "2")] {
+        let done = format!("event target_done class={class} why=Rested next={next}");
+        assert!(stdout.contains(&done), "no {done:?}:\n{stdout}");
+    }
+    assert_eq!(
+        figure(&stdout, "demo_objects_placed_at_goal "),
+        3.0,
+        "{stdout}"
+    );
+    assert_eq!(figure(&stdout, "demo_chunks_rejected "), 0.0, "{stdout}");
+}

@@ -292,7 +292,11 @@ fn a_prompt_gives_masks_and_chunks_follow_proprio() {
         .unwrap();
     let health = bus.subscriber(topics::worker_health(&keys)).unwrap();
     let prompts = bus.publisher(topics::prompt(&keys)).unwrap();
-    let _worker = Kill(spawn_worker(&write_config(dir.path(), &endpoint, 20.0)));
+    // The clicks form a queue (`[policy] targets`): the first drives, later ones wait.
+    let config = write_config(dir.path(), &endpoint, 20.0);
+    let text = std::fs::read_to_string(&config).unwrap();
+    std::fs::write(&config, format!("{text}\n[policy]\ntargets = \"queue\"\n")).unwrap();
+    let _worker = Kill(spawn_worker(&config));
     let sources = Sources::start(&bus, 15.0, 1, 20.0);
 
     let h = wait_for(&health, Duration::from_secs(60), |_| true).expect("no WorkerHealth");
@@ -393,6 +397,20 @@ fn a_prompt_gives_masks_and_chunks_follow_proprio() {
         h.input_skew_ms
     );
     assert!(h.chunks_published >= 10 && h.frames_received > 0);
+    assert!(h.queued_classes.is_empty());
+
+    // A second click, class 0: queued behind class 1, which keeps driving.
+    prompts
+        .put_blocking(&Prompt {
+            seq: 2,
+            class_id: 0,
+            ..prompt
+        })
+        .unwrap();
+    wait_for(&health, Duration::from_secs(10), |h| {
+        h.selected_class == 1 && h.queued_classes == [0]
+    })
+    .expect("health never showed class 0 queued behind class 1");
 }
 
 #[test]

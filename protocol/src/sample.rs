@@ -265,6 +265,7 @@ pub fn all() -> Vec<AnyMessage> {
             selected_class: 1,
             fallback: String::new(),
             last_error: "policy: frame from wrist_right is 250 ms old".into(),
+            queued_classes: vec![3, 0],
         }
         .into(),
     ]

@@ -21,7 +21,11 @@ use crate::error::DecodeError;
 /// - 4: `OperatorCommand` kinds `HandoverBegin` (12) and `HandoverEnd` (13): the operator
 ///   labels a teleoperated handover (a version-3 rt-core would refuse them, so the bus says
 ///   so up front; recordings keep their layout).
-pub const PROTOCOL_VERSION: u16 = 4;
+/// - 5: `WorkerHealth.queued_classes` (`uint8[]`, appended after `last_error`): the classes
+///   waiting in the target queue, for the console (a version-4 receiver would misread the
+///   report, so the bus says so up front; episodes' recorded frames, proprio and actions keep
+///   their layout).
+pub const PROTOCOL_VERSION: u16 = 5;
 
 /// Key of the protocol version in MCAP channel metadata (value: the decimal version).
 pub const MCAP_METADATA_KEY: &str = "vca_protocol_version";
@@ -65,7 +69,7 @@ mod tests {
     #[test]
     fn tags() {
         let t = tag("vca_msgs/msg/Prompt");
-        assert_eq!(&t[..4], b"vc\x04\x00");
+        assert_eq!(&t[..4], b"vc\x05\x00");
         assert_eq!(check_tag(&t), Ok("vca_msgs/msg/Prompt"));
         assert_eq!(check_tag(b""), Err(DecodeError::MissingVersion));
         assert_eq!(check_tag(b"vc\x01"), Err(DecodeError::MissingVersion));
@@ -74,11 +78,11 @@ mod tests {
             Err(DecodeError::MissingVersion)
         );
         assert_eq!(
-            check_tag(b"vc\x04\x00\xff"),
+            check_tag(b"vc\x05\x00\xff"),
             Err(DecodeError::MissingVersion)
         );
         assert_eq!(
-            check_tag(&[b"vc\x04\x00".as_slice(), &[b'a'; 200]].concat()),
+            check_tag(&[b"vc\x05\x00".as_slice(), &[b'a'; 200]].concat()),
             Err(DecodeError::MissingVersion)
         );
         // A version-1 sender (before ActionChunk.handover) is told apart, not misread.
@@ -94,6 +98,14 @@ mod tests {
             check_tag(b"vc\x03\x00vca_msgs/msg/OperatorCommand"),
             Err(DecodeError::UnknownVersion {
                 got: 3,
+                supported: PROTOCOL_VERSION
+            })
+        );
+        // A version-4 worker (before WorkerHealth.queued_classes) too.
+        assert_eq!(
+            check_tag(b"vc\x04\x00vca_msgs/msg/WorkerHealth"),
+            Err(DecodeError::UnknownVersion {
+                got: 4,
                 supported: PROTOCOL_VERSION
             })
         );

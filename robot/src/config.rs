@@ -236,6 +236,10 @@ pub struct PolicyConfig {
     /// from the previous plan to itself, ms. A multiple of the policy period.
     #[serde(default = "default_rtc_horizon_ms")]
     pub rtc_horizon_ms: u32,
+    /// Which prompted class drives the policy: `last` (default: the last clicked) or `queue`
+    /// (the clicked classes in click order, each until it is done; [`crate::targets`]).
+    #[serde(default)]
+    pub targets: crate::targets::TargetMode,
 }
 
 /// How rt-core turns the stored action chunks into one target per policy tick.
@@ -314,6 +318,7 @@ impl Default for PolicyConfig {
             aggregator: AggregatorKind::default(),
             rtc_delay_ms: default_rtc_delay_ms(),
             rtc_horizon_ms: default_rtc_horizon_ms(),
+            targets: Default::default(),
         }
     }
 }
@@ -979,6 +984,27 @@ mod tests {
             "{e}"
         );
         assert!("fastest".parse::<AggregatorKind>().is_err());
+    }
+
+    #[test]
+    fn the_target_mode_is_last_or_queue() {
+        use crate::targets::TargetMode;
+        let text = std::fs::read_to_string(example()).unwrap();
+        assert!(text.contains("targets = \"last\""));
+        for mode in [TargetMode::Last, TargetMode::Queue] {
+            let edited = text.replacen(
+                "targets = \"last\"",
+                &format!("targets = \"{}\"", mode.name()),
+                1,
+            );
+            let c = RobotConfig::parse(&edited, &example()).unwrap();
+            assert_eq!(c.policy.targets, mode);
+        }
+        let e = refused("targets = \"last\"", "targets = \"fifo\"");
+        assert!(
+            e.contains("targets") && e.contains("fifo") && e.contains("queue"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -510,9 +510,7 @@ impl Expert {
             self.queued = Some(target);
             return Ok(());
         }
-        if scene.objects[i].place != Place::Table && scene.objects[i].place != Place::OnRod {
-            return Err(ExpertError::NotOnTable(target));
-        }
+        Self::check_target(scene, target)?;
         let from = if self.plan_done(t) {
             measured.to_vec()
         } else {
@@ -529,6 +527,18 @@ impl Expert {
         self.handover_rows = handover;
         self.start = t;
         self.mode = Mode::Task(target);
+        Ok(())
+    }
+
+    /// Whether instance `target` can be picked now: a graspable object lying on the table (or
+    /// on its rod).
+    pub fn check_target(scene: &Scene, target: u16) -> Result<(), ExpertError> {
+        let i = scene
+            .object_index(target)
+            .ok_or(ExpertError::NotAnObject(target))?;
+        if scene.objects[i].place != Place::Table && scene.objects[i].place != Place::OnRod {
+            return Err(ExpertError::NotOnTable(target));
+        }
         Ok(())
     }
 

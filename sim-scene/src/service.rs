@@ -8,6 +8,11 @@
 //! positive point, in head-camera pixels, picks the instance under it in the newest head frame's
 //! id buffer; that instance becomes the class's mask (published every frame while present) and
 //! the expert's target. A reset clears the class and sends the expert home.
+//!
+//! Which prompted class the expert works on is the rule every process shares
+//! ([`vca_robot::targets`], `[policy] targets`): with `last` each click retargets it (a click
+//! while an object is held waits for the current task), with `queue` the clicks are worked in
+//! click order, the next one starting when the arms rest at home after the current task.
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -17,6 +22,8 @@ use vca_protocol::msg::{
     Proprio, Time, WorkerHealth, WorkerRole,
 };
 use vca_protocol::rle;
+
+use vca_robot::targets::{TargetMode, TargetSelector};
 
 use crate::expert::{Expert, ExpertConfig, MODEL_ID};
 use crate::render::{Frame, PinholeCamera};
@@ -33,6 +40,8 @@ pub struct ServiceConfig {
     pub chunk_every: u64,
     /// Rendered size (width, height), pixels; `None`: each camera's configured size.
     pub resolution: Option<(u32, u32)>,
+    /// How clicks become the expert's targets (`[policy] targets`).
+    pub targets: TargetMode,
 }
 
 impl Default for ServiceConfig {
@@ -40,6 +49,7 @@ impl Default for ServiceConfig {
         ServiceConfig {
             chunk_every: 5,
             resolution: None,
+            targets: TargetMode::Last,
         }
     }
 }
@@ -54,7 +64,17 @@ pub enum PromptOutcome {
         /// Instance id.
         instance: u16,
     },
-    /// Class reset; the expert goes home.
+    /// Class `class` waits in the target queue for instance `instance` (`ahead` classes
+    /// before it, the one driving included).
+    Queued {
+        /// Class id.
+        class: u8,
+        /// Instance id.
+        instance: u16,
+        /// Classes before it.
+        ahead: usize,
+    },
+    /// Class reset; the expert goes home (or, in the queue, on to the next class).
     Reset(u8),
     /// Not acted on, and why.
     Ignored(String),
@@ -161,6 +181,9 @@ pub struct SimService {
     config: ServiceConfig,
     renderer: Renderer,
     classes: BTreeMap<u8, u16>,
+    targets: TargetSelector,
+    /// Lines about the target queue since the last [`SimService::take_queue_events`].
+    queue_events: Vec<String>,
     newest: Option<(u64, Vec<f64>)>,
     seq: u64,
     chunks: u64,
@@ -176,12 +199,21 @@ impl SimService {
         task::populate(&mut scene, spec);
         let expert = Expert::new(ExpertConfig::default(), spec.kind, &scene);
         let renderer = Renderer::new(&scene, config.resolution);
+        // The home pose in Proprio's joint order: arm by arm, joints then gripper.
+        let home = scene
+            .arms
+            .iter()
+            .flat_map(|a| a.home.iter().copied())
+            .collect();
+        let targets = TargetSelector::new(config.targets, home, expert.config().policy_hz);
         SimService {
             scene,
             expert,
             config,
             renderer,
             classes: BTreeMap::new(),
+            targets,
+            queue_events: Vec::new(),
             newest: None,
             seq: 0,
             chunks: 0,
@@ -198,6 +230,15 @@ impl SimService {
         self.scene.set_positions(&p.joint_positions)?;
         self.events.extend(self.scene.take_events());
         self.expert.update(&self.scene, p.t_obs, &p.joint_positions);
+        if let Some(a) = self.targets.on_proprio(p) {
+            self.queue_events.push(format!(
+                "target_done class={} why={:?} next={}",
+                a.class,
+                a.why,
+                a.next.map_or("none".into(), |c| c.to_string())
+            ));
+            self.start_selected(p.t_obs, &p.joint_positions);
+        }
         let first = self.newest.is_none();
         self.newest = Some((p.t_obs, p.joint_positions.clone()));
         if first || p.t_obs % self.config.chunk_every.max(1) == 0 {
@@ -238,7 +279,13 @@ impl SimService {
         let outcome = match p.kind {
             PromptKind::Reset => {
                 self.classes.remove(&p.class_id);
+                let before = self.targets.selected();
+                self.targets.on_prompt(p);
                 self.expert.on_reset(&self.scene, t, &q);
+                if self.targets.mode() == TargetMode::Queue && self.targets.selected() != before {
+                    // The reset cancelled the current target: on to the next one from here.
+                    self.start_selected(t, &q);
+                }
                 PromptOutcome::Reset(p.class_id)
             }
             PromptKind::Points | PromptKind::Box => {
@@ -261,22 +308,94 @@ impl SimService {
                     .render(&mut self.scene, head)
                     .id_at(x, y)
                     .unwrap_or(0);
-                match self.expert.on_prompt(&self.scene, instance, t, &q) {
-                    Ok(()) => {
-                        self.classes.insert(p.class_id, instance);
-                        PromptOutcome::Target {
-                            class: p.class_id,
-                            instance,
-                        }
+                let planned = match self.targets.mode() {
+                    TargetMode::Last => self.expert.on_prompt(&self.scene, instance, t, &q),
+                    TargetMode::Queue => Expert::check_target(&self.scene, instance),
+                };
+                if let Err(e) = planned {
+                    self.last_error = e.to_string();
+                    return (PromptOutcome::Ignored(e.to_string()), None);
+                }
+                self.classes.insert(p.class_id, instance);
+                self.targets.on_prompt(p);
+                let front = self.targets.selected() == Some(p.class_id);
+                if self.targets.mode() == TargetMode::Queue {
+                    if !front {
+                        let ahead = 1 + self
+                            .targets
+                            .queued()
+                            .iter()
+                            .take_while(|&&c| c != p.class_id)
+                            .count();
+                        return (
+                            PromptOutcome::Queued {
+                                class: p.class_id,
+                                instance,
+                                ahead,
+                            },
+                            None,
+                        );
                     }
-                    Err(e) => {
-                        self.last_error = e.to_string();
-                        return (PromptOutcome::Ignored(e.to_string()), None);
+                    // The queue's front: a new first target, or the driving class clicked
+                    // onto another object.
+                    if !self.start_selected(t, &q) {
+                        return (PromptOutcome::Ignored(self.last_error.clone()), None);
                     }
+                }
+                PromptOutcome::Target {
+                    class: p.class_id,
+                    instance,
                 }
             }
         };
         (outcome, Some(self.chunk(t)))
+    }
+
+    /// Starts the expert on the selected class's object at tick `t` (arms at `q`). A class
+    /// whose object cannot be picked any more (already sorted, say) leaves the queue, and the
+    /// next one is tried. Returns whether the expert started on one.
+    fn start_selected(&mut self, t: u64, q: &[f64]) -> bool {
+        while let Some(c) = self.targets.selected() {
+            let Some(&instance) = self.classes.get(&c) else {
+                self.drop_class(c);
+                continue;
+            };
+            match self.expert.on_prompt(&self.scene, instance, t, q) {
+                Ok(()) => {
+                    self.queue_events
+                        .push(format!("target class={c} object={instance}"));
+                    return true;
+                }
+                Err(e) => {
+                    self.last_error = e.to_string();
+                    self.queue_events.push(format!(
+                        "target_skipped class={c} object={instance} why={e}"
+                    ));
+                    self.drop_class(c);
+                }
+            }
+        }
+        false
+    }
+
+    /// Removes class `c` from the target selection (as its reset would).
+    fn drop_class(&mut self, c: u8) {
+        self.targets.on_prompt(&Prompt {
+            class_id: c,
+            kind: PromptKind::Reset,
+            ..Default::default()
+        });
+    }
+
+    /// Lines about the target queue since the last call (`target class=C object=I` when the
+    /// expert starts on a class, `target_done class=C why=W next=N`, `target_skipped ...`).
+    pub fn take_queue_events(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.queue_events)
+    }
+
+    /// The class driving the expert, and the classes queued after it.
+    pub fn targets(&self) -> (Option<u8>, Vec<u8>) {
+        (self.targets.selected(), self.targets.queued())
     }
 
     /// Names of the cameras, in order.
@@ -321,13 +440,12 @@ impl SimService {
             chunks_published: self.chunks,
             input_skew_ms: 0.0,
             selected_class: self
-                .classes
-                .keys()
-                .next()
-                .copied()
+                .targets
+                .selected()
                 .unwrap_or(vca_protocol::msg::NO_CLASS),
             fallback: "scripted expert; masks: simulator ground truth".into(),
             last_error: self.last_error.clone(),
+            queued_classes: self.targets.queued(),
         }
     }
 

@@ -23,11 +23,11 @@ use vca_ml_worker::service::health::{self, HealthInfo};
 use vca_ml_worker::service::models;
 use vca_ml_worker::service::policy_task::PolicyTask;
 use vca_ml_worker::service::stats::ServiceStats;
-use vca_ml_worker::service::targets::TargetSelector;
 use vca_ml_worker::service::tracker_task::TrackerTask;
 use vca_protocol::msg::WorkerRole;
 use vca_robot::action_bounds::ActionBounds;
 use vca_robot::config::RobotConfig;
+use vca_robot::targets::TargetSelector;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Role {
@@ -236,6 +236,12 @@ fn main() -> anyhow::Result<()> {
         None
     };
     if let Some(p) = policy {
+        let robot = robot_config(&args.config);
+        let targets = match &robot {
+            Some(r) => TargetSelector::for_robot(r),
+            None => TargetSelector::new(config.targets, Vec::new(), config.policy_rate_hz),
+        };
+        tracing::info!(mode = targets.mode().name(), "target selection");
         let mut cameras = BTreeMap::new();
         for c in &p.policy.config().cameras {
             cameras.insert(c.name.clone(), bus.camera_subscriber(&c.name)?);
@@ -248,10 +254,10 @@ fn main() -> anyhow::Result<()> {
             masks: bus.subscriber(topics::masks(&keys).with_queue(Queue::Fifo(64)))?,
             prompts: bus.subscriber(topics::prompt(&keys).with_queue(Queue::Fifo(64)))?,
             commands: bus.subscriber(topics::command(&keys).with_queue(Queue::Fifo(64)))?,
-            targets: TargetSelector::new(config.ml.targets),
+            targets,
             chunks: bus.publisher(topics::chunk(&keys))?,
             rate_hz: config.policy_rate_hz,
-            bounds: action_bounds(&args.config),
+            bounds: robot.as_ref().map(ActionBounds::from_config),
             stats: stats.clone(),
             fault: args.inject_fault,
         };
@@ -352,14 +358,15 @@ fn main() -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The robot's action ranges from the config, when it is a complete robot config (arms with
-/// joints and their limits, the URDF); otherwise none, said once: rt-core still rejects a chunk
-/// with a value outside its ranges.
-fn action_bounds(config: &std::path::Path) -> Option<ActionBounds> {
+/// The whole robot config, when the file is one (arms with joints and their limits, the
+/// URDF): the policy's chunks are kept in its action ranges and queued targets end when the
+/// arms rest at its home pose. Otherwise none, said once: rt-core still rejects a chunk with a
+/// value outside its ranges, and queued targets end only when their masks go.
+fn robot_config(config: &std::path::Path) -> Option<RobotConfig> {
     match RobotConfig::load(config) {
-        Ok(robot) => Some(ActionBounds::from_config(&robot)),
+        Ok(robot) => Some(robot),
         Err(e) => {
-            tracing::warn!(error = %e, "no robot ranges to keep the chunks in: published as predicted");
+            tracing::warn!(error = %e, "not a complete robot config: chunks published as predicted, queued targets end by their masks only");
             None
         }
     }

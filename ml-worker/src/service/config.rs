@@ -1,9 +1,11 @@
 //! The `[ml]` section of the robot config, and the parts of the rest of the file the worker
-//! checks its models against (`[[camera]]`, `[[arm]]`, `[rates] policy_hz`).
+//! checks its models against (`[[camera]]`, `[[arm]]`, `[rates] policy_hz`), and `[policy]
+//! targets`.
 
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
+use vca_robot::targets::TargetMode;
 
 /// Why the worker's configuration cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -57,10 +59,6 @@ pub struct MlSection {
     /// checkpoint's for the policy.
     #[serde(default)]
     pub precision: Option<String>,
-    /// Which class drives the policy: `last` (the last prompted or selected, default) or
-    /// `queue` (prompted classes one after another, `service::targets`).
-    #[serde(default)]
-    pub targets: super::targets::TargetMode,
     /// Camera the tracker follows (default `head`).
     #[serde(default = "default_tracker_camera")]
     pub tracker_camera: String,
@@ -101,7 +99,6 @@ impl Default for MlSection {
             policy_checkpoint: None,
             device: default_device(),
             precision: None,
-            targets: Default::default(),
             tracker_camera: default_tracker_camera(),
             classes: default_classes(),
             policy_rate_hz: None,
@@ -126,6 +123,13 @@ struct Rates {
     policy_hz: Option<f64>,
 }
 
+/// `[policy]`, as far as the worker reads it (rt-core checks the rest).
+#[derive(Debug, Deserialize)]
+struct Policy {
+    #[serde(default)]
+    targets: TargetMode,
+}
+
 #[derive(Debug, Deserialize)]
 struct File {
     #[serde(default)]
@@ -136,6 +140,8 @@ struct File {
     arm: Vec<toml::Value>,
     #[serde(default)]
     rates: Option<Rates>,
+    #[serde(default)]
+    policy: Option<Policy>,
 }
 
 /// What the worker reads from the robot config.
@@ -149,6 +155,8 @@ pub struct MlConfig {
     pub arms: usize,
     /// Policy steps per second at most, Hz (> 0).
     pub policy_rate_hz: f64,
+    /// `[policy] targets`: which prompted class drives the policy.
+    pub targets: TargetMode,
 }
 
 impl MlConfig {
@@ -196,6 +204,7 @@ impl MlConfig {
             cameras: file.camera,
             arms: file.arm.len(),
             policy_rate_hz,
+            targets: file.policy.map(|p| p.targets).unwrap_or_default(),
         })
     }
 
@@ -225,6 +234,14 @@ mod tests {
         assert_eq!(c.policy_rate_hz, 50.0);
         assert_eq!(c.camera("head").unwrap().height, 48);
         assert_eq!(c.arms, 0);
+        assert_eq!(c.targets, TargetMode::Last);
+        // `[policy] targets` is read, the rest of `[policy]` left to rt-core.
+        let c = MlConfig::parse(
+            "[policy]\ntargets = \"queue\"\naggregator = \"latest\"\n",
+            Path::new("/etc/vca/robot.toml"),
+        )
+        .unwrap();
+        assert_eq!(c.targets, TargetMode::Queue);
     }
 
     #[test]

@@ -43,6 +43,7 @@ pub fn report(info: &HealthInfo, stats: &ServiceStats) -> WorkerHealth {
         selected_class: stats.selected_class().unwrap_or(NO_CLASS),
         fallback: info.fallback.clone(),
         last_error: stats.last_error(),
+        queued_classes: stats.queued_classes(),
     }
 }
 

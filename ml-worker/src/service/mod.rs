@@ -5,8 +5,9 @@
 //! worker checks), [`models`] (loading or random-initialising the networks, refusing mismatches),
 //! [`frames`] (camera frames to RGB, the ring of recent frames), [`latency`] (p50/p99 windows),
 //! [`stats`] (counters shared with the health report), [`precision`] (`[ml] precision` per
-//! model and device), [`targets`] (which class drives the policy), [`fatal`] (model failures
-//! that end a task), [`tracker_task`], [`policy_task`] and [`health`].
+//! model and device), [`fatal`] (model failures that end a task), [`tracker_task`], [`policy_task`] and [`health`].
+//! Which prompted class drives the policy, and when a queued target is done, is the robot
+//! crate's rule (`vca_robot::targets`), shared with the simulator's expert.
 
 pub mod config;
 pub mod fatal;
@@ -17,5 +18,4 @@ pub mod models;
 pub mod policy_task;
 pub mod precision;
 pub mod stats;
-pub mod targets;
 pub mod tracker_task;

@@ -22,9 +22,9 @@ use vca_protocol::rle;
 use super::fatal::{Fault, guarded, maybe_inject};
 use super::frames::{resize_image, resize_mask, to_rgb};
 use super::stats::ServiceStats;
-use super::targets::TargetSelector;
 use crate::policy::vca::{Image, Mask, Observation, VcaPolicy};
 use vca_robot::action_bounds::ActionBounds;
+use vca_robot::targets::{Advance, TargetSelector};
 
 /// `tracing` target of the per-step input log (debug level).
 pub const INPUT_LOG_TARGET: &str = "vca_ml::policy_input";
@@ -49,7 +49,7 @@ pub struct PolicyTask {
     pub prompts: Subscriber<Prompt>,
     /// Operator commands (`SelectClass`).
     pub commands: Subscriber<OperatorCommand>,
-    /// Which class drives the policy.
+    /// Which class drives the policy (fed every prompt, command, mask and stepped Proprio).
     pub targets: TargetSelector,
     /// Where chunks go.
     pub chunks: Publisher<ActionChunk>,
@@ -103,7 +103,17 @@ pub fn class_mask(
     }
 }
 
+/// Logs the queue moving on.
+fn log_advance(a: &Advance) {
+    tracing::info!(class = a.class, why = ?a.why, next = ?a.next, "target done: next in the queue");
+}
+
 impl PolicyTask {
+    fn publish_targets(&self) {
+        self.stats.set_selected_class(self.targets.selected());
+        self.stats.set_queued_classes(self.targets.queued());
+    }
+
     fn take_inputs(&mut self, images: &mut BTreeMap<String, (i64, Image)>) -> Option<Masks> {
         for p in drain(&self.prompts) {
             self.targets.on_prompt(&p);
@@ -116,7 +126,7 @@ impl PolicyTask {
             self.targets.on_masks(&m);
             last = Some(m);
         }
-        self.stats.set_selected_class(self.targets.selected());
+        self.publish_targets();
         for (name, sub) in &self.cameras {
             if let Ok(Some(r)) = sub.try_recv() {
                 match to_rgb(&r.msg) {
@@ -172,6 +182,10 @@ impl PolicyTask {
             let Some(proprio) = proprio else {
                 continue;
             };
+            if let Some(a) = self.targets.on_proprio(&proprio) {
+                log_advance(&a);
+                self.publish_targets();
+            }
             if last_t_obs == Some(proprio.t_obs) || images.len() < self.cameras.len() {
                 continue;
             }

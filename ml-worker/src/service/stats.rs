@@ -28,6 +28,7 @@ pub struct ServiceStats {
     policy: Mutex<LatencyWindow>,
     skew_ms: Mutex<f32>,
     selected_class: Mutex<Option<u8>>,
+    queued_classes: Mutex<Vec<u8>>,
     last_error: Mutex<String>,
     fatal: Mutex<String>,
 }
@@ -45,6 +46,7 @@ impl Default for ServiceStats {
             policy: Mutex::new(LatencyWindow::new(LATENCY_WINDOW)),
             skew_ms: Mutex::new(0.0),
             selected_class: Mutex::new(None),
+            queued_classes: Mutex::new(Vec::new()),
             last_error: Mutex::new(String::new()),
             fatal: Mutex::new(String::new()),
         }
@@ -95,6 +97,14 @@ impl ServiceStats {
     /// The class driving the policy, if any.
     pub fn selected_class(&self) -> Option<u8> {
         *lock(&self.selected_class)
+    }
+    /// Sets the classes waiting after the selected one (the target queue), in order.
+    pub fn set_queued_classes(&self, classes: Vec<u8>) {
+        *lock(&self.queued_classes) = classes;
+    }
+    /// The classes waiting after the selected one, in order.
+    pub fn queued_classes(&self) -> Vec<u8> {
+        lock(&self.queued_classes).clone()
     }
     /// Records an error (logged by the caller).
     pub fn set_error(&self, error: impl Into<String>) {

@@ -82,6 +82,9 @@ pub struct WorkerHealth {
     pub fallback: String,
     /// The newest error, empty when none.
     pub last_error: String,
+    /// Classes waiting after [`WorkerHealth::selected_class`] in the target queue (`[policy]
+    /// targets = "queue"`), in the order they will drive; empty otherwise.
+    pub queued_classes: Vec<u8>,
 }
 
 impl Message for WorkerHealth {
@@ -107,7 +110,9 @@ impl Message for WorkerHealth {
                uint8 selected_class\n\
                # what runs in place of a model, empty when nothing does\n\
                string fallback\n\
-               string last_error\n",
+               string last_error\n\
+               # classes waiting after selected_class in the target queue, in order\n\
+               uint8[] queued_classes\n",
         deps: &[Header::DEF, LatencyStats::DEF],
     };
 
@@ -121,6 +126,14 @@ impl Message for WorkerHealth {
             check::range(
                 "WorkerHealth.selected_class",
                 f64::from(self.selected_class),
+                0.0,
+                f64::from(crate::msg::MAX_CLASSES - 1),
+            )?;
+        }
+        for &c in &self.queued_classes {
+            check::range(
+                "WorkerHealth.queued_classes",
+                f64::from(c),
                 0.0,
                 f64::from(crate::msg::MAX_CLASSES - 1),
             )?;

@@ -121,6 +121,7 @@ async fn main() -> Result<()> {
         ServiceConfig {
             chunk_every: cli.chunk_every.max(1),
             resolution: cli.resolution,
+            targets: config.policy.targets,
         },
     );
     let names = service.camera_names();
@@ -216,7 +217,8 @@ async fn main() -> Result<()> {
                     Ok(None) => {}
                     Err(e) => tracing::warn!(%e, "Proprio does not fit the scene"),
                 }
-                for (_, line) in service.take_events() {
+                let scene_lines = service.take_events().into_iter().map(|(_, line)| line);
+                for line in scene_lines.chain(service.take_queue_events()) {
                     // On stdout for the launcher (and tests): one event per line.
                     println!("event {line}");
                     tracing::info!("{line}");
@@ -230,7 +232,14 @@ async fn main() -> Result<()> {
                     PromptOutcome::Target { class, instance } => {
                         println!("event prompt class={class} object={instance}");
                     }
+                    PromptOutcome::Queued { class, instance, ahead } => {
+                        println!("event queued class={class} object={instance} ahead={ahead}");
+                    }
                     PromptOutcome::Reset(class) => println!("event reset class={class}"),
+                }
+                for line in service.take_queue_events() {
+                    println!("event {line}");
+                    tracing::info!("{line}");
                 }
                 if let Some(chunk) = chunk.filter(|_| publish_expert) {
                     chunks.put(&chunk).await?;
