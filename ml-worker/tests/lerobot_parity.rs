@@ -15,7 +15,6 @@
 //! fails, unless `VCA_SKIP_PY_ORACLES=1` says to skip the Python oracles on purpose.
 
 use std::collections::HashMap;
-use std::hash::{DefaultHasher, Hash, Hasher};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
@@ -24,65 +23,15 @@ use tch::{Device, Tensor};
 use vca_ml_worker::policy::act::model::StateDictError;
 use vca_ml_worker::policy::act::{CheckpointError, InferenceOptions, LerobotAct};
 
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
+mod lerobot_common;
 
-/// The LeRobot venv's python, or `None` when skipping was asked for.
-fn lerobot_python() -> Option<PathBuf> {
-    if std::env::var_os("VCA_SKIP_PY_ORACLES").is_some_and(|v| v == "1") {
-        eprintln!("VCA_SKIP_PY_ORACLES=1: skipping the LeRobot parity check");
-        return None;
-    }
-    let setup = workspace_root().join("python/crosscheck/setup-lerobot-venv");
-    let out = Command::new(&setup)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run {}: {e}", setup.display()));
-    assert!(
-        out.status.success(),
-        "{} failed (set VCA_SKIP_PY_ORACLES=1 to skip the Python oracles deliberately):\n{}",
-        setup.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let venv = String::from_utf8(out.stdout).unwrap();
-    let venv = venv.lines().last().expect("venv path on the last line");
-    Some(Path::new(venv).join("bin/python"))
-}
+use lerobot_common::{lerobot_python, made_by_lerobot, script as oracle_script};
 
 /// The oracle's output folder: `<case>/policy/` and `<case>/io.safetensors` for the cases
-/// `small` and `variant`. Made once per version of the oracle script and Python (nextest runs
-/// each test in its own process, so the folder lives in cargo's target tmpdir, keyed by a hash
-/// of both, and `flock` lets one process make it while the others wait).
+/// `small` and `variant` (`lerobot_act.py parity`).
 fn oracle() -> Option<&'static Path> {
     static DIR: OnceLock<Option<PathBuf>> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let python = lerobot_python()?;
-        let script = workspace_root().join("python/crosscheck/lerobot_act.py");
-        let mut hasher = DefaultHasher::new();
-        std::fs::read(&script).unwrap().hash(&mut hasher);
-        python.hash(&mut hasher);
-        let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
-            .join(format!("lerobot-act-{:016x}", hasher.finish()));
-        let make =
-            r#"[ -f "$1/done" ] || { rm -rf "$1" && "$2" "$3" parity "$1" && touch "$1/done"; }"#;
-        let out = Command::new("flock")
-            .arg(dir.with_extension("lock"))
-            .args(["sh", "-c", make, "sh"])
-            .args([&dir, &python, &script])
-            .env("OMP_NUM_THREADS", "2")
-            .output()
-            .expect("run flock (util-linux)");
-        assert!(
-            out.status.success(),
-            "lerobot_act.py failed:\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        Some(dir)
-    })
-    .as_deref()
+    DIR.get_or_init(|| made_by_lerobot("parity")).as_deref()
 }
 
 const CASES: [&str; 2] = ["small", "variant"];
@@ -173,7 +122,7 @@ fn the_cases_cover_what_they_claim() {
 fn lerobot_loads_what_we_save_and_gives_the_same_actions() {
     let Some(dir) = oracle() else { return };
     let python = lerobot_python().unwrap();
-    let script = workspace_root().join("python/crosscheck/lerobot_act.py");
+    let script = oracle_script();
     for case in CASES {
         let io_in = dir.join(case).join("io.safetensors");
         let policy = LerobotAct::load(&dir.join(case).join("policy"), Device::Cpu).unwrap();

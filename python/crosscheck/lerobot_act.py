@@ -8,6 +8,13 @@ ml-worker/benches/act_latency.rs).
                                       go to OUT_DIR/<name>/io.safetensors. `small`: post-norm, ReLU,
                                       one camera, resnet18, CVAE. `variant`: pre-norm, GELU, two
                                       cameras, resnet34, no CVAE, two decoder layers, min/max state.
+    lerobot_act.py robot OUT_DIR      a small ACT with random weights fitted to the simulated robot
+                                      (config/sim.toml): cameras head, wrist_left, wrist_right at
+                                      3x48x64, state 14 (joint positions and grippers), action 14,
+                                      chunk 10, saved by LeRobot to OUT_DIR/policy; one observation
+                                      whose images are 8-bit values / 255 (as a camera gives them)
+                                      and LeRobot's actions for it go to OUT_DIR/io.safetensors
+                                      (ml-worker/tests/lerobot_serving.rs: vca-ml serving it).
     lerobot_act.py bench OUT_DIR N T  LeRobot's default ACT (one camera 3x480x640, state 14,
                                       action 14, chunk 100) saved to OUT_DIR/policy; prints the
                                       median of N timed predict_action_chunk calls on T threads as
@@ -41,10 +48,13 @@ STATE, ACTION, CAM = "observation.state", "action", "observation.images.top"
 WRIST = "observation.images.wrist"
 
 
+ROBOT_CAMERAS = ["observation.images.head", "observation.images.wrist_left", "observation.images.wrist_right"]
+
+
 def make_config(kind: str) -> ACTConfig:
-    """`default` (LeRobot's defaults), `small` or `variant` (see the module doc)."""
-    image_shape = {"default": (3, 480, 640), "small": (3, 64, 96), "variant": (3, 64, 64)}[kind]
-    cameras = [CAM, WRIST] if kind == "variant" else [CAM]
+    """`default` (LeRobot's defaults), `small`, `variant` or `robot` (see the module doc)."""
+    image_shape = {"default": (3, 480, 640), "small": (3, 64, 96), "variant": (3, 64, 64), "robot": (3, 48, 64)}[kind]
+    cameras = {"variant": [CAM, WRIST], "robot": ROBOT_CAMERAS}.get(kind, [CAM])
     features = dict(
         input_features={
             STATE: PolicyFeature(type=FeatureType.STATE, shape=(14,)),
@@ -57,7 +67,7 @@ def make_config(kind: str) -> ACTConfig:
     if kind == "default":
         return ACTConfig(**features)
     small = dict(chunk_size=10, n_action_steps=10, dim_model=64, n_heads=4, dim_feedforward=128)
-    if kind == "small":
+    if kind in ("small", "robot"):
         return ACTConfig(
             **features,
             **small,
@@ -169,6 +179,20 @@ def parity(out: Path) -> None:
         print(f"parity {kind}: actions", tuple(actions.shape), "mean |a|", actions.abs().mean().item())
 
 
+def robot(out: Path) -> None:
+    config = make_config("robot")
+    path = save(config, out, seed=11)
+    policy, pre, post = load(path)
+    obs = inputs(config, batch=1, seed=11)
+    gen = torch.Generator().manual_seed(12)
+    for cam in ROBOT_CAMERAS:
+        obs[cam] = torch.randint(0, 256, obs[cam].shape, generator=gen).float() / 255.0
+    _, actions = run(policy, pre, post, obs)
+    tensors = {"actions": actions.contiguous(), **{f"obs/{k}": v.contiguous() for k, v in obs.items()}}
+    save_file(tensors, str(out / "io.safetensors"))
+    print("robot: actions", tuple(actions.shape), "mean |a|", actions.abs().mean().item())
+
+
 def time_chunks(policy, pre, obs: dict, n: int) -> list[float]:
     """Milliseconds of n predict_action_chunk calls (after one warm-up), preprocessing excluded."""
     batch = pre(dict(obs))
@@ -214,6 +238,8 @@ if __name__ == "__main__":
         out.mkdir(parents=True, exist_ok=True)
     if mode == "parity":
         parity(out)
+    elif mode == "robot":
+        robot(out)
     elif mode == "run":
         from safetensors.torch import load_file
 
@@ -226,4 +252,4 @@ if __name__ == "__main__":
     elif mode == "time":
         time_saved(out, int(sys.argv[3]), int(sys.argv[4]))
     else:
-        sys.exit(f"unknown mode {mode!r} (parity | run | bench | time)")
+        sys.exit(f"unknown mode {mode!r} (parity | robot | run | bench | time)")

@@ -243,7 +243,7 @@ fn main() -> anyhow::Result<()> {
         };
         tracing::info!(mode = targets.mode().name(), "target selection");
         let mut cameras = BTreeMap::new();
-        for c in &p.policy.config().cameras {
+        for c in p.policy.cameras() {
             cameras.insert(c.name.clone(), bus.camera_subscriber(&c.name)?);
         }
         let task = PolicyTask {

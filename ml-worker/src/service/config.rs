@@ -73,6 +73,11 @@ pub struct MlSection {
     /// default; `false` serves the network as trained (`vca-ml --no-inference-rewrites`).
     #[serde(default = "default_inference_rewrites")]
     pub inference_rewrites: bool,
+    /// A LeRobot ACT policy's `observation.state`: `joints` (the measured joint positions and
+    /// grippers, 7 per arm; default) or `proprio` (the 29 proprio features); see
+    /// `service::served`.
+    #[serde(default)]
+    pub lerobot_state: super::served::LerobotState,
 }
 
 fn default_tracker_config() -> String {
@@ -103,6 +108,7 @@ impl Default for MlSection {
             classes: default_classes(),
             policy_rate_hz: None,
             inference_rewrites: default_inference_rewrites(),
+            lerobot_state: Default::default(),
         }
     }
 }

@@ -5,7 +5,8 @@
 //! worker checks), [`models`] (loading or random-initialising the networks, refusing mismatches),
 //! [`frames`] (camera frames to RGB, the ring of recent frames), [`latency`] (p50/p99 windows),
 //! [`stats`] (counters shared with the health report), [`precision`] (`[ml] precision` per
-//! model and device), [`fatal`] (model failures that end a task), [`tracker_task`], [`policy_task`] and [`health`].
+//! model and device), [`served`] (a VCA checkpoint or a LeRobot ACT directory, fitted to the
+//! robot), [`fatal`] (model failures that end a task), [`tracker_task`], [`policy_task`] and [`health`].
 //! Which prompted class drives the policy, and when a queued target is done, is the robot
 //! crate's rule (`vca_robot::targets`), shared with the simulator's expert.
 
@@ -17,5 +18,6 @@ pub mod latency;
 pub mod models;
 pub mod policy_task;
 pub mod precision;
+pub mod served;
 pub mod stats;
 pub mod tracker_task;

@@ -8,6 +8,7 @@ use tch::{Device, nn};
 use super::config::MlConfig;
 use super::fatal::{first_line, guarded};
 use super::precision::{ServicePrecision, apply_tracker_precision, policy_precision};
+use super::served::{LEROBOT_MARKER, LerobotPolicy, LerobotState, ServedPolicy};
 use crate::device::DeviceRequest;
 use crate::policy::act::InferenceOptions;
 use crate::policy::vca::{Image, Mask, NormStats, Observation, Vca, VcaConfig, VcaPolicy};
@@ -69,8 +70,9 @@ pub enum ModelError {
 const TRACKER_HINT: &str = "convert an official EfficientTAM checkpoint with \
     python/tools/convert-tracker-checkpoint (docs/tracker.md) and set [ml] tracker_checkpoint, \
     or run with --random-weights for tests";
-const POLICY_HINT: &str = "train one with vca-train (docs/vca-checkpoint.md) and set \
-    [ml] policy_checkpoint to its directory, or run with --random-weights for tests";
+const POLICY_HINT: &str = "train one with vca-train (docs/vca-checkpoint.md), or take a \
+    LeRobot ACT policy directory, and set [ml] policy_checkpoint to it, or run with \
+    --random-weights for tests";
 
 /// The loaded tracker, with its id for health reports.
 #[derive(Debug)]
@@ -89,8 +91,8 @@ pub struct LoadedTracker {
 #[derive(Debug)]
 pub struct LoadedPolicy {
     /// The policy.
-    pub policy: VcaPolicy,
-    /// `name:dir` or `name:random`.
+    pub policy: ServedPolicy,
+    /// `name:dir`, `name:random`, or `lerobot-act:dir`.
     pub model_id: String,
 }
 
@@ -211,6 +213,9 @@ pub fn load_policy(
             let dir = config.ml.policy_checkpoint.clone();
             existing("policy", dir.as_deref(), "config.json", POLICY_HINT)?;
             let dir = dir.unwrap_or_default();
+            if dir.join(LEROBOT_MARKER).exists() {
+                return load_lerobot(config, &dir, device);
+            }
             let p = VcaPolicy::load(&dir, Some(device))?;
             let id = format!("{}:{}", p.config().name, dir.display());
             match &config.ml.precision {
@@ -223,14 +228,72 @@ pub fn load_policy(
             }
         }
     };
-    let mut policy = policy;
+    check_fit(config, policy.config(), &model_id)?;
+    serve(config, ServedPolicy::Vca(Box::new(policy)), model_id)
+}
+
+/// The served policy with its inference rewrites (unless `[ml] inference_rewrites = false`),
+/// once its probe forward pass has run.
+fn serve(
+    config: &MlConfig,
+    mut policy: ServedPolicy,
+    model_id: String,
+) -> Result<LoadedPolicy, ModelError> {
     if config.ml.inference_rewrites {
         policy.optimize_for_inference(InferenceOptions::ALL);
     }
     tracing::info!(model = %model_id, rewrites = ?policy.rewrites(), "policy inference rewrites");
-    check_fit(config, policy.config(), &model_id)?;
     probe_policy(&policy, &model_id)?;
     Ok(LoadedPolicy { policy, model_id })
+}
+
+/// A LeRobot ACT policy directory, fitted to the robot (`service::served`): its cameras by
+/// name among the robot's, its state and action sizes against the robot's arms. Served in f32.
+fn load_lerobot(config: &MlConfig, dir: &Path, device: Device) -> Result<LoadedPolicy, ModelError> {
+    let model_id = format!("lerobot-act:{}", dir.display());
+    let mismatch = |mismatch: String| ModelError::Mismatch {
+        checkpoint: model_id.clone(),
+        mismatch,
+    };
+    if precision(config)? != ServicePrecision::F32 {
+        return Err(ModelError::PrecisionUnsupported(format!(
+            "[ml] precision: a LeRobot ACT policy ({}) is served in f32",
+            dir.display()
+        )));
+    }
+    let cameras: Vec<&str> = config.cameras.iter().map(|c| c.name.as_str()).collect();
+    let state = config.ml.lerobot_state;
+    let p = LerobotPolicy::load(dir, device, &cameras, state).map_err(mismatch)?;
+    if config.arms > 0 {
+        let arms = config.arms as i64;
+        let (want, what) = match state {
+            LerobotState::Joints => (7 * arms, "joint positions and grippers"),
+            LerobotState::Proprio => (
+                vca_protocol::msg::state_dim(u8::try_from(arms).unwrap_or(u8::MAX)) as i64,
+                "proprio features",
+            ),
+        };
+        if let Some(have) = p.act().config().state_dim()
+            && have != want
+        {
+            return Err(mismatch(format!(
+                "observation.state has {have} values but [ml] lerobot_state = {:?} gives {want} \
+                 ({what} of {} arm(s))",
+                state.name(),
+                config.arms
+            )));
+        }
+        let action = p.act().config().action_dim();
+        if action != 7 * arms {
+            return Err(mismatch(format!(
+                "action has {action} values but {} arm(s) of 6 joints and a gripper take {}",
+                config.arms,
+                7 * arms
+            )));
+        }
+    }
+    tracing::info!(model = %model_id, state = state.name(), "LeRobot ACT policy fitted to the robot");
+    serve(config, ServedPolicy::Lerobot(Box::new(p)), model_id)
 }
 
 /// `policy` at precision `wanted` (its weights copied into a network built with that
@@ -253,11 +316,19 @@ fn with_precision(
 
 /// A blank observation of the policy's sizes (probe input).
 pub fn blank_observation(c: &VcaConfig) -> Observation {
+    blank_observation_for(&c.cameras, c.proprio_dim as usize)
+}
+
+/// A blank observation of these cameras and state size.
+fn blank_observation_for(
+    cameras: &[crate::policy::vca::CameraConfig],
+    state: usize,
+) -> Observation {
     let mut obs = Observation {
-        proprio: vec![0.0; c.proprio_dim as usize],
+        proprio: vec![0.0; state],
         ..Default::default()
     };
-    for cam in &c.cameras {
+    for cam in cameras {
         let (h, w) = (cam.height as usize, cam.width as usize);
         obs.images.insert(
             cam.name.clone(),
@@ -276,8 +347,12 @@ pub fn blank_observation(c: &VcaConfig) -> Observation {
 
 /// One forward pass on a blank observation: a checkpoint that loads but cannot run (a bad
 /// shape, a precision the device lacks) is refused at start.
-fn probe_policy(policy: &VcaPolicy, model_id: &str) -> Result<(), ModelError> {
-    let obs = blank_observation(policy.config());
+fn probe_policy(policy: &ServedPolicy, model_id: &str) -> Result<(), ModelError> {
+    let state = match policy {
+        ServedPolicy::Vca(p) => p.config().proprio_dim,
+        ServedPolicy::Lerobot(p) => p.act().config().state_dim().unwrap_or(0),
+    };
+    let obs = blank_observation_for(policy.cameras(), state as usize);
     let probe = |message: String| ModelError::Probe {
         what: "policy",
         model_id: model_id.to_owned(),

@@ -21,8 +21,9 @@ use vca_protocol::rle;
 
 use super::fatal::{Fault, guarded, maybe_inject};
 use super::frames::{resize_image, resize_mask, to_rgb};
+use super::served::ServedPolicy;
 use super::stats::ServiceStats;
-use crate::policy::vca::{Image, Mask, Observation, VcaPolicy};
+use crate::policy::vca::{Image, Mask, Observation};
 use vca_robot::action_bounds::ActionBounds;
 use vca_robot::targets::{Advance, TargetSelector};
 
@@ -35,8 +36,8 @@ const WAIT: Duration = Duration::from_millis(50);
 /// Everything the policy thread owns.
 #[derive(Debug)]
 pub struct PolicyTask {
-    /// The policy.
-    pub policy: VcaPolicy,
+    /// The policy (a VCA checkpoint or a LeRobot ACT).
+    pub policy: ServedPolicy,
     /// Model id for the chunks.
     pub model_id: String,
     /// One newest-only subscriber per policy camera, by name.
@@ -132,13 +133,7 @@ impl PolicyTask {
                 match to_rgb(&r.msg) {
                     Ok(img) => {
                         // Resized once on arrival, not at every step that uses it.
-                        let img = match self
-                            .policy
-                            .config()
-                            .cameras
-                            .iter()
-                            .find(|c| &c.name == name)
-                        {
+                        let img = match self.policy.cameras().iter().find(|c| &c.name == name) {
                             Some(c) => resize_image(&img, c.height as usize, c.width as usize),
                             None => img,
                         };
@@ -193,12 +188,12 @@ impl PolicyTask {
             last_step = Some(arrived);
             let class = self.targets.selected();
             let mut obs = Observation {
-                proprio: proprio.state.clone(),
+                proprio: self.policy.state_of(&proprio),
                 ..Default::default()
             };
             let p_ns = proprio.header.stamp.as_nanos();
             let (mut skew_ns, mut mask_stamp, mut mask_pixels) = (0i64, 0i64, 0usize);
-            for cam in &self.policy.config().cameras {
+            for cam in self.policy.cameras() {
                 let (h, w) = (cam.height as usize, cam.width as usize);
                 if let Some((stamp, img)) = images.get(&cam.name) {
                     skew_ns = skew_ns.max((stamp - p_ns).abs());
