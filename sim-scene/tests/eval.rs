@@ -542,3 +542,128 @@ fn the_reset_probe_judges_the_return_home_and_reset_episodes_record_it() {
         assert!(reach(i) < 0.01, "sample {i} is {} rad from home", reach(i));
     }
 }
+
+/// A policy without target that sorts some other block: the scripted expert, given the first
+/// other block on the table instead of the clicked one.
+#[derive(Debug, Default)]
+struct OtherBlock {
+    expert: Option<vca_sim_scene::expert::Expert>,
+}
+
+impl ChunkSource for OtherBlock {
+    fn model_id(&self) -> String {
+        "other-block".into()
+    }
+    fn takes_target(&self) -> bool {
+        false
+    }
+    fn views(&self) -> Vec<View> {
+        Vec::new()
+    }
+    fn chunk_len(&self) -> usize {
+        vca_sim_scene::expert::ExpertConfig::default().chunk_len
+    }
+    fn on_prompt(&mut self, obs: &Observation<'_>, target: u16) -> Result<(), SourceError> {
+        use vca_sim_scene::expert::{Expert, ExpertConfig};
+        let other = obs
+            .scene
+            .objects
+            .iter()
+            .map(|o| o.id)
+            .find(|&id| id != target && Expert::check_target(obs.scene, id).is_ok())
+            .expect("another block on the table");
+        let mut e = Expert::new(ExpertConfig::default(), TaskKind::BlockSorting, obs.scene);
+        e.on_prompt(obs.scene, other, obs.tick, obs.measured)?;
+        self.expert = Some(e);
+        Ok(())
+    }
+    fn on_reset(&mut self, _: &Observation<'_>) {}
+    fn update(&mut self, obs: &Observation<'_>) {
+        if let Some(e) = &mut self.expert {
+            e.update(obs.scene, obs.tick, obs.measured);
+        }
+    }
+    fn chunk(&mut self, obs: &Observation<'_>) -> Result<Vec<f32>, SourceError> {
+        Ok(match &self.expert {
+            Some(e) => e.chunk(obs.tick),
+            None => (0..self.chunk_len())
+                .flat_map(|_| obs.measured.iter().map(|&q| q as f32))
+                .collect(),
+        })
+    }
+    fn is_idle(&self) -> Option<bool> {
+        None
+    }
+    fn handover(&self, t_obs: u64) -> bool {
+        self.expert.as_ref().is_some_and(|e| e.handover(t_obs))
+    }
+}
+
+/// Vanilla ACT is judged both ways (issue 18's table): the paper's untargeted success (some
+/// block sorted) and the targeted judge against the clicked block, whose wrong target is what
+/// the mask buys. A policy that sorts another block than the clicked one succeeds untargeted
+/// and is a wrong target under the targeted judge, in the counts, the table and the files.
+#[test]
+fn a_policy_without_target_is_judged_both_ways() {
+    let cfg = config();
+    let args = EvalArgs {
+        config: "config/sim.toml".into(),
+        task: "block-sorting".into(),
+        condition: "basic,basic+reset".into(),
+        trials: 2,
+        seed: 1_000_000,
+        time_limit_s: 45.0,
+        idle_s: 0.2,
+        query_every: 5,
+        latency_ms: 0.0,
+        aggregator: None,
+        json: None,
+        csv: None,
+        quiet: true,
+    };
+    let plan = args.plan().unwrap();
+    let source: Box<dyn ChunkSource> = Box::<OtherBlock>::default();
+    let rows = harness::evaluate(&cfg, &plan, &label("ACT"), Some(source), &mut |c, r| {
+        if c.probe == Probe::Task {
+            assert_eq!(r.outcome, Outcome::Success, "some block sorted: {r:?}");
+            assert_eq!(r.targeted_outcome, Some(Outcome::WrongTarget), "{r:?}");
+            assert_ne!(r.first_grasped, Some(r.target));
+        } else {
+            assert_eq!(r.targeted_outcome, None, "a reset probe has one judge");
+        }
+    })
+    .unwrap();
+    let report = Report { rows };
+    let (task, reset) = (&report.rows[0], &report.rows[1]);
+    assert_eq!((task.success, task.wrong_target), (2, None));
+    assert_eq!(
+        (task.targeted_success, task.targeted_wrong_target),
+        (Some(0), Some(2))
+    );
+    assert_eq!(
+        (reset.targeted_success, reset.targeted_wrong_target),
+        (None, None)
+    );
+    let table = report.table();
+    assert_eq!(cells(&table, "Success rate (%)")[0], "100", "{table}");
+    assert_eq!(
+        cells(&table, "Targeted judge: success (%)"),
+        ["0", "-"],
+        "{table}"
+    );
+    assert_eq!(
+        cells(&table, "Targeted judge: wrong target"),
+        ["2", "-"],
+        "{table}"
+    );
+    let json: serde_json::Value = serde_json::from_str(&report.to_json()).unwrap();
+    assert_eq!(json["rows"][0]["targeted_wrong_target"], 2);
+    assert_eq!(
+        json["rows"][0]["trial_results"][0]["targeted_outcome"],
+        "wrong target"
+    );
+    let csv = report.to_csv();
+    let line: Vec<&str> = csv.lines().nth(1).unwrap().split(',').collect();
+    assert_eq!(&line[line.len() - 2..], ["0", "2"], "{csv}");
+    check_files(&report);
+}

@@ -180,9 +180,16 @@ pub struct TrialResult {
     pub target: u16,
     /// The clicked head-camera pixel (x, y).
     pub click: (f32, f32),
-    /// The category (see [`crate::task::judge`]).
+    /// The category (see [`crate::task::judge`]; for a policy that takes no target,
+    /// [`crate::task::judge_untargeted`]).
     #[serde(serialize_with = "ser_outcome")]
     pub outcome: Outcome,
+    /// For a policy that takes no target (vanilla ACT) on a task trial: what the targeted judge
+    /// says of the same trial, against the target the harness clicked (the paper's untargeted
+    /// success in `outcome`, and this, whose wrong target shows what the mask buys). `None`
+    /// for a targeted policy (its `outcome` is that judge) and for reset probes.
+    #[serde(serialize_with = "ser_outcome_opt")]
+    pub targeted_outcome: Option<Outcome>,
     /// The first object grasped, if any.
     pub first_grasped: Option<u16>,
     /// Handovers that happened.
@@ -207,6 +214,13 @@ pub struct TrialResult {
 
 fn ser_outcome<S: serde::Serializer>(o: &Outcome, s: S) -> Result<S::Ok, S::Error> {
     s.serialize_str(o.name())
+}
+
+fn ser_outcome_opt<S: serde::Serializer>(o: &Option<Outcome>, s: S) -> Result<S::Ok, S::Error> {
+    match o {
+        Some(o) => s.serialize_str(o.name()),
+        None => s.serialize_none(),
+    }
 }
 
 /// Why an evaluation could not run.
@@ -332,18 +346,26 @@ fn trial_on(
     };
     let sim_s = sim.time_s() - t0;
     let events = sim.take_events();
-    let outcome = match condition.probe {
-        Probe::Reset => task::judge_reset(&events, sim.at_home(HOME_TOLERANCE_RAD)),
-        Probe::Task if sim.source().takes_target() => {
-            task::judge(condition.kind, &sim.scene, target, &events)
-        }
-        Probe::Task => task::judge_untargeted(condition.kind, &sim.scene, &events),
+    let (outcome, targeted_outcome) = match condition.probe {
+        Probe::Reset => (
+            task::judge_reset(&events, sim.at_home(HOME_TOLERANCE_RAD)),
+            None,
+        ),
+        Probe::Task if sim.source().takes_target() => (
+            task::judge(condition.kind, &sim.scene, target, &events),
+            None,
+        ),
+        Probe::Task => (
+            task::judge_untargeted(condition.kind, &sim.scene, &events),
+            Some(task::judge(condition.kind, &sim.scene, target, &events)),
+        ),
     };
     Ok(TrialResult {
         seed,
         target,
         click: (x, y),
         outcome,
+        targeted_outcome,
         first_grasped: SceneEvent::first_grasped(&events),
         handovers: SceneEvent::handovers(&events),
         sim_s,

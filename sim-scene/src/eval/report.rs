@@ -35,6 +35,11 @@ pub struct ConditionReport {
     pub wrong_target: Option<usize>,
     /// Trials judged misplacement.
     pub misplacement: usize,
+    /// For a policy that takes no target, on a task condition: its successes under the
+    /// targeted judge (the harness's target sorted); `None` otherwise (`success` is that).
+    pub targeted_success: Option<usize>,
+    /// Likewise its trials the targeted judge calls wrong target.
+    pub targeted_wrong_target: Option<usize>,
     /// Reset trials whose arms were not back home.
     pub not_home: usize,
     /// Reset trials in which an object was taken.
@@ -64,6 +69,15 @@ impl ConditionReport {
     ) -> Self {
         let count = |o: Outcome| results.iter().filter(|r| r.outcome == o).count();
         let success = count(Outcome::Success);
+        let both_ways = !targeted && condition.probe == Probe::Task;
+        let targeted_count = |o: Outcome| {
+            both_ways.then(|| {
+                results
+                    .iter()
+                    .filter(|r| r.targeted_outcome == Some(o))
+                    .count()
+            })
+        };
         ConditionReport {
             policy: label.name.clone(),
             model_id: model_id.to_owned(),
@@ -81,6 +95,8 @@ impl ConditionReport {
             handover_failure: count(Outcome::HandoverFailure),
             wrong_target: targeted.then(|| count(Outcome::WrongTarget)),
             misplacement: count(Outcome::Misplacement),
+            targeted_success: targeted_count(Outcome::Success),
+            targeted_wrong_target: targeted_count(Outcome::WrongTarget),
             not_home: count(Outcome::NotHome),
             taken: count(Outcome::Taken),
             wall_s,
@@ -146,7 +162,8 @@ pub struct Report {
 
 /// The CSV header of [`Report::to_csv`].
 pub const CSV_HEADER: &str = "policy,model_id,task,variant,trials,success,success_pct,\
-bad_grasp,handover_failure,wrong_target,misplacement,masks,wall_s,sim_s,not_home,taken";
+bad_grasp,handover_failure,wrong_target,misplacement,masks,wall_s,sim_s,not_home,taken,\
+targeted_success,targeted_wrong_target";
 
 impl Report {
     /// The paper-style table: one column per policy and condition; rows success rate (%),
@@ -187,6 +204,27 @@ impl Report {
             "Misplacement".into(),
             counts(&|r| r.misplacement.to_string()),
         ));
+        if self.rows.iter().any(|r| r.targeted_success.is_some()) {
+            // A policy without target judged both ways (the paper's untargeted success above):
+            // under the targeted judge; a targeted policy's columns repeat its figures.
+            lines.push((
+                "Targeted judge: success (%)".into(),
+                counts(&|r| match (r.targeted_success, r.condition.probe) {
+                    (Some(n), _) => format!("{:.0}", 100.0 * n as f64 / r.trials.max(1) as f64),
+                    (None, Probe::Task) if r.targeted => format!("{:.0}", r.success_pct),
+                    _ => "-".into(),
+                }),
+            ));
+            lines.push((
+                "Targeted judge: wrong target".into(),
+                counts(&|r| match (r.targeted_wrong_target, r.wrong_target) {
+                    (Some(n), _) | (None, Some(n)) if r.condition.probe == Probe::Task => {
+                        n.to_string()
+                    }
+                    _ => "-".into(),
+                }),
+            ));
+        }
         if self.rows.iter().any(|r| r.condition.probe == Probe::Reset) {
             lines.push(("Not home".into(), counts(&|r| r.not_home.to_string())));
             lines.push(("Taken".into(), counts(&|r| r.taken.to_string())));
@@ -230,14 +268,14 @@ impl Report {
     }
 
     /// CSV: [`CSV_HEADER`], then one line per policy and condition (wrong target `-` where
-    /// it does not apply). Names never hold commas (ours have none; any are replaced by `;`).
+    /// it does not apply; the targeted judge's columns `-` but for a policy without target). Names never hold commas (ours have none; any are replaced by `;`).
     pub fn to_csv(&self) -> String {
         let clean = |s: &str| s.replace(',', ";");
         let mut out = String::from(CSV_HEADER);
         out.push('\n');
         for r in &self.rows {
             out.push_str(&format!(
-                "{},{},{},{},{},{},{:.2},{},{},{},{},{},{:.3},{:.3},{},{}\n",
+                "{},{},{},{},{},{},{:.2},{},{},{},{},{},{:.3},{:.3},{},{},{},{}\n",
                 clean(&r.policy),
                 clean(&r.model_id),
                 r.condition.kind.name(),
@@ -254,6 +292,9 @@ impl Report {
                 r.sim_s,
                 r.not_home,
                 r.taken,
+                r.targeted_success.map_or("-".into(), |n| n.to_string()),
+                r.targeted_wrong_target
+                    .map_or("-".into(), |n| n.to_string()),
             ));
         }
         out
