@@ -428,6 +428,53 @@ fn a_truncated_episode_is_skipped_by_name_and_training_goes_on() {
         serde_json::from_str(&std::fs::read_to_string(out.join("train_state.json")).unwrap())
             .unwrap();
     assert_eq!(state["step"], 4);
+    assert!(state["train"].get("init_from").is_none(), "not a fine-tune");
+
+    // A fine-tune of it (`--init-from`): a new run from step 0 under its own schedule, with
+    // the checkpoint's model (no --config) and statistics; --resume alongside is refused.
+    let tuned = dir.path().join("tuned");
+    let run = vca_train(&[
+        "--episodes",
+        episodes.to_str().unwrap(),
+        "--init-from",
+        out.to_str().unwrap(),
+        "--out",
+        tuned.to_str().unwrap(),
+        "--steps",
+        "2",
+        "--lr",
+        "1e-4",
+        "--lr-decay-from",
+        "0",
+        "--batch-size",
+        "4",
+        "--quiet",
+    ]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        run.status.success(),
+        "vca-train --init-from failed:\n{stderr}"
+    );
+    let state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tuned.join("train_state.json")).unwrap())
+            .unwrap();
+    assert_eq!(state["step"], 2);
+    assert_eq!(state["train"]["init_from"], out.to_str().unwrap());
+    assert_eq!(
+        std::fs::read_to_string(tuned.join("stats.json")).unwrap(),
+        std::fs::read_to_string(out.join("stats.json")).unwrap()
+    );
+    let run = vca_train(&[
+        "--episodes",
+        episodes.to_str().unwrap(),
+        "--init-from",
+        out.to_str().unwrap(),
+        "--resume",
+        "--out",
+        tuned.to_str().unwrap(),
+    ]);
+    assert!(!run.status.success());
+    assert!(String::from_utf8_lossy(&run.stderr).contains("cannot be used with"));
 }
 
 /// `vca-train --robot robot.toml --model vca-small`: the views come from the robot config's

@@ -271,3 +271,59 @@ fn pretrained_resnet_weights_load_from_a_local_file() {
     );
     assert!(matches!(err, Err(TrainError::Pretrained { .. })));
 }
+
+/// `Trainer::fine_tune` (`vca-train --init-from`): a new run from a finished one's weights and
+/// statistics, under its own schedule from step 0, recorded in its settings; another model
+/// config is refused naming the field.
+#[test]
+fn a_fine_tune_starts_from_the_checkpoint_s_weights_and_statistics_under_its_own_schedule() {
+    let (config, data, train) = setup("vca-small");
+    let dir = tempfile::tempdir().unwrap();
+    let mut first = Trainer::new(config.clone(), train.clone(), &data).unwrap();
+    first.run(&data, Some(dir.path()), false).unwrap();
+    let again = TrainConfig {
+        steps: 4,
+        lr: 1e-4,
+        lr_decay: Some(LrDecay { from: 0, to: 4 }),
+        ..train.clone()
+    };
+    let tuned = Trainer::fine_tune(dir.path(), config.clone(), again.clone(), &data).unwrap();
+    assert_eq!(tuned.state().step, 0);
+    assert_eq!(tuned.state().train.init_from.as_deref(), Some(dir.path()));
+    assert_eq!(tuned.state().train.steps, 4);
+    assert_eq!(tuned.stats(), first.stats(), "the checkpoint's statistics");
+    assert_eq!(tuned.split(), first.split(), "the same validation episodes");
+    // Before any step, the checkpoint's weights.
+    let saved: std::collections::HashMap<String, Tensor> =
+        Tensor::read_safetensors(dir.path().join("model.safetensors"))
+            .unwrap()
+            .into_iter()
+            .collect();
+    let policy = tuned.into_policy();
+    let vars = policy.var_store().variables();
+    assert_eq!(vars.len(), saved.len());
+    for (k, t) in &vars {
+        assert!(t.equal(&saved[k]), "{k}");
+    }
+    // It trains on from there: its first step's loss is below the first run's first, and
+    // its rate follows its own cosine from step 0.
+    let mut tuned = Trainer::fine_tune(dir.path(), config.clone(), again, &data).unwrap();
+    tuned.run(&data, None, false).unwrap();
+    assert_eq!(tuned.state().step, 4);
+    assert!(
+        losses(&tuned)[0] < losses(&first)[0],
+        "fine-tune {:?} against the first run {:?}",
+        losses(&tuned),
+        losses(&first)
+    );
+    let other = VcaConfig {
+        chunk_size: config.chunk_size + 1,
+        ..config
+    };
+    match Trainer::fine_tune(dir.path(), other, train, &data) {
+        Err(e @ TrainError::FineTuneConfig { .. }) => {
+            assert!(e.to_string().contains("chunk_size"), "{e}")
+        }
+        other => panic!("another model config fine-tuned: {other:?}"),
+    }
+}

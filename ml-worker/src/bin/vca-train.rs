@@ -97,6 +97,13 @@ struct Args {
     /// checkpoint's config.json (--config is then ignored) and the same data source.
     #[arg(long)]
     resume: bool,
+    /// Fine-tune: a new run in --out starting from the weights and statistics of the model
+    /// checkpoint in DIR (a vca-train or pipeline output; its config.json is the model, --config
+    /// is then ignored), with this command's schedule from step 0 and a fresh optimiser, e.g.
+    /// more steps for a finished run: `--init-from runs/a --steps 16000 --lr 1e-4
+    /// --lr-decay-from 0`.
+    #[arg(long, value_name = "DIR", conflicts_with = "resume")]
+    init_from: Option<PathBuf>,
     /// Optimiser steps in all (paper: up to 200000).
     #[arg(long)]
     steps: Option<usize>,
@@ -225,12 +232,14 @@ fn main() -> Result<()> {
         tch::set_num_threads(args.threads);
     }
     let resumed_config = args.out.join(CONFIG_FILE);
-    let mut config = match &args.config_file {
-        // A resumed run reads its data for the checkpoint's config (the one it trains).
+    // A resumed run or a fine-tune reads its data for the checkpoint's config (the one it
+    // trains).
+    let mut config = match (&args.config_file, &args.init_from) {
         _ if args.resume => read_config(&resumed_config)?,
-        Some(p) => read_config(p)?,
-        None if args.config.ends_with(".json") => read_config(Path::new(&args.config))?,
-        None => VcaConfig::named(&args.config)?,
+        (_, Some(from)) => read_config(&from.join(CONFIG_FILE))?,
+        (Some(p), None) => read_config(p)?,
+        (None, None) if args.config.ends_with(".json") => read_config(Path::new(&args.config))?,
+        (None, None) => VcaConfig::named(&args.config)?,
     };
     if let (Some(robot), Some(dir)) = (&args.robot, &args.episodes) {
         config = fitted(&config, robot, dir, args.resolution)?;
@@ -323,7 +332,11 @@ fn main() -> Result<()> {
             pretrained_mask_backbone: args.pretrained_mask_backbone.clone(),
             ..TrainConfig::default()
         };
-        Trainer::new(config, train, data)?
+        match &args.init_from {
+            Some(from) => Trainer::fine_tune(from, config, train, data)
+                .with_context(|| format!("fine-tuning {}", from.display()))?,
+            None => Trainer::new(config, train, data)?,
+        }
     };
     let (tr, val) = trainer.split();
     tracing::info!(

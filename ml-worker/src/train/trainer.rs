@@ -96,6 +96,11 @@ pub struct TrainConfig {
     /// then counted in strided samples.
     #[serde(default = "default_sample_every")]
     pub sample_every: usize,
+    /// The model checkpoint a fine-tune started from ([`Trainer::fine_tune`]); `None` for a
+    /// run from initial weights (and then not written, so that older saved runs compare
+    /// equal).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_from: Option<PathBuf>,
 }
 
 fn default_sample_every() -> usize {
@@ -173,6 +178,7 @@ impl Default for TrainConfig {
             onset_repeat: 0,
             lr_decay: None,
             sample_every: 1,
+            init_from: None,
         }
     }
 }
@@ -237,6 +243,14 @@ pub enum TrainError {
     /// libtorch failed.
     #[error("libtorch: {0}")]
     Torch(#[from] TchError),
+    /// A fine-tune's model config differs from its checkpoint's (other than the device).
+    #[error("fine-tuning {path}: the model config differs from the checkpoint's ({what})")]
+    FineTuneConfig {
+        /// The checkpoint.
+        path: PathBuf,
+        /// Which fields.
+        what: String,
+    },
     /// A resumed run's learning-rate schedule would change steps already taken.
     #[error(
         "the learning-rate schedule of the saved run ({saved}) already shaped its {step} steps: \
@@ -335,6 +349,60 @@ impl Trainer {
             draw_idx,
             val_idx,
         })
+    }
+
+    /// A new run (step 0, `train`'s schedule, a fresh optimiser) from the weights of the model
+    /// checkpoint in `from` (a vca-train or pipeline output) and with its normalisation
+    /// statistics, so that the weights see their inputs as they were trained to: a finished
+    /// run trains on under a new schedule (more steps, a restarted rate), or on other data.
+    /// `config` must be the checkpoint's `config.json` but for the device. The split is
+    /// `train`'s (the same seed and fraction on the same data keep the checkpoint's
+    /// validation episodes out of training). `train.init_from` records `from`.
+    pub fn fine_tune(
+        from: &Path,
+        config: VcaConfig,
+        mut train: TrainConfig,
+        data: &dyn Dataset,
+    ) -> Result<Self, TrainError> {
+        config.validate()?;
+        let saved: VcaConfig = read_json(&from.join(CONFIG_FILE))?;
+        let (a, b) = (
+            serde_json::to_value(VcaConfig {
+                device: String::new(),
+                ..saved
+            })
+            .expect("a VcaConfig serialises"),
+            serde_json::to_value(VcaConfig {
+                device: String::new(),
+                ..config.clone()
+            })
+            .expect("a VcaConfig serialises"),
+        );
+        if a != b {
+            let (a, b) = (a.as_object().cloned(), b.as_object().cloned());
+            let what = a
+                .zip(b)
+                .map(|(a, b)| {
+                    a.keys()
+                        .filter(|k| a.get(*k) != b.get(*k))
+                        .cloned()
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                })
+                .unwrap_or_default();
+            return Err(TrainError::FineTuneConfig {
+                path: from.to_owned(),
+                what,
+            });
+        }
+        let stats: NormStats = read_json(&from.join(STATS_FILE))?;
+        check_stats(&config, &stats)?;
+        train.init_from = Some(from.to_owned());
+        let (train_idx, val_idx) = split(&config, &train, data)?;
+        let t = Self::build(config, train, stats, train_idx, val_idx, data)?;
+        load_state_dict(&t.vs, Tensor::read_safetensors(from.join(WEIGHTS_FILE))?)
+            .map_err(VcaCheckpointError::from)?;
+        Ok(t)
     }
 
     /// Continues the run saved in `dir` (by [`Trainer::save`]); `next` may change what is still
