@@ -32,22 +32,7 @@ fn crosscheck_script(name: &str) -> PathBuf {
 }
 
 fn dxl_python() -> Option<PathBuf> {
-    if std::env::var_os("VCA_SKIP_PY_ORACLES").is_some_and(|v| v == "1") {
-        eprintln!("VCA_SKIP_PY_ORACLES=1: skipping the dynamixel-sdk interop check");
-        return None;
-    }
-    let setup = workspace_root().join("python/crosscheck/setup-dxl-venv");
-    let out = Command::new(&setup)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run {}: {e}", setup.display()));
-    assert!(
-        out.status.success(),
-        "{} failed (set VCA_SKIP_PY_ORACLES=1 to skip the Python oracles deliberately):\n{}",
-        setup.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let venv = String::from_utf8(out.stdout).unwrap();
-    Some(Path::new(venv.lines().last().expect("venv path")).join("bin/python"))
+    vca_test_support::oracle_venv_python("setup-dxl-venv", "the dynamixel-sdk interop check")
 }
 
 fn run_sdk(python: &Path, pty: &PtyChain, baud: u32, ids: &[u8]) -> Value {

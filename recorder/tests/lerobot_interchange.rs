@@ -163,23 +163,7 @@ fn digest(img: &Hwc, mask: bool) -> String {
 
 /// The LeRobot venv's python (None when skipped deliberately).
 fn lerobot_python() -> Option<PathBuf> {
-    if std::env::var_os("VCA_SKIP_PY_ORACLES").is_some_and(|v| v == "1") {
-        eprintln!("VCA_SKIP_PY_ORACLES=1: skipping the LeRobotDataset checks");
-        return None;
-    }
-    let setup = crosscheck_script("setup-lerobot-venv");
-    let out = Command::new(&setup)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run {}: {e}", setup.display()));
-    assert!(
-        out.status.success(),
-        "{} failed:\n{}",
-        setup.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let venv = String::from_utf8(out.stdout).unwrap();
-    let venv = venv.lines().last().expect("the venv path on the last line");
-    Some(Path::new(venv.trim()).join("bin/python"))
+    vca_test_support::oracle_venv_python("setup-lerobot-venv", "the LeRobotDataset checks")
 }
 
 fn run_check(python: &Path, args: &[&std::ffi::OsStr]) -> String {

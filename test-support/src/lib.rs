@@ -95,6 +95,36 @@ pub fn crosscheck_script(name: &str) -> PathBuf {
     workspace_root().join("python/crosscheck").join(name)
 }
 
+/// The Python of an oracle's own venv (`what`, for messages): runs `python/crosscheck/<setup>`
+/// (e.g. `setup-lerobot-venv`, which makes the venv once and prints its path on its last line)
+/// and returns its `bin/python`. `None` when `VCA_SKIP_PY_ORACLES=1` asks to skip the Python
+/// oracles on purpose.
+///
+/// # Panics
+/// When the setup script fails (a missing oracle is a failure, not a pass).
+pub fn oracle_venv_python(setup: &str, what: &str) -> Option<PathBuf> {
+    if std::env::var_os("VCA_SKIP_PY_ORACLES").is_some_and(|v| v == "1") {
+        eprintln!("VCA_SKIP_PY_ORACLES=1: skipping {what}");
+        return None;
+    }
+    let setup = crosscheck_script(setup);
+    let out = std::process::Command::new(&setup)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}", setup.display()));
+    assert!(
+        out.status.success(),
+        "{} failed (set VCA_SKIP_PY_ORACLES=1 to skip the Python oracles deliberately):\n{}",
+        setup.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let venv = String::from_utf8_lossy(&out.stdout).into_owned();
+    let venv = venv
+        .lines()
+        .last()
+        .expect("the venv path on the setup's last line");
+    Some(Path::new(venv.trim()).join("bin/python"))
+}
+
 mod counting {
     use std::alloc::{GlobalAlloc, Layout, System};
     use std::cell::Cell;

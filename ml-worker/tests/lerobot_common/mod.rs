@@ -25,23 +25,7 @@ pub(crate) fn script() -> PathBuf {
 
 /// The LeRobot venv's python, or `None` when skipping was asked for.
 pub(crate) fn lerobot_python() -> Option<PathBuf> {
-    if std::env::var_os("VCA_SKIP_PY_ORACLES").is_some_and(|v| v == "1") {
-        eprintln!("VCA_SKIP_PY_ORACLES=1: skipping the LeRobot oracle");
-        return None;
-    }
-    let setup = workspace_root().join("python/crosscheck/setup-lerobot-venv");
-    let out = Command::new(&setup)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run {}: {e}", setup.display()));
-    assert!(
-        out.status.success(),
-        "{} failed (set VCA_SKIP_PY_ORACLES=1 to skip the Python oracles deliberately):\n{}",
-        setup.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let venv = String::from_utf8(out.stdout).unwrap();
-    let venv = venv.lines().last().expect("venv path on the last line");
-    Some(Path::new(venv).join("bin/python"))
+    vca_test_support::oracle_venv_python("setup-lerobot-venv", "the LeRobot oracle")
 }
 
 /// The folder `lerobot_act.py <mode> DIR` makes, made once per version of the script and

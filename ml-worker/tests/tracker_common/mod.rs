@@ -21,22 +21,7 @@ pub(crate) fn workspace_root() -> PathBuf {
 
 /// The tracker venv's python, or `None` when `VCA_SKIP_PY_ORACLES=1` asks to skip.
 pub(crate) fn tracker_python() -> Option<PathBuf> {
-    if std::env::var_os("VCA_SKIP_PY_ORACLES").is_some_and(|v| v == "1") {
-        eprintln!("VCA_SKIP_PY_ORACLES=1: skipping the EfficientTAM parity check");
-        return None;
-    }
-    let setup = workspace_root().join("python/crosscheck/setup-tracker-venv");
-    let out = Command::new(&setup)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run {}: {e}", setup.display()));
-    assert!(
-        out.status.success(),
-        "{} failed (set VCA_SKIP_PY_ORACLES=1 to skip the Python oracles deliberately):\n{}",
-        setup.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let venv = String::from_utf8(out.stdout).unwrap();
-    Some(Path::new(venv.lines().last().expect("venv path")).join("bin/python"))
+    vca_test_support::oracle_venv_python("setup-tracker-venv", "the EfficientTAM parity check")
 }
 
 /// Runs `tracker_efficienttam.py <args...> DIR` once (keyed by the script's content and the
