@@ -399,7 +399,8 @@ fn a_prompt_gives_masks_and_chunks_follow_proprio() {
     assert!(h.chunks_published >= 10 && h.frames_received > 0);
     assert!(h.queued_classes.is_empty());
 
-    // A second click, class 0: queued behind class 1, which keeps driving.
+    // A second click, class 0: queued behind class 1, which keeps driving (this config has no
+    // home pose, so class 1 is never done by itself).
     prompts
         .put_blocking(&Prompt {
             seq: 2,

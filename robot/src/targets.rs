@@ -17,7 +17,9 @@
 //!   object left the view or the tracker lost it, and the policy has nothing to do.
 //!
 //! A mask that goes while the arms are away (the gripper hiding the object in the grasp, the
-//! object carried out of view) ends nothing: the queue moves on only between tasks.
+//! object carried out of view) ends nothing: the queue moves on only between tasks. Without a
+//! home pose (a config that is not a whole robot config) nothing ends a target by itself: a
+//! flickering mask must not switch targets; `SelectClass` and a reset still move on.
 //!
 //! In both modes a `SelectClass` command selects its class at once (in the queue: moves it to
 //! the front), and a `Reset` prompt of a class removes it.
@@ -102,7 +104,7 @@ pub struct TargetSelector {
 
 impl TargetSelector {
     /// No class selected yet. `home`: the robot's home pose in `Proprio::joint_positions`
-    /// order (empty: targets end only by their masks); `policy_hz`: the rate of `t_obs`.
+    /// order (empty: no target ends by itself); `policy_hz`: the rate of `t_obs`.
     pub fn new(mode: TargetMode, home: Vec<f64>, policy_hz: f64) -> Self {
         TargetSelector {
             mode,
@@ -225,16 +227,10 @@ impl TargetSelector {
 
     /// The robot's state: in queue mode, ends the front class's turn once the arms rest at
     /// home after its task (or with its mask gone). A Proprio whose joints do not match the
-    /// home pose's length is ignored; without a home pose, a gone mask alone ends the turn.
+    /// home pose's length is ignored, and so is every Proprio without a home pose.
     pub fn on_proprio(&mut self, p: &Proprio) -> Option<Advance> {
         self.selected?;
-        if self.home.is_empty() {
-            return self
-                .mask_gone()
-                .then(|| self.advance(Done::MaskGone))
-                .flatten();
-        }
-        if p.joint_positions.len() != self.home.len() {
+        if self.home.is_empty() || p.joint_positions.len() != self.home.len() {
             return None;
         }
         let off = p
@@ -390,7 +386,8 @@ mod tests {
         // A reset of the current target moves on too.
         s.on_prompt(&prompt(3, PromptKind::Reset));
         assert_eq!(s.selected(), Some(2));
-        // Without a home pose (not a complete robot config), a gone mask alone ends it.
+        // Without a home pose (not a complete robot config) nothing ends a target by itself,
+        // a gone mask included: the operator's SelectClass moves on.
         let mut s = TargetSelector::new(TargetMode::Queue, Vec::new(), 50.0);
         s.on_prompt(&prompt(0, PromptKind::Points));
         s.on_prompt(&prompt(1, PromptKind::Points));
@@ -398,11 +395,15 @@ mod tests {
         for _ in 0..ABSENT_TO_ADVANCE {
             s.on_masks(&masks(&[]));
         }
-        assert_eq!(
-            s.on_proprio(&proprio(0, &[0.7, 0.0]))
-                .map(|a| (a.class, a.why)),
-            Some((0, Done::MaskGone))
-        );
+        for t in 0..200 {
+            assert_eq!(s.on_proprio(&proprio(t, &[0.0, 1.0])), None);
+        }
+        assert_eq!((s.selected(), s.queued()), (Some(0), vec![1]));
+        s.on_command(&OperatorCommand {
+            command: CommandKind::SelectClass,
+            class_id: 1,
+            ..Default::default()
+        });
         assert_eq!(s.selected(), Some(1));
     }
 

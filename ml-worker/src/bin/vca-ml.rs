@@ -361,12 +361,13 @@ fn main() -> anyhow::Result<()> {
 /// The whole robot config, when the file is one (arms with joints and their limits, the
 /// URDF): the policy's chunks are kept in its action ranges and queued targets end when the
 /// arms rest at its home pose. Otherwise none, said once: rt-core still rejects a chunk with a
-/// value outside its ranges, and queued targets end only when their masks go.
+/// value outside its ranges, and queued targets move on only by the operator's SelectClass or
+/// reset (no home pose to rest at).
 fn robot_config(config: &std::path::Path) -> Option<RobotConfig> {
     match RobotConfig::load(config) {
         Ok(robot) => Some(robot),
         Err(e) => {
-            tracing::warn!(error = %e, "not a complete robot config: chunks published as predicted, queued targets end by their masks only");
+            tracing::warn!(error = %e, "not a complete robot config: chunks published as predicted, queued targets move on only by SelectClass or reset");
             None
         }
     }
