@@ -42,7 +42,7 @@ use vca_ml_worker::train::dataset::sample_bytes;
 use vca_ml_worker::train::trainer::TRAIN_STATE_FILE;
 use vca_ml_worker::train::{
     Dataset, EpisodeDataset, EpisodeError, EpisodeOptions, Strided, TrainConfig, TrainError,
-    TrainState, Trainer, VecDataset,
+    TrainState, Trainer, VecDataset, differing_keys,
 };
 use vca_sim_scene::task::Outcome;
 
@@ -378,20 +378,6 @@ fn refuse_differences(dir: &Path, what: &str, differ: &[String]) -> Result<(), P
         dir.display(),
         differ.join(", ")
     )))
-}
-
-/// The top-level keys of two JSON objects whose values differ, `ignore` aside.
-fn differing_keys(a: &Value, b: &Value, ignore: &[&str]) -> Vec<String> {
-    let (Some(a), Some(b)) = (a.as_object(), b.as_object()) else {
-        return vec!["(not an object)".into()];
-    };
-    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
-    keys.sort_unstable();
-    keys.dedup();
-    keys.into_iter()
-        .filter(|k| !ignore.contains(&k.as_str()) && a.get(*k) != b.get(*k))
-        .cloned()
-        .collect()
 }
 
 /// Evaluates one policy (None: the expert) with a progress bar.

@@ -166,14 +166,8 @@ fn a_trained_policy_sorts_the_clicked_block_across_the_real_processes() {
         .args(["--exit-after-place", "--duration-s", "120"])
         .output()
         .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.success(),
-        "vca demo --policy ml --masks ground-truth failed:\n{stdout}\n{stderr}"
-    );
-    // The demo's own report (what ran, events, figures), for the test log.
-    println!("{stdout}");
+    // The demo's own report (what ran, events, figures) goes to the test log.
+    let stdout = vca_test_support::succeeded(&out, "vca demo --policy ml --masks ground-truth");
     assert!(
         stdout.contains(&format!(
             "masks: simulator ground truth (vca-sim-scene); policy: sim-vca-small:{} (vca-ml on cpu",

@@ -223,13 +223,7 @@ fn vca_demo_runs_a_lerobot_act_on_the_simulated_arms() {
         .args(["--no-console", "--click", "32,24", "--duration-s", "20"])
         .output()
         .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.success(),
-        "vca demo --policy ml failed:\n{stdout}\n{stderr}"
-    );
-    println!("{stdout}");
+    let stdout = vca_test_support::succeeded(&out, "vca demo --policy ml");
     assert!(
         stdout.contains(&format!(
             "policy: lerobot-act:{} (vca-ml on cpu",

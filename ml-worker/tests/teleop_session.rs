@@ -335,13 +335,7 @@ fn serve_through_rt_core(config: &Path, ckpt: &Path) {
         .args(["--duration-s", "20"])
         .output()
         .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.success(),
-        "vca demo --policy ml failed:\n{stdout}\n{stderr}"
-    );
-    println!("{stdout}");
+    let stdout = vca_test_support::succeeded(&out, "vca demo --policy ml");
     assert!(
         stdout.contains(&format!(
             "policy: vca-small:{} (vca-ml on cpu",

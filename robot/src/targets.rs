@@ -169,10 +169,7 @@ impl TargetSelector {
     pub fn on_prompt(&mut self, p: &Prompt) {
         let c = p.class_id;
         if p.kind == PromptKind::Reset {
-            self.order.retain(|&x| x != c);
-            if self.selected == Some(c) {
-                self.reselect();
-            }
+            self.remove(c);
             return;
         }
         match self.mode {
@@ -189,6 +186,15 @@ impl TargetSelector {
                     self.reselect();
                 }
             }
+        }
+    }
+
+    /// Removes class `c` (its reset, or a target that cannot be worked any more); the next
+    /// class drives if it was the driving one.
+    pub fn remove(&mut self, c: u8) {
+        self.order.retain(|&x| x != c);
+        if self.selected == Some(c) {
+            self.reselect();
         }
     }
 

@@ -357,7 +357,7 @@ impl SimService {
     fn start_selected(&mut self, t: u64, q: &[f64]) -> bool {
         while let Some(c) = self.targets.selected() {
             let Some(&instance) = self.classes.get(&c) else {
-                self.drop_class(c);
+                self.targets.remove(c);
                 continue;
             };
             match self.expert.on_prompt(&self.scene, instance, t, q) {
@@ -371,20 +371,11 @@ impl SimService {
                     self.queue_events.push(format!(
                         "target_skipped class={c} object={instance} why={e}"
                     ));
-                    self.drop_class(c);
+                    self.targets.remove(c);
                 }
             }
         }
         false
-    }
-
-    /// Removes class `c` from the target selection (as its reset would).
-    fn drop_class(&mut self, c: u8) {
-        self.targets.on_prompt(&Prompt {
-            class_id: c,
-            kind: PromptKind::Reset,
-            ..Default::default()
-        });
     }
 
     /// Lines about the target queue since the last call (`target class=C object=I` when the

@@ -19,6 +19,19 @@ pub fn figure(out: &str, name: &str) -> f64 {
         .unwrap_or_else(|| panic!("no figure {name} in:\n{out}"))
 }
 
+/// The stdout of a `vca demo` (or any scripted session) run that must have succeeded: fails
+/// with `what`, its stdout and its stderr otherwise, and prints the stdout for the test log.
+pub fn succeeded(out: &std::process::Output, what: &str) -> String {
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{what} failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    println!("{stdout}");
+    stdout
+}
+
 /// Asserts that `vca demo` (its stdout) reports no chunk rejected for its contents: none
 /// `malformed`, `non_finite`, `wrong_dimension` or `out_of_range`. (A chunk that arrived after
 /// its last action's tick is refused as stale: the worker's latency, not its contents.)

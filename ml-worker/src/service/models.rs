@@ -8,7 +8,7 @@ use tch::{Device, nn};
 use super::config::MlConfig;
 use super::fatal::{first_line, guarded};
 use super::precision::{ServicePrecision, apply_tracker_precision, policy_precision};
-use super::served::{LEROBOT_MARKER, LerobotPolicy, LerobotState, ServedPolicy};
+use super::served::{LEROBOT_MARKER, LerobotFitError, LerobotPolicy, LerobotState, ServedPolicy};
 use crate::device::DeviceRequest;
 use crate::policy::act::InferenceOptions;
 use crate::policy::vca::{Image, Mask, NormStats, Observation, Vca, VcaConfig, VcaPolicy};
@@ -41,6 +41,9 @@ pub enum ModelError {
     /// The policy failed to build or load.
     #[error("policy: {0}")]
     Policy(#[from] crate::policy::vca::VcaCheckpointError),
+    /// A LeRobot policy directory does not load.
+    #[error("policy: {0}")]
+    Lerobot(#[from] crate::policy::act::CheckpointError),
     /// The policy does not fit the robot config.
     #[error("policy checkpoint {checkpoint} does not fit the robot config: {mismatch}")]
     Mismatch {
@@ -263,7 +266,11 @@ fn load_lerobot(config: &MlConfig, dir: &Path, device: Device) -> Result<LoadedP
     }
     let cameras: Vec<&str> = config.cameras.iter().map(|c| c.name.as_str()).collect();
     let state = config.ml.lerobot_state;
-    let p = LerobotPolicy::load(dir, device, &cameras, state).map_err(mismatch)?;
+    let p = match LerobotPolicy::load(dir, device, &cameras, state) {
+        Ok(p) => p,
+        Err(LerobotFitError::Load(e)) => return Err(e.into()),
+        Err(e @ LerobotFitError::Camera { .. }) => return Err(mismatch(e.to_string())),
+    };
     if config.arms > 0 {
         let arms = config.arms as i64;
         let (want, what) = match state {

@@ -66,6 +66,24 @@ pub enum ServedError {
     Tensor(#[from] tch::TchError),
 }
 
+/// Why a LeRobot policy directory cannot be served on this robot.
+#[derive(Debug, thiserror::Error)]
+pub enum LerobotFitError {
+    /// The directory does not load.
+    #[error(transparent)]
+    Load(#[from] CheckpointError),
+    /// An image feature does not fit the robot's cameras.
+    #[error("image feature {key:?}: {why} (the robot's cameras: {cameras:?})")]
+    Camera {
+        /// The feature.
+        key: String,
+        /// What is wrong with it.
+        why: String,
+        /// The robot's camera names.
+        cameras: Vec<String>,
+    },
+}
+
 /// A LeRobot ACT fitted to the robot.
 #[derive(Debug)]
 pub struct LerobotPolicy {
@@ -86,27 +104,26 @@ impl LerobotPolicy {
         device: Device,
         cameras: &[&str],
         state: LerobotState,
-    ) -> Result<Self, String> {
-        let act = LerobotAct::load(dir, device).map_err(|e| e.to_string())?;
+    ) -> Result<Self, LerobotFitError> {
+        let act = LerobotAct::load(dir, device)?;
         let mut views = Vec::new();
         for (key, f) in act.config().image_features() {
+            let misfit = |why: String| LerobotFitError::Camera {
+                key: key.to_owned(),
+                why,
+                cameras: cameras.iter().map(|c| c.to_string()).collect(),
+            };
             let Some(name) = key.strip_prefix(IMAGE_PREFIX) else {
-                return Err(format!(
-                    "image feature {key:?} is not named {IMAGE_PREFIX}<camera>: it names none of \
-                     the robot's cameras {cameras:?}"
-                ));
+                return Err(misfit(format!("not named {IMAGE_PREFIX}<camera>")));
             };
             if !cameras.contains(&name) {
-                return Err(format!(
-                    "image feature {key:?}: the robot has no camera {name:?} (its cameras: \
-                     {cameras:?})"
-                ));
+                return Err(misfit(format!("the robot has no camera {name:?}")));
             }
             let [3, h, w] = f.shape[..] else {
-                return Err(format!(
-                    "image feature {key:?} has shape {:?}, not [3, height, width]",
+                return Err(misfit(format!(
+                    "shape {:?}, not [3, height, width]",
                     f.shape
-                ));
+                )));
             };
             views.push((
                 CameraConfig {

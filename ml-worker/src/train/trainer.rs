@@ -136,6 +136,25 @@ pub fn lr_factor(train: &TrainConfig, step: usize) -> f64 {
     }
 }
 
+/// The top-level keys of two JSON objects whose values differ, `ignore` aside (what a resumed
+/// or fine-tuned run's saved settings do not share with the requested ones).
+pub fn differing_keys(
+    a: &serde_json::Value,
+    b: &serde_json::Value,
+    ignore: &[&str],
+) -> Vec<String> {
+    let (Some(a), Some(b)) = (a.as_object(), b.as_object()) else {
+        return vec!["(not an object)".into()];
+    };
+    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+    keys.sort_unstable();
+    keys.dedup();
+    keys.into_iter()
+        .filter(|k| !ignore.contains(&k.as_str()) && a.get(*k) != b.get(*k))
+        .cloned()
+        .collect()
+}
+
 /// Whether a run saved after `done` steps under `saved` may continue under `next`'s schedule:
 /// every step already taken had the rate `next` gives it (a schedule may change only what is
 /// still to come).
@@ -365,34 +384,14 @@ impl Trainer {
         data: &dyn Dataset,
     ) -> Result<Self, TrainError> {
         config.validate()?;
+        // Through VcaConfig, so that a field an older config.json lacks takes its default.
         let saved: VcaConfig = read_json(&from.join(CONFIG_FILE))?;
-        let (a, b) = (
-            serde_json::to_value(VcaConfig {
-                device: String::new(),
-                ..saved
-            })
-            .expect("a VcaConfig serialises"),
-            serde_json::to_value(VcaConfig {
-                device: String::new(),
-                ..config.clone()
-            })
-            .expect("a VcaConfig serialises"),
-        );
-        if a != b {
-            let (a, b) = (a.as_object().cloned(), b.as_object().cloned());
-            let what = a
-                .zip(b)
-                .map(|(a, b)| {
-                    a.keys()
-                        .filter(|k| a.get(*k) != b.get(*k))
-                        .cloned()
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                })
-                .unwrap_or_default();
+        let as_json = |c: &VcaConfig| serde_json::to_value(c).expect("a VcaConfig serialises");
+        let differ = differing_keys(&as_json(&saved), &as_json(&config), &["device"]);
+        if !differ.is_empty() {
             return Err(TrainError::FineTuneConfig {
                 path: from.to_owned(),
-                what,
+                what: differ.join(", "),
             });
         }
         let stats: NormStats = read_json(&from.join(STATS_FILE))?;
