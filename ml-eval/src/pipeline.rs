@@ -41,8 +41,8 @@ use vca_ml_worker::policy::vca::{VcaCheckpointError, VcaConfigError};
 use vca_ml_worker::train::dataset::sample_bytes;
 use vca_ml_worker::train::trainer::TRAIN_STATE_FILE;
 use vca_ml_worker::train::{
-    Dataset, EpisodeDataset, EpisodeError, EpisodeOptions, Strided, TrainConfig, TrainError,
-    TrainState, Trainer, VecDataset, differing_keys,
+    Dataset, EpisodeDataset, EpisodeError, EpisodeOptions, StepPhases, Strided, TrainConfig,
+    TrainError, TrainState, Trainer, VecDataset, differing_keys,
 };
 use vca_sim_scene::task::Outcome;
 
@@ -120,6 +120,8 @@ pub struct Trained {
     pub curve: Curve,
     /// Wall-clock time of this run's curve evaluations, s.
     pub curve_wall_s: f64,
+    /// Where this run's steps spent their time.
+    pub phases: StepPhases,
 }
 
 /// What the pipeline produced.
@@ -278,6 +280,7 @@ impl TrainJob<'_> {
         let mut wall_s = 0.0;
         let mut curve_wall_s = 0.0;
         let mut last: Option<(TrainState, usize)> = None;
+        let mut phases = StepPhases::default();
         for &target in &targets {
             // Stops behind the saved step are passed; one at it is visited again (its curve
             // point may be what the interrupted run did not finish).
@@ -297,6 +300,7 @@ impl TrainJob<'_> {
             let started = Instant::now();
             trainer.run(data, Some(out), self.progress)?;
             wall_s += started.elapsed().as_secs_f64();
+            phases = phases + trainer.phases();
             step = trainer.state().step;
             let train_samples = trainer.split().0.len();
             if target < total {
@@ -317,6 +321,7 @@ impl TrainJob<'_> {
             final_val: state.val_history.last().map(|&(_, v)| v),
             curve: Curve::read(&out.join(CURVE_FILE))?,
             curve_wall_s,
+            phases,
         })
     }
 }

@@ -1,5 +1,6 @@
 //! The trainer: reproducible from the seed, exact resume, validation loss going down, idle
-//! ticks per model kind, the backbone learning rate group, pretrained trunks from a file.
+//! ticks per model kind, the backbone learning rate group, pretrained trunks from a file, the
+//! step's phase times.
 
 use tch::{Device, Tensor, nn};
 use vca_ml_worker::policy::act::backbone::ResNet;
@@ -43,6 +44,37 @@ fn the_same_seed_gives_the_same_loss_curve_and_another_seed_another() {
     let mut c = Trainer::new(config, TrainConfig { seed: 43, ..train }, &data).unwrap();
     c.run(&data, None, false).unwrap();
     assert_ne!(losses(&a), losses(&c));
+}
+
+#[test]
+fn each_step_s_time_is_split_into_its_phases() {
+    let (config, data, train) = setup("vca-small");
+    let mut t = Trainer::new(config, train, &data).unwrap();
+    assert_eq!(t.phases().steps, 0);
+    let started = std::time::Instant::now();
+    t.step(&data).unwrap();
+    t.step(&data).unwrap();
+    let wall_ms = started.elapsed().as_secs_f64() * 1e3;
+    let p = t.phases();
+    assert_eq!(p.steps, 2);
+    let per_step = p.per_step();
+    let names: Vec<&str> = per_step.iter().map(|&(n, _)| n).collect();
+    assert_eq!(
+        names,
+        ["batch", "augment", "forward", "backward", "optimizer"]
+    );
+    // Every phase is timed (the network's passes take time), and together they are the
+    // steps' time, no more.
+    assert!(p.forward_ms > 0.0 && p.backward_ms > 0.0 && p.optimizer_ms > 0.0);
+    let sum = p.batch_ms + p.augment_ms + p.forward_ms + p.backward_ms + p.optimizer_ms;
+    assert!(
+        sum <= wall_ms,
+        "phases {sum} ms within the steps' {wall_ms} ms"
+    );
+    // A run adds the steps it takes.
+    t.run(&data, None, false).unwrap();
+    assert_eq!(t.phases().steps, 6);
+    assert_eq!((p + p).steps, 4);
 }
 
 #[test]

@@ -523,6 +523,9 @@ fn print_trained(t: &vca_ml_eval::pipeline::Trained, device: &str) {
             1e3 * t.wall_s / steps_now as f64,
             t.batch_size,
         );
+        for (phase, ms) in t.phases.per_step() {
+            println!("train_phase_{}_{phase} {ms:.2} ms", t.label.to_lowercase());
+        }
     }
     for p in &t.curve.points {
         println!(

@@ -345,12 +345,20 @@ fn main() -> Result<()> {
         val_samples = val.len(),
         "training"
     );
-    let state = trainer.run(data, Some(&args.out), !args.quiet)?;
+    trainer.run(data, Some(&args.out), !args.quiet)?;
+    let phases = trainer.phases();
+    let state = trainer.state();
     if let Some(last) = state.history.last() {
         tracing::info!(step = last.step, loss = last.loss, "done");
     }
     if let Some((step, v)) = state.val_history.last() {
         println!("val_l1 {v:.6} at step {step}");
+    }
+    // Where a step's time goes, for choosing what to make cheaper (validation excluded).
+    if phases.steps > 0 {
+        for (name, ms) in phases.per_step() {
+            println!("train_phase_{name} {ms:.2} ms");
+        }
     }
     println!("checkpoint {}", args.out.display());
     Ok(())

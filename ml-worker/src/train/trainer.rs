@@ -9,6 +9,7 @@
 //! moments and step restored) continues exactly as the uninterrupted one.
 
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rand::rngs::StdRng;
@@ -220,6 +221,56 @@ pub struct StepLosses {
     pub handover: f64,
 }
 
+/// Wall time spent in each phase of the steps taken so far in this process (not saved with a
+/// checkpoint), milliseconds summed over `steps`. On the CPU libtorch's kernels run when
+/// called, so each phase's time is its own; on CUDA the kernels run asynchronously and the
+/// time lands in the phase that next waits for the device (the loss values' read-back).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepPhases {
+    /// Steps measured.
+    pub steps: usize,
+    /// Drawing the batch: samples read from the dataset and turned into normalised tensors.
+    pub batch_ms: f64,
+    /// The random shifts of the views.
+    pub augment_ms: f64,
+    /// The network's training forward and the losses.
+    pub forward_ms: f64,
+    /// Back-propagation.
+    pub backward_ms: f64,
+    /// Gradient clipping, the learning-rate schedule, AdamW and reading the losses back.
+    pub optimizer_ms: f64,
+}
+
+impl std::ops::Add for StepPhases {
+    type Output = StepPhases;
+
+    /// The phases of two runs of steps together.
+    fn add(self, o: StepPhases) -> StepPhases {
+        StepPhases {
+            steps: self.steps + o.steps,
+            batch_ms: self.batch_ms + o.batch_ms,
+            augment_ms: self.augment_ms + o.augment_ms,
+            forward_ms: self.forward_ms + o.forward_ms,
+            backward_ms: self.backward_ms + o.backward_ms,
+            optimizer_ms: self.optimizer_ms + o.optimizer_ms,
+        }
+    }
+}
+
+impl StepPhases {
+    /// Each phase's mean per step, ms, in step order: (name, ms).
+    pub fn per_step(&self) -> [(&'static str, f64); 5] {
+        let n = self.steps.max(1) as f64;
+        [
+            ("batch", self.batch_ms / n),
+            ("augment", self.augment_ms / n),
+            ("forward", self.forward_ms / n),
+            ("backward", self.backward_ms / n),
+            ("optimizer", self.optimizer_ms / n),
+        ]
+    }
+}
+
 /// What a training checkpoint adds to a model checkpoint.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainState {
@@ -309,6 +360,7 @@ pub struct Trainer {
     draw_idx: Vec<usize>,
     val_idx: Vec<usize>,
     state: TrainState,
+    phases: StepPhases,
 }
 
 impl Trainer {
@@ -367,6 +419,7 @@ impl Trainer {
             train_idx,
             draw_idx,
             val_idx,
+            phases: StepPhases::default(),
         })
     }
 
@@ -545,8 +598,20 @@ impl Trainer {
         ((pred - &b.actions).abs() * real).mean(Kind::Float)
     }
 
+    /// Where the steps taken so far in this process spent their time.
+    pub fn phases(&self) -> StepPhases {
+        self.phases
+    }
+
     /// One optimiser step on a seeded random batch.
     pub fn step(&mut self, data: &dyn Dataset) -> Result<StepLosses, TrainError> {
+        let mut clock = Instant::now();
+        let mut lap = |into: &mut f64| {
+            let now = Instant::now();
+            *into += (now - clock).as_secs_f64() * 1e3;
+            clock = now;
+        };
+        let mut phases = self.phases;
         let s = self.state.step as u64;
         let mix = self.train.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ s;
         let mut rng = StdRng::seed_from_u64(mix);
@@ -554,6 +619,7 @@ impl Trainer {
             .map(|_| self.draw_idx[rng.random_range(0..self.draw_idx.len())])
             .collect();
         let mut b = self.batch(data, &idx)?;
+        lap(&mut phases.batch_ms);
         let masked_views: Vec<usize> = (self.config.cameras.iter().enumerate())
             .filter(|(_, c)| c.masked)
             .map(|(v, _)| v)
@@ -564,6 +630,7 @@ impl Trainer {
             self.train.shift_pixels,
             &mut rng,
         );
+        lap(&mut phases.augment_ms);
         tch::manual_seed((mix >> 1) as i64);
         let inputs = b.inputs.as_inputs();
         let out = self.model.forward_train(&inputs, &b.actions, &b.is_pad);
@@ -586,8 +653,10 @@ impl Trainer {
             Some(h) => base + h * self.train.handover_weight,
             None => base,
         };
+        lap(&mut phases.forward_ms);
         self.opt.zero_grad();
         loss.backward();
+        lap(&mut phases.backward_ms);
         let grad_norm = self.opt.clip_grad_norm(self.train.grad_clip_norm);
         let factor = lr_factor(&self.train, self.state.step);
         for (i, base) in group_lrs(&self.train).into_iter().enumerate() {
@@ -603,6 +672,9 @@ impl Trainer {
             grad_norm,
             handover: handover.map_or(0.0, |h| h.double_value(&[])),
         };
+        lap(&mut phases.optimizer_ms);
+        phases.steps += 1;
+        self.phases = phases;
         self.state.history.push(losses);
         Ok(losses)
     }
