@@ -47,7 +47,8 @@ pub(crate) fn run(cmd: &EvalCommand, raw: &[String]) -> Result<()> {
         plan.seed + plan.trials as u64
     );
     let bar = bar(plan.conditions.len() * plan.trials, args.quiet);
-    let rows = harness::evaluate(&config, &plan, &label, None, &mut |c, r| {
+    let experts = (0..cmd.jobs).map(|_| None).collect();
+    let rows = harness::evaluate_on(&config, &plan, &label, experts, &mut |c, r| {
         bar.set_message(c.name());
         bar.inc(1);
         if r.outcome != vca_sim_scene::Outcome::Success {

@@ -77,6 +77,9 @@ pub struct PipelineConfig {
     pub eval: EvalPlan,
     /// Also evaluate the scripted expert (a reference column).
     pub eval_expert: bool,
+    /// Evaluation threads, each with its own copy of the policy and one libtorch thread
+    /// ([`harness::evaluate_on`]): the same results in less wall time, up to the cores.
+    pub eval_jobs: usize,
     /// Also train and evaluate vanilla ACT on the same episodes (the baseline column).
     pub train_act: bool,
     /// Progress bars on stderr.
@@ -385,30 +388,39 @@ fn refuse_differences(dir: &Path, what: &str, differ: &[String]) -> Result<(), P
     )))
 }
 
-/// Evaluates one policy (None: the expert) with a progress bar.
+/// Evaluates one policy (None: the expert) with a progress bar, on a thread per source (one
+/// copy of the policy each; [`harness::evaluate_on`]). With several, each thread's libtorch
+/// work runs on that thread alone (libtorch's own threads would only contend for the same
+/// cores), and the thread count is restored afterwards.
 pub fn evaluate(
     robot: &RobotConfig,
     plan: &EvalPlan,
     label: &str,
-    source: Option<Box<dyn ChunkSource>>,
+    sources: Vec<Option<Box<dyn ChunkSource>>>,
     progress: bool,
 ) -> Result<Vec<vca_sim_scene::eval::ConditionReport>, EvalError> {
     let b = bar(plan.conditions.len() * plan.trials, label, progress);
-    let rows = harness::evaluate(
+    let threads = tch::get_num_threads();
+    if sources.len() > 1 {
+        // The threads started by the evaluation take this count.
+        tch::set_num_threads(1);
+    }
+    let rows = harness::evaluate_on(
         robot,
         plan,
         &PolicyLabel {
             name: label.into(),
             masks: GROUND_TRUTH_MASKS.into(),
         },
-        source,
+        sources,
         &mut |c, _| {
             b.set_message(c.name());
             b.inc(1);
         },
-    )?;
+    );
+    tch::set_num_threads(threads);
     b.finish_and_clear();
-    Ok(rows)
+    rows
 }
 
 /// Writes `report.json`, `report.csv` and `table.txt` into `out`.
@@ -572,17 +584,28 @@ fn collect_phase(
     Ok((episodes, true, wall_s))
 }
 
-fn policy_source(
+/// `cfg.eval_jobs` copies of the checkpoint's policy, one per evaluation thread.
+fn policy_sources(
     cfg: &PipelineConfig,
     robot: &RobotConfig,
     checkpoint: &Path,
-) -> Result<PolicySource, PipelineError> {
+) -> Result<Vec<Option<Box<dyn ChunkSource>>>, PipelineError> {
     let device = cfg
         .device
         .parse::<vca_ml_worker::device::DeviceRequest>()
         .ok()
         .and_then(|d| d.resolve().ok());
-    Ok(PolicySource::load(checkpoint, device, robot)?)
+    (0..cfg.eval_jobs.max(1))
+        .map(|_| {
+            let s: Box<dyn ChunkSource> = Box::new(PolicySource::load(checkpoint, device, robot)?);
+            Ok(Some(s))
+        })
+        .collect()
+}
+
+/// `jobs` scripted experts' places (None), one per evaluation thread.
+pub fn expert_sources(jobs: usize) -> Vec<Option<Box<dyn ChunkSource>>> {
+    (0..jobs.max(1)).map(|_| None).collect()
 }
 
 /// Runs the pipeline (see the [module docs](self)).
@@ -624,12 +647,12 @@ pub fn run(cfg: &PipelineConfig) -> Result<PipelineResult, PipelineError> {
                 return Ok(0.0);
             }
             let started = Instant::now();
-            let source = policy_source(cfg, &robot, &out)?;
+            let sources = policy_sources(cfg, &robot, &out)?;
             let rows = evaluate(
                 &robot,
                 &curve_plan,
                 &format!("{label}@{step}"),
-                Some(Box::new(source)),
+                sources,
                 cfg.progress,
             )?;
             let val = state
@@ -657,17 +680,17 @@ pub fn run(cfg: &PipelineConfig) -> Result<PipelineResult, PipelineError> {
     let started = Instant::now();
     let mut rows = Vec::new();
     if cfg.eval_expert {
-        rows.extend(evaluate(&robot, &cfg.eval, "expert", None, cfg.progress)?);
-    }
-    for t in &mut trained {
-        let source = policy_source(cfg, &robot, &t.checkpoint)?;
-        let policy_rows = evaluate(
+        rows.extend(evaluate(
             &robot,
             &cfg.eval,
-            &t.label,
-            Some(Box::new(source)),
+            "expert",
+            expert_sources(cfg.eval_jobs),
             cfg.progress,
-        )?;
+        )?);
+    }
+    for t in &mut trained {
+        let sources = policy_sources(cfg, &robot, &t.checkpoint)?;
+        let policy_rows = evaluate(&robot, &cfg.eval, &t.label, sources, cfg.progress)?;
         if let Some(r) = policy_rows.first() {
             t.curve
                 .push(CurvePoint::new(t.steps, t.final_val, t.final_loss, r));

@@ -12,7 +12,8 @@ pub enum Recipe {
     /// The CI machine's recipe (2 cores, no GPU; release build): 300 expert episodes, a fifth
     /// of them with a mid-reach reset; 32,000 steps at batch 16, both learning rates 3e-4,
     /// constant to step 16,000 and then a half cosine to zero; the onset drawn 8 more times;
-    /// learning-curve points every 8,000 steps; 100 trials each of basic and basic+reset.
+    /// learning-curve points every 8,000 steps; 100 trials each of basic and basic+reset, two
+    /// at once (the results of one at a time, in about half the wall time).
     Cpu,
 }
 
@@ -33,6 +34,7 @@ impl Recipe {
                 ("curve_trials", "10"),
                 ("trials", "100"),
                 ("condition", "basic,basic+reset"),
+                ("eval_jobs", "2"),
             ],
         }
     }

@@ -2,7 +2,8 @@
 //! not link libtorch) hands its arguments to the sibling `vca-ml-eval`, which loads the
 //! checkpoint and runs the trials on the lock-step simulation. The checkpoints are freshly
 //! initialised networks of the simulation's small configurations (what the policy does does
-//! not matter here: the test checks the path and the report, not the success rate).
+//! not matter here: the test checks the path and the report, not the success rate); and
+//! `--jobs`, trials at once, on the committed trained checkpoint.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -63,12 +64,23 @@ fn random_checkpoint(dir: &Path, masked: bool) {
 /// Runs `vca eval --policy <policy> --checkpoint <ckpt>` for one trial of 2 simulated seconds
 /// and returns the JSON report.
 fn eval(policy: &str, ckpt: &Path, json: &Path) -> serde_json::Value {
+    eval_with(
+        policy,
+        ckpt,
+        json,
+        &["--trials", "1", "--time-limit-s", "2"],
+    )
+}
+
+/// [`eval`] with `args` instead of its trials and time limit.
+fn eval_with(policy: &str, ckpt: &Path, json: &Path, args: &[&str]) -> serde_json::Value {
     let out = Command::new(vca())
         .args(["eval", "--policy", policy, "--checkpoint"])
         .arg(ckpt)
         .arg("--config")
         .arg(sim_config())
-        .args(["--trials", "1", "--time-limit-s", "2", "--query-every", "5"])
+        .args(args)
+        .args(["--query-every", "5"])
         .args(["--seed", "7", "--quiet", "--json"])
         .arg(json)
         .output()
@@ -140,4 +152,28 @@ fn vca_eval_runs_a_vca_and_an_act_checkpoint_through_vca_ml_eval() {
         let report = eval(&policy.to_lowercase(), &ckpt, &json);
         check(&report, policy, &ckpt);
     }
+}
+
+/// Trials run at once (`--jobs 2`: two threads, a copy of the policy each) give exactly the
+/// trials of one at a time, in seed order. The committed trained checkpoint, so that the
+/// chunks depend on what each trial's policy copy sees.
+#[test]
+fn trials_run_at_once_give_the_results_of_one_at_a_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let ckpt = Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/sim-vca-small-scene0");
+    let trials = |jobs: &str| {
+        let json = dir.path().join(format!("jobs{jobs}.json"));
+        let args = ["--trials", "3", "--time-limit-s", "3", "--jobs", jobs];
+        let report = eval_with("vca", &ckpt, &json, &args);
+        report["rows"][0]["trial_results"].clone()
+    };
+    let (one, two) = (trials("1"), trials("2"));
+    let seeds: Vec<u64> = two
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["seed"].as_u64().unwrap())
+        .collect();
+    assert_eq!(seeds, [7, 8, 9]);
+    assert_eq!(one, two);
 }

@@ -153,6 +153,50 @@ fn the_expert_sorts_every_block_of_the_basic_condition() {
     check_files(&report);
 }
 
+#[test]
+fn trials_shared_among_threads_give_the_one_thread_results_in_seed_order() {
+    let cfg = config();
+    let plan = EvalPlan {
+        conditions: vec![
+            basic(),
+            Condition::parse_list(TaskKind::BlockSorting, "basic+reset").unwrap()[0],
+        ],
+        trials: 6,
+        seed: 40,
+        trial: TrialConfig::default(),
+    };
+    let one = harness::evaluate(&cfg, &plan, &label("expert"), None, &mut |_, _| {}).unwrap();
+    let mut seen = Vec::new();
+    let three = harness::evaluate_on(
+        &cfg,
+        &plan,
+        &label("expert"),
+        vec![None, None, None],
+        &mut |c, r| seen.push((c.name(), r.seed)),
+    )
+    .unwrap();
+    assert_eq!(one.len(), 2);
+    for (a, b) in one.iter().zip(&three) {
+        assert_eq!(a.trial_results, b.trial_results, "{:?}", a.condition);
+        assert_eq!((a.success, a.trials), (b.success, b.trials));
+        let seeds: Vec<u64> = b.trial_results.iter().map(|t| t.seed).collect();
+        assert_eq!(seeds, (40..46).collect::<Vec<_>>());
+    }
+    // Every trial was reported once, each condition's before the next one's.
+    assert_eq!(seen.len(), 12);
+    assert!(
+        seen[..6].iter().all(|(c, _)| *c == basic().name()),
+        "{seen:?}"
+    );
+    let mut reported: Vec<u64> = seen[6..].iter().map(|&(_, s)| s).collect();
+    reported.sort_unstable();
+    assert_eq!(reported, (40..46).collect::<Vec<_>>());
+    assert!(matches!(
+        harness::evaluate_on(&cfg, &plan, &label("expert"), vec![], &mut |_, _| {}),
+        Err(harness::EvalError::NoSource)
+    ));
+}
+
 /// A policy that takes no target and cannot say it is done: it holds the arms where they are
 /// and renders the head camera at 32x24 (to exercise the views path).
 #[derive(Debug, Default)]

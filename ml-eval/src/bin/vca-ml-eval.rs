@@ -195,6 +195,10 @@ struct PipelineArgs {
     /// Leave the expert's column out.
     #[arg(long)]
     no_expert: bool,
+    /// Evaluation trials run at once, each on its own thread with its own copy of the policy
+    /// and one libtorch thread: the same results in less wall time, up to the cores.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..))]
+    eval_jobs: u16,
     /// Train and evaluate VCA only, not the vanilla ACT baseline.
     #[arg(long)]
     no_act: bool,
@@ -432,41 +436,45 @@ fn eval(cmd: &EvalCommand) -> Result<()> {
     let config = args
         .robot_config()
         .with_context(|| format!("loading {}", args.config.display()))?;
-    let source: Option<Box<dyn ChunkSource>> = match (cmd.policy, &cmd.checkpoint) {
-        (PolicyKind::Expert, _) => None,
-        (_, None) => bail!("--policy {:?} needs --checkpoint DIR", cmd.policy),
-        (kind, Some(dir)) => {
-            let s = PolicySource::load(dir, None, &config)
-                .with_context(|| format!("loading the checkpoint {}", dir.display()))?;
-            let masked = s.takes_target();
-            if masked != (kind == PolicyKind::Vca) {
-                bail!(
-                    "{} is a {} checkpoint, not {:?}",
-                    dir.display(),
-                    if masked {
-                        "VCA (masked)"
-                    } else {
-                        "vanilla ACT (unmasked)"
-                    },
-                    kind
-                );
+    let load = || -> Result<Option<Box<dyn ChunkSource>>> {
+        Ok(match (cmd.policy, &cmd.checkpoint) {
+            (PolicyKind::Expert, _) => None,
+            (_, None) => bail!("--policy {:?} needs --checkpoint DIR", cmd.policy),
+            (kind, Some(dir)) => {
+                let s = PolicySource::load(dir, None, &config)
+                    .with_context(|| format!("loading the checkpoint {}", dir.display()))?;
+                let masked = s.takes_target();
+                if masked != (kind == PolicyKind::Vca) {
+                    bail!(
+                        "{} is a {} checkpoint, not {:?}",
+                        dir.display(),
+                        if masked {
+                            "VCA (masked)"
+                        } else {
+                            "vanilla ACT (unmasked)"
+                        },
+                        kind
+                    );
+                }
+                Some(Box::new(s))
             }
-            Some(Box::new(s))
-        }
+        })
     };
+    let sources = (0..cmd.jobs).map(|_| load()).collect::<Result<Vec<_>>>()?;
     println!(
         "eval: policy {} ({}); masks: {GROUND_TRUTH_MASKS} (tracker-in-the-loop eval is a later \
-         option); {} condition(s) x {} trials, seeds {}..{}",
+         option); {} condition(s) x {} trials, seeds {}..{}; {} at once",
         cmd.policy.label(),
-        source
+        sources[0]
             .as_ref()
             .map_or("scripted-expert".into(), |s| s.model_id()),
         plan.conditions.len(),
         plan.trials,
         plan.seed,
-        plan.seed + plan.trials as u64
+        plan.seed + plan.trials as u64,
+        cmd.jobs
     );
-    let rows = pipeline::evaluate(&config, &plan, cmd.policy.label(), source, !args.quiet)?;
+    let rows = pipeline::evaluate(&config, &plan, cmd.policy.label(), sources, !args.quiet)?;
     let report = Report { rows };
     print!("{}", report.table());
     print_timings(&report);
@@ -574,6 +582,7 @@ fn run_pipeline(a: &PipelineArgs) -> Result<()> {
             },
         },
         eval_expert: !a.no_expert,
+        eval_jobs: usize::from(a.eval_jobs),
         train_act: !a.no_act,
         progress: !a.quiet,
         preload_max_bytes: (a.preload_gb.max(0.0) * 1e9) as u64,

@@ -137,6 +137,11 @@ pub struct EvalCommand {
     /// libtorch intra-op threads for a learned policy (0: libtorch's default).
     #[arg(long, default_value_t = 1)]
     pub threads: i32,
+    /// Trials run at once, each on its own thread with its own copy of the policy (a learned
+    /// policy's libtorch work then on that thread alone): the same results in less wall time,
+    /// up to the machine's cores.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..))]
+    pub jobs: u16,
     /// Trials, conditions and output files.
     #[command(flatten)]
     pub eval: EvalArgs,

@@ -5,6 +5,8 @@
 //! is done), and the scene judged into the paper's categories. A reset probe
 //! ([`Probe::Reset`]) resets the class mid-reach and judges the return home instead.
 
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::mpsc;
 use std::time::Instant;
 
 use serde::Serialize;
@@ -226,6 +228,9 @@ fn ser_outcome_opt<S: serde::Serializer>(o: &Option<Outcome>, s: S) -> Result<S:
 /// Why an evaluation could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
+    /// An evaluation was asked to run on no source (not even the expert's None).
+    #[error("an evaluation needs at least one source (None for the scripted expert)")]
+    NoSource,
     /// The scene could not be built from the robot config.
     #[error(transparent)]
     Scene(#[from] LockstepError),
@@ -408,34 +413,112 @@ pub fn evaluate(
     config: &RobotConfig,
     plan: &EvalPlan,
     label: &PolicyLabel,
-    mut source: Option<Box<dyn ChunkSource>>,
+    source: Option<Box<dyn ChunkSource>>,
     progress: &mut dyn FnMut(&Condition, &TrialResult),
 ) -> Result<Vec<ConditionReport>, EvalError> {
-    let model_id = match &source {
+    evaluate_on(config, plan, label, vec![source], progress)
+}
+
+/// [`evaluate`] with the trials of each condition shared out among `sources.len()` threads,
+/// each with its own copy of the policy (all None: the scripted expert), a trial to whichever
+/// thread is free. A trial depends on nothing but its seed, condition and the policy, so the
+/// results and the report are those of one source, in their seed order; with the policy's
+/// inference on one core per thread, the wall time falls about as the threads rise, up to the
+/// cores. `progress` is called on this thread, in the order the trials finish.
+pub fn evaluate_on(
+    config: &RobotConfig,
+    plan: &EvalPlan,
+    label: &PolicyLabel,
+    sources: Vec<Option<Box<dyn ChunkSource>>>,
+    progress: &mut dyn FnMut(&Condition, &TrialResult),
+) -> Result<Vec<ConditionReport>, EvalError> {
+    let Some(first) = sources.first() else {
+        return Err(EvalError::NoSource);
+    };
+    let model_id = match first {
         Some(s) => s.model_id(),
         None => crate::expert::MODEL_ID.to_owned(),
     };
-    let targeted = source.as_ref().is_none_or(|s| s.takes_target());
+    let targeted = first.as_ref().is_none_or(|s| s.takes_target());
+    let mut sources = sources;
     let mut out = Vec::with_capacity(plan.conditions.len());
     for &condition in &plan.conditions {
         let started = Instant::now();
-        let mut results = Vec::with_capacity(plan.trials);
-        for i in 0..plan.trials {
-            let seed = plan.seed.wrapping_add(i as u64);
-            let (r, back) = run_trial(config, condition, seed, source.take(), &plan.trial);
-            source = back;
-            let r = r?;
-            progress(&condition, &r);
-            results.push(r);
-        }
+        let (results, back) = condition_trials(config, plan, condition, sources, progress);
+        sources = back;
         out.push(ConditionReport::new(
             label,
             &model_id,
             targeted,
             condition,
-            results,
+            results?,
             started.elapsed().as_secs_f64(),
         ));
     }
     Ok(out)
+}
+
+/// The trials of one condition on a thread per source: their results in seed order (or the
+/// error of the first trial, in seed order, that could not run), and the sources back.
+#[allow(clippy::type_complexity)]
+fn condition_trials(
+    config: &RobotConfig,
+    plan: &EvalPlan,
+    condition: Condition,
+    sources: Vec<Option<Box<dyn ChunkSource>>>,
+    progress: &mut dyn FnMut(&Condition, &TrialResult),
+) -> (
+    Result<Vec<TrialResult>, EvalError>,
+    Vec<Option<Box<dyn ChunkSource>>>,
+) {
+    let next = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let (tx, rx) = mpsc::channel::<(usize, Result<TrialResult, EvalError>)>();
+    let mut slots: Vec<Option<Result<TrialResult, EvalError>>> =
+        (0..plan.trials).map(|_| None).collect();
+    let back = std::thread::scope(|scope| {
+        let workers: Vec<_> = sources
+            .into_iter()
+            .map(|mut source| {
+                let (tx, next, failed) = (tx.clone(), &next, &failed);
+                scope.spawn(move || {
+                    while !failed.load(Ordering::Relaxed) {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        if i >= plan.trials {
+                            break;
+                        }
+                        let seed = plan.seed.wrapping_add(i as u64);
+                        let (r, s) = run_trial(config, condition, seed, source.take(), &plan.trial);
+                        source = s;
+                        failed.fetch_or(r.is_err(), Ordering::Relaxed);
+                        if tx.send((i, r)).is_err() {
+                            break;
+                        }
+                    }
+                    source
+                })
+            })
+            .collect();
+        drop(tx);
+        for (i, r) in rx {
+            if let Ok(t) = &r {
+                progress(&condition, t);
+            }
+            slots[i] = Some(r);
+        }
+        workers
+            .into_iter()
+            .map(|w| w.join().expect("an evaluation thread panicked"))
+            .collect()
+    });
+    // In seed order: the first error wins; trials skipped after it leave their slot empty.
+    let mut results = Vec::with_capacity(plan.trials);
+    for slot in slots {
+        match slot {
+            Some(Ok(r)) => results.push(r),
+            Some(Err(e)) => return (Err(e), back),
+            None => {}
+        }
+    }
+    (Ok(results), back)
 }

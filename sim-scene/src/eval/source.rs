@@ -52,8 +52,9 @@ pub enum SourceError {
 }
 
 /// A producer of action chunks in joint-position space (scene layout: per arm its joints in
-/// rad, then the gripper opening 0..1).
-pub trait ChunkSource: std::fmt::Debug {
+/// rad, then the gripper opening 0..1). `Send`, so that an evaluation can run its trials on
+/// several threads, a source each ([`crate::eval::harness::evaluate`]).
+pub trait ChunkSource: std::fmt::Debug + Send {
     /// What the chunks' `model_id` says (e.g. `scripted-expert`, a checkpoint's name).
     fn model_id(&self) -> String;
     /// Whether the source is conditioned on the prompted target (false for vanilla ACT: it
