@@ -11,9 +11,8 @@
 //!   trainer's statistics) equal, value for value, what the eval's [`PolicySource`] path feeds
 //!   the network at that tick of the same scene.
 
-use std::cell::RefCell;
 use std::path::Path;
-use std::rc::Rc;
+use std::sync::{Arc, Mutex};
 
 use vca_ml_eval::configs::SimModel;
 use vca_ml_eval::source::{policy_observation, policy_views};
@@ -232,7 +231,7 @@ struct Probe {
     seen: Seen,
 }
 
-type Seen = Rc<RefCell<Vec<(u64, PolicyObservation)>>>;
+type Seen = Arc<Mutex<Vec<(u64, PolicyObservation)>>>;
 
 impl ChunkSource for Probe {
     fn model_id(&self) -> String {
@@ -257,7 +256,7 @@ impl ChunkSource for Probe {
         ChunkSource::update(&mut self.expert, obs);
     }
     fn chunk(&mut self, obs: &Observation<'_>) -> Result<Vec<f32>, SourceError> {
-        let mut seen = self.seen.borrow_mut();
+        let mut seen = self.seen.lock().unwrap();
         if self.at.contains(&obs.tick) && !seen.iter().any(|(t, _)| *t == obs.tick) {
             seen.push((obs.tick, policy_observation(&self.config, obs)?));
         }
@@ -328,7 +327,7 @@ fn the_trainers_inputs_equal_the_evals_at_every_probed_tick() {
         sim.policy_step();
     }
     drop(sim);
-    let seen = std::mem::take(&mut *seen.borrow_mut());
+    let seen = std::mem::take(&mut *seen.lock().unwrap());
     assert_eq!(
         seen.iter().map(|(t, _)| *t).collect::<Vec<_>>(),
         at,
