@@ -47,7 +47,7 @@ pub(crate) fn run(cmd: &EvalCommand, raw: &[String]) -> Result<()> {
         plan.seed + plan.trials as u64
     );
     let bar = bar(plan.conditions.len() * plan.trials, args.quiet);
-    let experts = (0..cmd.jobs).map(|_| None).collect();
+    let experts = harness::experts(usize::from(cmd.jobs));
     let rows = harness::evaluate_on(&config, &plan, &label, experts, &mut |c, r| {
         bar.set_message(c.name());
         bar.inc(1);

@@ -396,7 +396,7 @@ pub fn evaluate(
     robot: &RobotConfig,
     plan: &EvalPlan,
     label: &str,
-    sources: Vec<Option<Box<dyn ChunkSource>>>,
+    sources: harness::Sources,
     progress: bool,
 ) -> Result<Vec<vca_sim_scene::eval::ConditionReport>, EvalError> {
     let b = bar(plan.conditions.len() * plan.trials, label, progress);
@@ -589,7 +589,7 @@ fn policy_sources(
     cfg: &PipelineConfig,
     robot: &RobotConfig,
     checkpoint: &Path,
-) -> Result<Vec<Option<Box<dyn ChunkSource>>>, PipelineError> {
+) -> Result<harness::Sources, PipelineError> {
     let device = cfg
         .device
         .parse::<vca_ml_worker::device::DeviceRequest>()
@@ -601,11 +601,6 @@ fn policy_sources(
             Ok(Some(s))
         })
         .collect()
-}
-
-/// `jobs` scripted experts' places (None), one per evaluation thread.
-pub fn expert_sources(jobs: usize) -> Vec<Option<Box<dyn ChunkSource>>> {
-    (0..jobs.max(1)).map(|_| None).collect()
 }
 
 /// Runs the pipeline (see the [module docs](self)).
@@ -684,7 +679,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<PipelineResult, PipelineError> {
             &robot,
             &cfg.eval,
             "expert",
-            expert_sources(cfg.eval_jobs),
+            harness::experts(cfg.eval_jobs),
             cfg.progress,
         )?);
     }

@@ -419,6 +419,14 @@ pub fn evaluate(
     evaluate_on(config, plan, label, vec![source], progress)
 }
 
+/// One chunk source per evaluation thread ([`evaluate_on`]); None: the scripted expert.
+pub type Sources = Vec<Option<Box<dyn ChunkSource>>>;
+
+/// `jobs` (at least one) scripted experts' places, one per evaluation thread.
+pub fn experts(jobs: usize) -> Sources {
+    (0..jobs.max(1)).map(|_| None).collect()
+}
+
 /// [`evaluate`] with the trials of each condition shared out among `sources.len()` threads,
 /// each with its own copy of the policy (all None: the scripted expert), a trial to whichever
 /// thread is free. A trial depends on nothing but its seed, condition and the policy, so the
@@ -429,7 +437,7 @@ pub fn evaluate_on(
     config: &RobotConfig,
     plan: &EvalPlan,
     label: &PolicyLabel,
-    sources: Vec<Option<Box<dyn ChunkSource>>>,
+    sources: Sources,
     progress: &mut dyn FnMut(&Condition, &TrialResult),
 ) -> Result<Vec<ConditionReport>, EvalError> {
     let Some(first) = sources.first() else {
@@ -460,17 +468,13 @@ pub fn evaluate_on(
 
 /// The trials of one condition on a thread per source: their results in seed order (or the
 /// error of the first trial, in seed order, that could not run), and the sources back.
-#[allow(clippy::type_complexity)]
 fn condition_trials(
     config: &RobotConfig,
     plan: &EvalPlan,
     condition: Condition,
-    sources: Vec<Option<Box<dyn ChunkSource>>>,
+    sources: Sources,
     progress: &mut dyn FnMut(&Condition, &TrialResult),
-) -> (
-    Result<Vec<TrialResult>, EvalError>,
-    Vec<Option<Box<dyn ChunkSource>>>,
-) {
+) -> (Result<Vec<TrialResult>, EvalError>, Sources) {
     let next = AtomicUsize::new(0);
     let failed = AtomicBool::new(false);
     let (tx, rx) = mpsc::channel::<(usize, Result<TrialResult, EvalError>)>();
