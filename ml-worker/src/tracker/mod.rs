@@ -11,10 +11,12 @@
 //! semantics differ on purpose.
 
 pub mod checkpoint;
+pub mod clip;
 pub mod config;
 pub mod hiera;
 pub mod image_encoder;
 pub mod layers;
+pub mod loss;
 pub mod mask_decoder;
 pub mod memory_attention;
 pub mod memory_encoder;

@@ -380,6 +380,50 @@ impl EfficientTam {
             .expand([b, -1, -1], false)
     }
 
+    /// The memory bank of `B` objects as the memory attention's tokens for frame `index`
+    /// (`_prepare_memory_conditioned_features`): the spatial memories (the first-attended
+    /// entry `first` = (frame, features `B x mem_dim x h x w`, pointer `B x C`) in the oldest
+    /// temporal slot, then `recent` (frame, features), oldest first, each in the slot of its
+    /// distance, 1 to `num_maskmem - 1` frames back), then the object pointers (the first
+    /// entry's, then `ptrs` (frame, `B x C`), given oldest first, most recent first in the
+    /// tokens). `mem_pos`: the memory features' sine encoding as tokens, `1 x hw x mem_dim`.
+    /// Memory features of any float kind are attended in f32. Returns the tokens `B x n x
+    /// mem_dim`, their encodings and the number of pointer tokens at the end.
+    pub fn memory_tokens(
+        &self,
+        index: u64,
+        first: (u64, &Tensor, &Tensor),
+        recent: &[(u64, Tensor)],
+        ptrs: &[(u64, Tensor)],
+        mem_pos: &Tensor,
+    ) -> (Tensor, Tensor, i64) {
+        let (first_frame, first_features, first_ptr) = first;
+        let b = first_features.size()[0];
+        let slots = self.config.num_maskmem;
+        let tpos = |slot: i64| self.maskmem_tpos_enc.get(slot).view([1, 1, -1]);
+        let tokens = |f: &Tensor| f.flatten(2, -1).permute([0, 2, 1]).to_kind(Kind::Float);
+        let mut mem = vec![tokens(first_features)];
+        let mut pos = vec![mem_pos + tpos(slots - 1)];
+        for (frame, features) in recent {
+            let t_rel = (index - frame) as i64;
+            debug_assert!((1..slots).contains(&t_rel), "memory {t_rel} frames back");
+            mem.push(tokens(features));
+            pos.push(mem_pos + tpos(t_rel - 1));
+        }
+        let mut ptr_rel = vec![(index - first_frame) as i64];
+        let mut all_ptrs = vec![first_ptr.shallow_clone()];
+        for (frame, ptr) in ptrs.iter().rev() {
+            ptr_rel.push((index - frame) as i64);
+            all_ptrs.push(ptr.shallow_clone());
+        }
+        let ptr_tokens = self.pointer_tokens(&Tensor::stack(&all_ptrs, 0));
+        let n_ptr_tokens = ptr_tokens.size()[1];
+        let spatial_pos = Tensor::cat(&pos, 1).expand([b, -1, -1], false);
+        let memory = Tensor::cat(&[Tensor::cat(&mem, 1), ptr_tokens], 1);
+        let memory_pos = Tensor::cat(&[spatial_pos, self.pointer_pos(&ptr_rel, b)], 1);
+        (memory, memory_pos, n_ptr_tokens)
+    }
+
     /// Object pointers `P x B x C` as memory tokens `B x P*(C/mem_dim) x mem_dim` (each pointer
     /// split into `C / mem_dim` tokens, as the official code does when `mem_dim < C`).
     pub fn pointer_tokens(&self, ptrs: &Tensor) -> Tensor {

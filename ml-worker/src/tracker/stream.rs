@@ -335,53 +335,30 @@ impl Tracker {
         for (_, classes) in groups {
             let g = classes.len() as i64;
             let banks: Vec<&ClassBank> = classes.iter().map(|&c| &self.banks[c]).collect();
-            // Spatial memories: the first-attended entry, then the window oldest first.
-            let mut mem = Vec::new();
-            let mut pos = Vec::new();
-            let tpos = |t_rel: i64| model.maskmem_tpos_enc.get(t_rel).view([1, 1, -1]);
-            let first: Vec<Tensor> = banks
-                .iter()
-                .map(|b| b.first.as_ref().expect("tracked").features.shallow_clone())
-                .collect();
-            mem.push(flat_mem(&first));
-            pos.push(mem_pos + tpos(cfg.num_maskmem - 1));
-            let n_recent = banks[0].recent.len();
-            for j in 0..n_recent {
-                let t_rel = (index - banks[0].recent[j].frame) as i64;
-                let f: Vec<Tensor> = banks
-                    .iter()
-                    .map(|b| b.recent[j].features.shallow_clone())
-                    .collect();
-                mem.push(flat_mem(&f));
-                pos.push(mem_pos + tpos(t_rel - 1));
-            }
-            // Object pointers: the first-attended frame's, then the most recent first.
+            // The group's banks have the same layout: stack them into a batch.
+            let stack = |of: &dyn Fn(&ClassBank) -> Tensor| {
+                Tensor::stack(&banks.iter().map(|b| of(b)).collect::<Vec<_>>(), 0)
+            };
+            let first = |b: &ClassBank| b.first.as_ref().expect("tracked").features.shallow_clone();
+            let first_ptr =
+                |b: &ClassBank| b.first.as_ref().expect("tracked").obj_ptr.shallow_clone();
             let first_frame = banks[0].first.as_ref().expect("tracked").frame;
-            let mut ptr_rel = vec![(index - first_frame) as i64];
-            let mut ptrs: Vec<Tensor> = vec![Tensor::stack(
-                &banks
-                    .iter()
-                    .map(|b| b.first.as_ref().expect("tracked").obj_ptr.shallow_clone())
-                    .collect::<Vec<_>>(),
-                0,
-            )];
-            let n_ptrs = banks[0].ptrs.len();
-            for j in (0..n_ptrs).rev() {
-                ptr_rel.push((index - banks[0].ptrs[j].0) as i64);
-                ptrs.push(Tensor::stack(
-                    &banks
-                        .iter()
-                        .map(|b| b.ptrs[j].1.shallow_clone())
-                        .collect::<Vec<_>>(),
-                    0,
-                ));
-            }
-            let ptr_tokens = model.pointer_tokens(&Tensor::stack(&ptrs, 0));
-            let n_ptr_tokens = ptr_tokens.size()[1];
-            let spatial = Tensor::cat(&mem, 1).to_kind(Kind::Float);
-            let spatial_pos = Tensor::cat(&pos, 1).expand([g, -1, -1], false);
-            let memory = Tensor::cat(&[spatial, ptr_tokens.shallow_clone()], 1);
-            let memory_pos = Tensor::cat(&[spatial_pos, model.pointer_pos(&ptr_rel, g)], 1);
+            let recent: Vec<(u64, Tensor)> = (0..banks[0].recent.len())
+                .map(|j| {
+                    let frame = banks[0].recent[j].frame;
+                    (frame, stack(&|b| b.recent[j].features.shallow_clone()))
+                })
+                .collect();
+            let ptrs: Vec<(u64, Tensor)> = (0..banks[0].ptrs.len())
+                .map(|j| (banks[0].ptrs[j].0, stack(&|b| b.ptrs[j].1.shallow_clone())))
+                .collect();
+            let (memory, memory_pos, n_ptr_tokens) = model.memory_tokens(
+                index,
+                (first_frame, &stack(&first), &stack(&first_ptr)),
+                &recent,
+                &ptrs,
+                mem_pos,
+            );
             let image = ImageFeatures {
                 features: cur.image.features.expand([g, -1, -1, -1], false),
                 pos: cur.image.pos.expand([g, -1, -1, -1], false),
@@ -477,11 +454,6 @@ impl Tracker {
             ious,
         }
     }
-}
-
-/// Per-class memory features (`mem_dim x h x w` each) to batch-first tokens `G x hw x mem_dim`.
-fn flat_mem(f: &[Tensor]) -> Tensor {
-    Tensor::stack(f, 0).flatten(2, -1).permute([0, 2, 1])
 }
 
 fn check_frame(frame: &Tensor) -> Result<(i64, i64), TrackerError> {
