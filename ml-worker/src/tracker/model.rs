@@ -182,6 +182,27 @@ impl EfficientTam {
         (rgb01 - mean) / std
     }
 
+    /// A frame `H x W x 3` uint8 RGB (any size) as model input `1 x 3 x S x S`: scaled to
+    /// `[0, 1]`, resized to `S x S` (antialiased bilinear, as the official loader's resize)
+    /// where it has another size, normalised. The stream and the trainer both prepare frames
+    /// here.
+    pub fn preprocess(&self, frame: &Tensor) -> Tensor {
+        let s = self.config.image_size;
+        let x = frame
+            .to_device(self.device)
+            .permute([2, 0, 1])
+            .unsqueeze(0)
+            .to_kind(Kind::Float)
+            / 255.0;
+        let (h, w) = (x.size()[2], x.size()[3]);
+        let x = if h != s || w != s {
+            x.internal_upsample_bilinear2d_aa([s, s], false, None, None)
+        } else {
+            x
+        };
+        self.normalize(&x)
+    }
+
     /// Image features of normalised frames `B x 3 x S x S` (`forward_image`: for SAM 2.1 the
     /// high-resolution levels projected by the mask decoder's `conv_s0` / `conv_s1`).
     pub fn encode_image(&self, images: &Tensor) -> ImageFeatures {

@@ -188,7 +188,7 @@ impl Tracker {
         let (height, width) = check_frame(frame)?;
         let _guard = tch::no_grad_guard();
         let model = &self.model;
-        let image = model.encode_image(&self.preprocess(frame));
+        let image = model.encode_image(&model.preprocess(frame));
         let index = self.next_index;
         self.next_index += 1;
         self.current = Some(Current {
@@ -290,23 +290,6 @@ impl Tracker {
                 debug_assert!(bank.first.is_none(), "tracked class without current entry");
             }
         }
-    }
-
-    fn preprocess(&self, frame: &Tensor) -> Tensor {
-        let s = self.model.config().image_size;
-        let x = frame
-            .to_device(self.model.device())
-            .permute([2, 0, 1])
-            .unsqueeze(0)
-            .to_kind(Kind::Float)
-            / 255.0;
-        let (h, w) = (x.size()[2], x.size()[3]);
-        let x = if h != s || w != s {
-            x.internal_upsample_bilinear2d_aa([s, s], false, None, None)
-        } else {
-            x
-        };
-        self.model.normalize(&x)
     }
 
     /// One propagation step of all tracked classes on the current frame, batched over classes

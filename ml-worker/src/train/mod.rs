@@ -9,6 +9,7 @@ pub mod dataset;
 pub mod episodes;
 pub mod optim;
 pub mod synthetic;
+pub mod tracker;
 pub mod trainer;
 
 pub use dataset::{Dataset, DatasetError, Sample, SampleMeta, Strided, VecDataset};

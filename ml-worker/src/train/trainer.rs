@@ -127,13 +127,19 @@ impl std::fmt::Display for LrDecay {
 /// `train`: 1 before the decay, then `(1 + cos(pi t)) / 2` with `t` the fraction of the
 /// decay's steps done, 0 from its end on.
 pub fn lr_factor(train: &TrainConfig, step: usize) -> f64 {
-    match train.lr_decay {
-        Some(d) if step >= d.from => {
-            let span = d.to.saturating_sub(d.from).max(1) as f64;
-            let t = ((step - d.from) as f64 / span).min(1.0);
-            0.5 * (1.0 + (std::f64::consts::PI * t).cos())
+    train.lr_decay.map_or(1.0, |d| d.factor(step))
+}
+
+impl LrDecay {
+    /// The multiplier of step `step` (0-based): 1 before `from`, then `(1 + cos(pi t)) / 2`
+    /// with `t` the fraction of the decay's steps done, 0 from `to` on.
+    pub fn factor(self, step: usize) -> f64 {
+        if step < self.from {
+            return 1.0;
         }
-        _ => 1.0,
+        let span = self.to.saturating_sub(self.from).max(1) as f64;
+        let t = ((step - self.from) as f64 / span).min(1.0);
+        0.5 * (1.0 + (std::f64::consts::PI * t).cos())
     }
 }
 
