@@ -10,8 +10,8 @@
 //! MCAP, training of both policies, evaluation, the paper's tables; resumable), [`curve`] and
 //! [`plot`] its learning curves (CSV and PNG), [`memorise`] the memorisation check of the data
 //! path, [`aggregators`] the chunk aggregators under inference latency, [`recipe`] the named
-//! pipeline recipes. `vca-ml-eval` drives
-//! them.
+//! pipeline recipes, [`tracker_clips`] and [`tracker_run`] the tracker trained on simulated
+//! video. `vca-ml-eval` drives them.
 //!
 //! [`ChunkSource`]: vca_sim_scene::eval::ChunkSource
 
@@ -24,5 +24,7 @@ pub mod plot;
 pub mod recipe;
 pub mod source;
 pub mod trace;
+pub mod tracker_clips;
+pub mod tracker_run;
 
 pub use source::PolicySource;

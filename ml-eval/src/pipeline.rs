@@ -187,6 +187,11 @@ pub enum PipelineError {
     Io(PathBuf, std::io::Error),
 }
 
+/// A progress bar of `len` steps labelled `what` (hidden without `progress`).
+pub fn progress_bar(len: usize, what: &str, progress: bool) -> ProgressBar {
+    bar(len, what, progress)
+}
+
 pub(crate) fn bar(len: usize, what: &str, progress: bool) -> ProgressBar {
     if !progress {
         return ProgressBar::hidden();

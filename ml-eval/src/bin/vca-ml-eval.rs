@@ -59,6 +59,89 @@ enum Cmd {
     /// the limiter, the limiter's interventions and the tracking error at chunk switches.
     /// Writes sweep.csv, sweep.md, sweep.json and sweep.png into --out.
     Aggregators(AggregatorsArgs),
+    /// Train the tracker (the EfficientTAM architecture) on simulated video: clips of the
+    /// scripted expert's episodes (the head camera, the clicked object's ground-truth mask in
+    /// every frame, a click on it in the first), SAM 2's training loss through the streaming
+    /// memory bank; checkpoints (official state-dict names) and tracker_curve.csv in --out,
+    /// validation by the streaming tracker on scenes apart from the training ones. Resumable.
+    TrainTracker(TrainTrackerArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct TrainTrackerArgs {
+    /// Robot config of the simulated robot.
+    #[arg(long, default_value = "config/sim.toml")]
+    config: PathBuf,
+    /// The network's configuration by name (efficienttam_sim_256: sized for two CPU cores;
+    /// tiny: tests; the official EfficientTAM and SAM 2.1 names).
+    #[arg(long, default_value = "efficienttam_sim_256")]
+    model: String,
+    /// Training steps of the whole run.
+    #[arg(long, default_value_t = 10_000)]
+    steps: usize,
+    /// Clips per step.
+    #[arg(long, default_value_t = 2)]
+    batch_size: usize,
+    /// Frames per clip: the first clicked, the others tracked from the memory bank.
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u16).range(1..))]
+    frames: u16,
+    /// Policy ticks between a clip's frames (5 at 50 Hz: 10 frames/s).
+    #[arg(long, default_value_t = 5)]
+    frame_every: u64,
+    /// The head camera's rendered size, WxH (resized to the model's square input).
+    #[arg(long, default_value = "256x192", value_parser = vca_sim_scene::render::parse_size)]
+    resolution: (u32, u32),
+    /// Task of the scenes.
+    #[arg(long, default_value = "block-sorting")]
+    task: String,
+    /// Visual variant of the scenes.
+    #[arg(long, default_value = "basic")]
+    condition: String,
+    /// AdamW's learning rate.
+    #[arg(long, default_value_t = 3e-4)]
+    lr: f64,
+    /// Keep the rate constant to this step, then a half cosine to zero at the last step.
+    #[arg(long)]
+    lr_decay_from: Option<usize>,
+    /// AdamW's weight decay.
+    #[arg(long, default_value_t = 0.01)]
+    weight_decay: f64,
+    /// Clip the global gradient norm to this.
+    #[arg(long, default_value_t = 1.0)]
+    grad_clip: f64,
+    /// Scene seed of the first training episode.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Scene seed of the first validation episode (away from the training scenes).
+    #[arg(long, default_value_t = 1_000_000)]
+    val_seed: u64,
+    /// Validation episodes (8 clips each).
+    #[arg(long, default_value_t = 4)]
+    val_episodes: usize,
+    /// Clips cut from each episode.
+    #[arg(long, default_value_t = 8)]
+    clips_per_episode: usize,
+    /// Episodes drawn from at once.
+    #[arg(long, default_value_t = 8)]
+    pool_episodes: usize,
+    /// Steps between new episodes.
+    #[arg(long, default_value_t = 4)]
+    steps_per_episode: usize,
+    /// Steps between checkpoints (each validated).
+    #[arg(long, default_value_t = 500)]
+    checkpoint_every: usize,
+    /// libtorch intra-op threads (0: libtorch's default).
+    #[arg(long, default_value_t = 0)]
+    threads: i32,
+    /// Continue the run in --out (the other arguments must be the run's, --steps may grow).
+    #[arg(long)]
+    resume: bool,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+    /// Output folder.
+    #[arg(long, short)]
+    out: PathBuf,
 }
 
 #[derive(Debug, clap::Args)]
@@ -951,7 +1034,104 @@ fn main() -> Result<()> {
         Cmd::Memorise(a) => run_memorise(&a),
         Cmd::Trace(a) => run_trace(&a),
         Cmd::Aggregators(a) => run_aggregators(&a),
+        Cmd::TrainTracker(a) => run_train_tracker(&a),
     }
+}
+
+fn run_train_tracker(a: &TrainTrackerArgs) -> Result<()> {
+    use vca_ml_eval::tracker_clips::ClipSpec;
+    use vca_ml_eval::tracker_run::{TrackerRun, train_tracker};
+    use vca_ml_worker::tracker::TrackerConfig;
+    use vca_ml_worker::train::tracker::TrackerTrainConfig;
+    if a.threads > 0 {
+        tch::set_num_threads(a.threads);
+    }
+    let model = TrackerConfig::by_name(&a.model).with_context(|| {
+        format!(
+            "--model {}: not a tracker configuration (efficienttam_sim_256, tiny, or an \
+             official EfficientTAM / SAM 2.1 name)",
+            a.model
+        )
+    })?;
+    let kind = TaskKind::parse(&a.task).with_context(|| format!("unknown task {}", a.task))?;
+    let conditions = Condition::parse_list(kind, &a.condition)?;
+    let [condition] = conditions[..] else {
+        bail!("--condition {}: expected one condition", a.condition);
+    };
+    if let Some(from) = a.lr_decay_from
+        && from >= a.steps
+    {
+        bail!(
+            "--lr-decay-from {from} must come before --steps {}",
+            a.steps
+        );
+    }
+    let robot =
+        RobotConfig::load(&a.config).with_context(|| format!("loading {}", a.config.display()))?;
+    let run = TrackerRun {
+        out: a.out.clone(),
+        model,
+        train: TrackerTrainConfig {
+            steps: a.steps,
+            lr: a.lr,
+            weight_decay: a.weight_decay,
+            grad_clip: a.grad_clip,
+            lr_decay: a.lr_decay_from.map(|from| LrDecay { from, to: a.steps }),
+            ..TrackerTrainConfig::default()
+        },
+        clips: ClipSpec {
+            condition,
+            resolution: a.resolution,
+            frames: usize::from(a.frames),
+            frame_every: a.frame_every,
+            clips_per_episode: a.clips_per_episode,
+            ..ClipSpec::default()
+        },
+        batch_size: a.batch_size,
+        pool_episodes: a.pool_episodes,
+        steps_per_episode: a.steps_per_episode,
+        seed: a.seed,
+        val_seed: a.val_seed,
+        val_episodes: a.val_episodes,
+        checkpoint_every: a.checkpoint_every,
+        resume: a.resume,
+    };
+    println!(
+        "tracker {} ({}x{} input), {} steps of {} clips x {} frames every {} ticks at {}x{}; \
+         scenes: training {}.., validation {}..{}",
+        a.model,
+        run.model.image_size,
+        run.model.image_size,
+        a.steps,
+        a.batch_size,
+        a.frames,
+        a.frame_every,
+        a.resolution.0,
+        a.resolution.1,
+        a.seed,
+        a.val_seed,
+        a.val_seed + a.val_episodes as u64
+    );
+    let bar = vca_ml_eval::pipeline::progress_bar(a.steps, "tracker", !a.quiet);
+    let t0 = Instant::now();
+    let summary = train_tracker(&run, &robot, |step, loss| {
+        bar.set_position(step as u64);
+        bar.set_message(format!("loss {:.4}", loss.total));
+    })?;
+    bar.finish_and_clear();
+    println!(
+        "tracker_train_step {:.1} ms (batch {}, cpu)",
+        summary.step_ms, a.batch_size
+    );
+    println!("tracker_episode_clips {:.1} ms", summary.episode_ms);
+    println!("tracker_train_loss {:.4}", summary.train_loss);
+    println!(
+        "tracker_val_miou {:.4} ({} clips)",
+        summary.val_miou, summary.val_clips
+    );
+    println!("tracker_train_wall {:.1} s", t0.elapsed().as_secs_f64());
+    println!("checkpoint: {}", a.out.display());
+    Ok(())
 }
 
 #[cfg(test)]

@@ -161,7 +161,8 @@ impl TrackerConfig {
     /// A configuration by its official name (`efficienttam_ti_512x512`, `efficienttam_s_512x512`,
     /// `efficienttam_ti`, `efficienttam_s`, each optionally with the `_1`/`_2` suffix of the
     /// efficient cross-attention variants; `sam2.1_hiera_t`, `sam2.1_hiera_s`,
-    /// `sam2.1_hiera_b+`, `sam2.1_hiera_l`), or `tiny` (tests and benchmarks only).
+    /// `sam2.1_hiera_b+`, `sam2.1_hiera_l`), `efficienttam_sim_256` (the configuration trained
+    /// on simulated video on the CI machine's kind) or `tiny` (tests and benchmarks only).
     pub fn by_name(name: &str) -> Option<Self> {
         match name {
             "sam2.1_hiera_t" => return Some(Self::sam21_hiera_t()),
@@ -182,6 +183,7 @@ impl TrackerConfig {
             "efficienttam_s_512x512" => Self::efficienttam_s_512(),
             "efficienttam_ti" => Self::efficienttam_ti(),
             "efficienttam_s" => Self::efficienttam_s(),
+            "efficienttam_sim_256" => Self::efficienttam_sim_256(),
             "tiny" => Self::tiny(),
             _ => return None,
         };
@@ -189,6 +191,24 @@ impl TrackerConfig {
             cross_attention: cross,
             ..config
         })
+    }
+
+    /// The EfficientTAM architecture sized to be trained and run on two CPU cores: 256x256
+    /// input (16x16 tokens, masks at 64x64 before upsampling, finer than the policy's 64x48
+    /// mask), ViT-Ti width 192 with 6 blocks (4 windowed with window 8, 2 global), the
+    /// official width 256 and memory width 64, 2 memory-attention layers with a 1024-wide
+    /// feed-forward, the official memory bank (7 memories, 16 pointers). Not a released
+    /// model: trained by `vca-ml-eval train-tracker`.
+    pub fn efficienttam_sim_256() -> Self {
+        Self {
+            image_size: 256,
+            depth: 6,
+            window_size: 8,
+            window_block_indexes: vec![0, 1, 3, 4],
+            mem_attention_layers: 2,
+            mem_attention_ffn: 1024,
+            ..Self::efficienttam_ti_512()
+        }
     }
 
     /// A small random-weight configuration for tests and the flat-cost benchmark: 128x128 input
