@@ -6,6 +6,10 @@ of the official hydra configs, random weights, seeded inputs.
     tracker_efficienttam.py stream DIR N  a synthetic stream with a click at frame 0, N frames,
                                           propagated by the official video predictor
     tracker_efficienttam.py time DIR CONFIG CLASSES N   official per-frame latency (benchmark)
+    tracker_efficienttam.py stream-weights DIR N CONFIG WEIGHTS
+                                          the stream of `stream` with weights trained by ours
+                                          (WEIGHTS: model.safetensors under the official names,
+                                          loaded strictly into the official model)
 
 Runs in the venv of python/crosscheck/setup-tracker-venv. For each model it writes
 DIR/<name>/model.pt ({"model": state_dict}, the official layout) and, through
@@ -48,6 +52,10 @@ CONFIGS = {
     "efficienttam_s_512x512": dict(image_size=512, embed_dim=384, depth=12, num_heads=6, window_size=14,
                                    window_block_indexes=[0, 1, 3, 4, 6, 7, 9, 10], pretrain_img_size=224,
                                    d_model=256, mem_dim=64, mem_layers=4, ffn=2048),
+    # Ours, sized for two CPU cores (TrackerConfig::efficienttam_sim_256): not a released config.
+    "efficienttam_sim_256": dict(image_size=256, embed_dim=192, depth=6, num_heads=3, window_size=8,
+                                 window_block_indexes=[0, 1, 3, 4], pretrain_img_size=224,
+                                 d_model=256, mem_dim=64, mem_layers=2, ffn=1024),
     "tiny": dict(image_size=128, embed_dim=48, depth=3, num_heads=2, window_size=4, window_block_indexes=[0, 1],
                  pretrain_img_size=64, d_model=64, mem_dim=32, mem_layers=2, ffn=128),
 }
@@ -266,9 +274,16 @@ def _patch_loader(frames_u8: torch.Tensor, image_size: int):
 
 
 @torch.inference_mode()
-def stream(out: Path, n: int, name: str = "tiny", seed: int = 0) -> None:
+def stream(out: Path, n: int, name: str = "tiny", seed: int = 0, weights: Path | None = None) -> None:
     torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "2")))
-    model = made(name, seed, out / name)
+    if weights is None:
+        model = made(name, seed, out / name)
+    else:
+        from safetensors.torch import load_file
+
+        model = build(name)
+        model.load_state_dict(load_file(str(weights)), strict=True)
+        (out / name).mkdir(parents=True, exist_ok=True)
     s = model.image_size
     frames = synthetic_frames(n, s, seed)
     _patch_loader(frames, s)
@@ -328,6 +343,8 @@ def main() -> None:
         parity(out)
     elif cmd == "stream":
         stream(out, int(sys.argv[3]))
+    elif cmd == "stream-weights":
+        stream(out, int(sys.argv[3]), sys.argv[4], weights=Path(sys.argv[5]))
     elif cmd == "time":
         timing(out, sys.argv[3], int(sys.argv[4]), int(sys.argv[5]))
     else:

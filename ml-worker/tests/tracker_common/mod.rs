@@ -101,3 +101,48 @@ pub(crate) fn assert_close_tol(name: &str, ours: &Tensor, theirs: &Tensor, tol: 
         "{name}: differs beyond {tol} (abs + rel): max |diff| {max_abs:.3e}, max |ref| {scale:.3e}"
     );
 }
+
+/// Runs the official `stream` oracle's frames (`io`: `frames`, `click`, `logits` of
+/// python/crosscheck/tracker_efficienttam.py `stream` / `stream-weights`) through our streaming
+/// tracker on `model` with one class clicked at frame 0, and asserts each frame's logits
+/// ([`assert_close`]) and the IoU of the binarised masks over the pixels where the official
+/// |logit| exceeds 1e-3 (> 0.99). Returns the worst IoU.
+pub(crate) fn assert_stream_matches(
+    model: vca_ml_worker::tracker::EfficientTam,
+    io: &HashMap<String, Tensor>,
+) -> f64 {
+    use vca_ml_worker::tracker::{Tracker, TrackerPrompt};
+    let frames = &io["frames"];
+    let theirs = &io["logits"];
+    let click = &io["click"];
+    let (cx, cy) = (
+        click.double_value(&[0, 0]) as f32,
+        click.double_value(&[0, 1]) as f32,
+    );
+    let mut tracker = Tracker::new(model, 1);
+    let mut worst_iou = 1.0f64;
+    for i in 0..frames.size()[0] {
+        let mut out = tracker.track(&frames.get(i)).unwrap();
+        if i == 0 {
+            out = tracker
+                .prompt(0, &TrackerPrompt::Points(vec![(cx, cy, true)]))
+                .unwrap();
+        }
+        let ours = out.mask_logits.get(0);
+        let reference = theirs.get(i);
+        assert_close(&format!("frame {i} logits"), &ours, &reference);
+        let sure = reference.abs().gt(1e-3);
+        let a = ours.gt(0.0).logical_and(&sure);
+        let b = reference.gt(0.0).logical_and(&sure);
+        let inter = a.logical_and(&b).sum(Kind::Float).double_value(&[]);
+        let union = a.logical_or(&b).sum(Kind::Float).double_value(&[]);
+        let iou = if union > 0.0 { inter / union } else { 1.0 };
+        eprintln!(
+            "frame {i}: IoU {iou:.5} over {} confident pixels",
+            sure.sum(Kind::Int64).int64_value(&[])
+        );
+        worst_iou = worst_iou.min(iou);
+        assert!(iou > 0.99, "frame {i}: IoU {iou}");
+    }
+    worst_iou
+}
