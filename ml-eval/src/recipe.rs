@@ -10,8 +10,9 @@ use std::ffi::OsString;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Recipe {
     /// The CI machine's recipe (2 cores, no GPU; release build): 300 expert episodes, a fifth
-    /// of them with a mid-reach reset; 32,000 steps at batch 16, both learning rates 3e-4,
-    /// constant to step 16,000 and then a half cosine to zero; the onset drawn 8 more times;
+    /// of them with a mid-reach reset; 48,000 steps at batch 16 (what two hours hold at about
+    /// 100 ms a step), both learning rates 3e-4, constant to step 24,000 and then a half cosine
+    /// to zero; the onset drawn 8 more times;
     /// learning-curve points every 8,000 steps; 100 trials each of basic and basic+reset, two
     /// at once (the results of one at a time, in about half the wall time).
     Cpu,
@@ -24,11 +25,11 @@ impl Recipe {
             Recipe::Cpu => &[
                 ("episodes", "300"),
                 ("reset_fraction", "0.2"),
-                ("steps", "32000"),
+                ("steps", "48000"),
                 ("batch_size", "16"),
                 ("lr", "3e-4"),
                 ("backbone_lr", "3e-4"),
-                ("lr_decay_from", "16000"),
+                ("lr_decay_from", "24000"),
                 ("onset_repeat", "8"),
                 ("curve_every", "8000"),
                 ("curve_trials", "10"),
