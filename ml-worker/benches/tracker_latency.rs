@@ -10,6 +10,8 @@
 //! (default 2) alternate the two sides so machine load hits both alike; each side's figure is
 //! the median of its round medians. `TRACKER_BENCH_N` (default 8) frames are timed per round;
 //! `TRACKER_BENCH_THREADS` (default: the CPUs) sets both sides' threads. Prints `name value unit`.
+//! `TRACKER_BENCH_CONFIG=efficienttam_sim_256` times the configuration trained on simulated
+//! video instead of Ti-512 (figures named `sim256`).
 //!
 //! Then SAM 2.1 Hiera-T at its released 1024x1024 input, 1 and 4 classes, ours vs the official
 //! sam2 1.1.0 video predictor (python/crosscheck/tracker_sam21.py `time`), the same way
@@ -27,7 +29,21 @@ use tch::{Device, Kind, Tensor};
 use vca_ml_worker::device::DeviceRequest;
 use vca_ml_worker::tracker::{EfficientTam, Tracker, TrackerConfig, TrackerPrompt};
 
-const CONFIG: &str = "efficienttam_ti_512x512";
+/// The EfficientTAM configuration timed (`TRACKER_BENCH_CONFIG`, default the paper's Ti-512;
+/// `efficienttam_sim_256` is the one trained on simulated video) and its short name in the
+/// printed figures (`ti512`, `sim256`).
+fn config() -> (String, &'static str) {
+    let name =
+        std::env::var("TRACKER_BENCH_CONFIG").unwrap_or_else(|_| "efficienttam_ti_512x512".into());
+    let short = match name.as_str() {
+        "efficienttam_ti_512x512" => "ti512",
+        "efficienttam_sim_256" => "sim256",
+        other => {
+            panic!("TRACKER_BENCH_CONFIG={other}: efficienttam_ti_512x512 or efficienttam_sim_256")
+        }
+    };
+    (name, short)
+}
 const SAM21: &str = "sam2.1_hiera_t";
 
 fn env_usize(name: &str, default: usize) -> usize {
@@ -85,7 +101,7 @@ fn official(py: &Path, dir: &Path, classes: usize, n: usize, threads: usize) -> 
         py,
         "tracker_efficienttam.py",
         dir,
-        &[CONFIG],
+        &[&config().0],
         classes,
         n,
         threads,
@@ -151,7 +167,7 @@ fn frame(side: i64, t: i64, device: Device) -> Tensor {
 fn ours(weights: &Path, classes: usize, n: usize, device: Device) -> (f64, f64, f64) {
     ours_with(
         weights,
-        TrackerConfig::efficienttam_ti_512(),
+        TrackerConfig::by_name(&config().0).expect("a known configuration"),
         classes,
         n,
         device,
@@ -213,7 +229,8 @@ fn main() {
     tch::set_num_threads(threads as i32);
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("tracker-bench");
     std::fs::create_dir_all(&dir).unwrap();
-    let weights = dir.join(CONFIG).join("model.safetensors");
+    let (name, short) = config();
+    let weights = dir.join(&name).join("model.safetensors");
     let py = python();
     if device.is_cuda() {
         if !weights.exists() {
@@ -221,7 +238,7 @@ fn main() {
         }
         for classes in [1, 4] {
             let (ms, _, _) = ours(&weights, classes, n, device);
-            println!("tracker_ti512_{classes}cls_cuda_ours_ms {ms:.3} ms");
+            println!("tracker_{short}_{classes}cls_cuda_ours_ms {ms:.3} ms");
         }
         return;
     }
@@ -239,10 +256,10 @@ fn main() {
             o.push(ours(&weights, classes, n, device).0);
         }
         let (ours_ms, official_ms) = (median(&mut o), median(&mut p));
-        println!("tracker_ti512_{classes}cls_cpu_ours_ms {ours_ms:.1} ms");
-        println!("tracker_ti512_{classes}cls_cpu_official_ms {official_ms:.1} ms");
+        println!("tracker_{short}_{classes}cls_cpu_ours_ms {ours_ms:.1} ms");
+        println!("tracker_{short}_{classes}cls_cpu_official_ms {official_ms:.1} ms");
         println!(
-            "tracker_ti512_{classes}cls_cpu_ratio {:.3} x",
+            "tracker_{short}_{classes}cls_cpu_ratio {:.3} x",
             ours_ms / official_ms
         );
     }
@@ -257,12 +274,12 @@ fn main() {
                 .map_or(f64::NAN, |v| v.1)
         };
         println!(
-            "tracker_ti512_4cls_60frames_official_rss_growth {:.1} MB",
+            "tracker_{short}_4cls_60frames_official_rss_growth {:.1} MB",
             get("official_rss_mb_last") - get("official_rss_mb_first")
         );
         let (_, first, last) = ours(&weights, 4, 57, device);
         println!(
-            "tracker_ti512_4cls_60frames_ours_rss_growth {:.1} MB",
+            "tracker_{short}_4cls_60frames_ours_rss_growth {:.1} MB",
             last - first
         );
     }

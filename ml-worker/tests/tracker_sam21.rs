@@ -16,10 +16,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use tch::{Device, Kind, Tensor, nn};
-use tracker_common::{assert_close, oracle_script, read};
+use tch::{Device, Tensor, nn};
+use tracker_common::{assert_close, assert_stream_matches, oracle_script, read};
 use vca_ml_worker::tracker::image_encoder::ImageEncoder;
-use vca_ml_worker::tracker::{EfficientTam, Tracker, TrackerConfig, TrackerPrompt};
+use vca_ml_worker::tracker::{EfficientTam, TrackerConfig};
 
 const NAME: &str = "sam2.1_hiera_t";
 
@@ -167,33 +167,7 @@ fn stream_matches_official_video_predictor() {
     )
     .expect("strict load");
     let io = read(&d.join("stream.safetensors"));
-    let (frames, theirs, click) = (&io["frames"], &io["logits"], &io["click"]);
-    let (cx, cy) = (
-        click.double_value(&[0, 0]) as f32,
-        click.double_value(&[0, 1]) as f32,
-    );
-    let mut tracker = Tracker::new(model, 1);
-    let mut worst_iou = 1.0f64;
-    for i in 0..frames.size()[0] {
-        let mut out = tracker.track(&frames.get(i)).unwrap();
-        if i == 0 {
-            out = tracker
-                .prompt(0, &TrackerPrompt::Points(vec![(cx, cy, true)]))
-                .unwrap();
-        }
-        let ours = out.mask_logits.get(0);
-        let reference = theirs.get(i);
-        assert_close(&format!("frame {i} logits"), &ours, &reference);
-        let sure = reference.abs().gt(1e-3);
-        let a = ours.gt(0.0).logical_and(&sure);
-        let b = reference.gt(0.0).logical_and(&sure);
-        let inter = a.logical_and(&b).sum(Kind::Float).double_value(&[]);
-        let union = a.logical_or(&b).sum(Kind::Float).double_value(&[]);
-        let iou = if union > 0.0 { inter / union } else { 1.0 };
-        eprintln!("frame {i}: IoU {iou:.5}");
-        worst_iou = worst_iou.min(iou);
-        assert!(iou > 0.99, "frame {i}: IoU {iou}");
-    }
+    let worst_iou = assert_stream_matches(model, &io);
     eprintln!("worst IoU over the stream: {worst_iou:.5}");
 }
 

@@ -5,7 +5,10 @@
 //! prompt memory) from one click; a resumed run continues exactly; bad clips are refused by
 //! name; a checkpoint loads as official weights load.
 
-use tch::{Device, Kind, Tensor};
+mod tracker_common;
+
+use tch::Device;
+use tracker_common::moving_disc_clip;
 use vca_ml_worker::tracker::TrackerConfig;
 use vca_ml_worker::tracker::{EfficientTam, Tracker};
 use vca_ml_worker::train::tracker::{
@@ -13,45 +16,10 @@ use vca_ml_worker::train::tracker::{
     clip_ious,
 };
 
-const W: i64 = 160;
-const H: i64 = 120;
 const FRAMES: usize = 5;
 
-/// A clip of `FRAMES` frames (`W x H`, resized to the model's 128 x 128 by the trainer and the
-/// stream alike): a red disc moving right from `x0` and a blue square moving left over a
-/// smooth gradient, the disc's mask, a click on the disc's centre.
 fn clip(x0: f64) -> Clip {
-    let opts = (Kind::Float, Device::Cpu);
-    let y = Tensor::arange(H, opts).view([H, 1]).expand([H, W], false);
-    let x = Tensor::arange(W, opts).view([1, W]).expand([H, W], false);
-    let mut frames = Vec::new();
-    let mut masks = Vec::new();
-    for t in 0..FRAMES as i64 {
-        let (cx, cy) = (x0 + 9.0 * t as f64, 45.0 + 2.0 * t as f64);
-        let disc = ((&x - cx).square() + (&y - cy).square())
-            .le(15.0 * 15.0)
-            .to_kind(Kind::Float);
-        let (sx, sy) = (125.0 - 8.0 * t as f64, 85.0);
-        let square = (&x - sx)
-            .abs()
-            .le(13.0)
-            .logical_and(&(&y - sy).abs().le(13.0))
-            .to_kind(Kind::Float);
-        let keep = 1.0 - (&disc + &square).clamp_max(1.0);
-        let r = (&x / W as f64 * 60.0 + 40.0) * &keep + &disc * 220.0 + &square * 30.0;
-        let g = (&y / H as f64 * 80.0 + 60.0) * &keep + &disc * 40.0 + &square * 50.0;
-        let b = ((&x + &y) / (W + H) as f64 * 70.0 + 50.0) * &keep + &disc * 30.0 + &square * 210.0;
-        let rgb = Tensor::stack(&[r, g, b], 2).round().to_kind(Kind::Uint8);
-        frames.push(Vec::<u8>::try_from(rgb.flatten(0, -1)).unwrap());
-        masks.push(Vec::<u8>::try_from(disc.to_kind(Kind::Uint8).flatten(0, -1)).unwrap());
-    }
-    Clip {
-        width: W as u32,
-        height: H as u32,
-        frames,
-        masks,
-        click: (x0 as f32 + 0.5, 45.5),
-    }
+    moving_disc_clip(x0, FRAMES)
 }
 
 fn train_config(steps: usize) -> TrackerTrainConfig {

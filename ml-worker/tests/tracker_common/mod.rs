@@ -146,3 +146,49 @@ pub(crate) fn assert_stream_matches(
     }
     worst_iou
 }
+
+const DISC_W: i64 = 160;
+const DISC_H: i64 = 120;
+
+/// A clip of `n` frames (`DISC_W x DISC_H`, resized to the model's 128 x 128 by the trainer and the
+/// stream alike): a red disc moving right from `x0` and a blue square moving left over a
+/// smooth gradient, the disc's mask, a click on the disc's centre.
+pub(crate) fn moving_disc_clip(x0: f64, n: usize) -> vca_ml_worker::train::tracker::Clip {
+    let opts = (Kind::Float, tch::Device::Cpu);
+    let y = Tensor::arange(DISC_H, opts)
+        .view([DISC_H, 1])
+        .expand([DISC_H, DISC_W], false);
+    let x = Tensor::arange(DISC_W, opts)
+        .view([1, DISC_W])
+        .expand([DISC_H, DISC_W], false);
+    let mut frames = Vec::new();
+    let mut masks = Vec::new();
+    for t in 0..n as i64 {
+        let (cx, cy) = (x0 + 9.0 * t as f64, 45.0 + 2.0 * t as f64);
+        let disc = ((&x - cx).square() + (&y - cy).square())
+            .le(15.0 * 15.0)
+            .to_kind(Kind::Float);
+        let (sx, sy) = (125.0 - 8.0 * t as f64, 85.0);
+        let square = (&x - sx)
+            .abs()
+            .le(13.0)
+            .logical_and(&(&y - sy).abs().le(13.0))
+            .to_kind(Kind::Float);
+        let keep = 1.0 - (&disc + &square).clamp_max(1.0);
+        let r = (&x / DISC_W as f64 * 60.0 + 40.0) * &keep + &disc * 220.0 + &square * 30.0;
+        let g = (&y / DISC_H as f64 * 80.0 + 60.0) * &keep + &disc * 40.0 + &square * 50.0;
+        let b = ((&x + &y) / (DISC_W + DISC_H) as f64 * 70.0 + 50.0) * &keep
+            + &disc * 30.0
+            + &square * 210.0;
+        let rgb = Tensor::stack(&[r, g, b], 2).round().to_kind(Kind::Uint8);
+        frames.push(Vec::<u8>::try_from(rgb.flatten(0, -1)).unwrap());
+        masks.push(Vec::<u8>::try_from(disc.to_kind(Kind::Uint8).flatten(0, -1)).unwrap());
+    }
+    vca_ml_worker::train::tracker::Clip {
+        width: DISC_W as u32,
+        height: DISC_H as u32,
+        frames,
+        masks,
+        click: (x0 as f32 + 0.5, 45.5),
+    }
+}
