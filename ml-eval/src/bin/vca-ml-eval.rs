@@ -1160,10 +1160,10 @@ mod tests {
         let cpu = pipeline(&["--recipe", "cpu"]);
         assert_eq!(cpu.episodes, 300);
         assert_eq!(cpu.reset_fraction, 0.2);
-        assert_eq!(cpu.train.steps, 32_000);
+        assert_eq!(cpu.train.steps, 48_000);
         assert_eq!(cpu.train.lr, 3e-4);
         assert_eq!(cpu.train.backbone_lr, 3e-4);
-        assert_eq!(cpu.train.lr_decay_from, Some(16_000));
+        assert_eq!(cpu.train.lr_decay_from, Some(24_000));
         assert_eq!(cpu.train.onset_repeat, 8);
         assert_eq!(cpu.curve_every, 8000);
         assert_eq!(
