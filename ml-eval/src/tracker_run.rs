@@ -147,6 +147,9 @@ pub fn train_tracker(
     let mut step_time = 0.0;
     let mut steps_here = 0usize;
     let mut val_miou = trainer.state().validation.last().map_or(0.0, |v| v.1);
+    // The loss terms since the last checkpoint, summed (the curve's per-term columns).
+    let mut terms = [0.0f64; 4];
+    let mut term_steps = 0usize;
     while trainer.state().step < run.train.steps {
         let step = trainer.state().step;
         if step > start && step % per_episode == 0 {
@@ -166,6 +169,13 @@ pub fn train_tracker(
         step_time += t0.elapsed().as_secs_f64();
         steps_here += 1;
         progress(trainer.state().step, &loss);
+        for (sum, v) in terms
+            .iter_mut()
+            .zip([loss.mask, loss.dice, loss.iou, loss.class])
+        {
+            *sum += v;
+        }
+        term_steps += 1;
         let done = trainer.state().step;
         if done % run.checkpoint_every.max(1) == 0 || done == run.train.steps {
             if !val.is_empty() {
@@ -173,7 +183,10 @@ pub fn train_tracker(
             }
             trainer.save(&run.out)?;
             let (s, l) = *trainer.state().history.last().expect("saved with a step");
-            append_curve(&curve, s, l, val_miou)?;
+            let n = term_steps.max(1) as f64;
+            append_curve(&curve, s, l, terms.map(|t| t / n), val_miou)?;
+            terms = [0.0; 4];
+            term_steps = 0;
         }
     }
     let n_ep = episode_ms.len().max(1) as f64;
@@ -187,7 +200,15 @@ pub fn train_tracker(
     })
 }
 
-fn append_curve(path: &Path, step: usize, loss: f64, miou: f64) -> Result<(), TrackerRunError> {
+/// One row of [`CURVE_FILE`]: the step, the mean training loss since the last row and its
+/// terms (focal, dice, IoU, object score; unweighted, per object), the validation mIoU.
+fn append_curve(
+    path: &Path,
+    step: usize,
+    loss: f64,
+    terms: [f64; 4],
+    miou: f64,
+) -> Result<(), TrackerRunError> {
     let io = |source| TrackerRunError::Io {
         path: path.to_path_buf(),
         source,
@@ -199,7 +220,12 @@ fn append_curve(path: &Path, step: usize, loss: f64, miou: f64) -> Result<(), Tr
         .open(path)
         .map_err(io)?;
     if new {
-        writeln!(f, "step,train_loss,val_miou").map_err(io)?;
+        writeln!(f, "step,train_loss,focal,dice,iou,class,val_miou").map_err(io)?;
     }
-    writeln!(f, "{step},{loss:.6},{miou:.4}").map_err(io)
+    let [focal, dice, iou, class] = terms;
+    writeln!(
+        f,
+        "{step},{loss:.6},{focal:.6},{dice:.6},{iou:.6},{class:.6},{miou:.4}"
+    )
+    .map_err(io)
 }

@@ -112,7 +112,7 @@ fn train_tracker_checkpoints_validates_and_resumes() {
     }
     let curve = std::fs::read_to_string(out.join("tracker_curve.csv")).unwrap();
     let rows: Vec<&str> = curve.lines().collect();
-    assert_eq!(rows[0], "step,train_loss,val_miou");
+    assert_eq!(rows[0], "step,train_loss,focal,dice,iou,class,val_miou");
     assert_eq!(rows.len(), 3, "{curve}");
     assert!(
         rows[1].starts_with("2,") && rows[2].starts_with("4,"),

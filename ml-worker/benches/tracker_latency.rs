@@ -38,9 +38,13 @@ fn config() -> (String, &'static str) {
     let short = match name.as_str() {
         "efficienttam_ti_512x512" => "ti512",
         "efficienttam_sim_256" => "sim256",
-        other => {
-            panic!("TRACKER_BENCH_CONFIG={other}: efficienttam_ti_512x512 or efficienttam_sim_256")
-        }
+        "efficienttam_sim_256_1" => "sim256e",
+        "efficienttam_sim_512" => "sim512",
+        "efficienttam_sim_512_1" => "sim512e",
+        other => panic!(
+            "TRACKER_BENCH_CONFIG={other}: efficienttam_ti_512x512 or efficienttam_sim_256 / \
+             efficienttam_sim_512 (each optionally _1)"
+        ),
     };
     (name, short)
 }

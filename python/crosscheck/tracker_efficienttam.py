@@ -56,6 +56,10 @@ CONFIGS = {
     "efficienttam_sim_256": dict(image_size=256, embed_dim=192, depth=6, num_heads=3, window_size=8,
                                  window_block_indexes=[0, 1, 3, 4], pretrain_img_size=224,
                                  d_model=256, mem_dim=64, mem_layers=2, ffn=1024),
+    # The same network at 512x512 input (32x32 tokens; TrackerConfig::efficienttam_sim_512).
+    "efficienttam_sim_512": dict(image_size=512, embed_dim=192, depth=6, num_heads=3, window_size=8,
+                                 window_block_indexes=[0, 1, 3, 4], pretrain_img_size=224,
+                                 d_model=256, mem_dim=64, mem_layers=2, ffn=1024),
     "tiny": dict(image_size=128, embed_dim=48, depth=3, num_heads=2, window_size=4, window_block_indexes=[0, 1],
                  pretrain_img_size=64, d_model=64, mem_dim=32, mem_layers=2, ffn=128),
 }

@@ -161,8 +161,9 @@ impl TrackerConfig {
     /// A configuration by its official name (`efficienttam_ti_512x512`, `efficienttam_s_512x512`,
     /// `efficienttam_ti`, `efficienttam_s`, each optionally with the `_1`/`_2` suffix of the
     /// efficient cross-attention variants; `sam2.1_hiera_t`, `sam2.1_hiera_s`,
-    /// `sam2.1_hiera_b+`, `sam2.1_hiera_l`), `efficienttam_sim_256` (the configuration trained
-    /// on simulated video on the CI machine's kind) or `tiny` (tests and benchmarks only).
+    /// `sam2.1_hiera_b+`, `sam2.1_hiera_l`), `efficienttam_sim_256` and `efficienttam_sim_512`
+    /// (the configurations trained on simulated video on the CI machine's kind) or `tiny`
+    /// (tests and benchmarks only).
     pub fn by_name(name: &str) -> Option<Self> {
         match name {
             "sam2.1_hiera_t" => return Some(Self::sam21_hiera_t()),
@@ -184,6 +185,7 @@ impl TrackerConfig {
             "efficienttam_ti" => Self::efficienttam_ti(),
             "efficienttam_s" => Self::efficienttam_s(),
             "efficienttam_sim_256" => Self::efficienttam_sim_256(),
+            "efficienttam_sim_512" => Self::efficienttam_sim_512(),
             "tiny" => Self::tiny(),
             _ => return None,
         };
@@ -208,6 +210,16 @@ impl TrackerConfig {
             mem_attention_layers: 2,
             mem_attention_ffn: 1024,
             ..Self::efficienttam_ti_512()
+        }
+    }
+
+    /// [`TrackerConfig::efficienttam_sim_256`] at 512x512 input: 32x32 tokens of 16 pixels,
+    /// so that a block of about 10x8 pixels in a 256x192 head frame (upsampled 2x) spans more
+    /// than one token instead of a fraction of one. Not a released model.
+    pub fn efficienttam_sim_512() -> Self {
+        Self {
+            image_size: 512,
+            ..Self::efficienttam_sim_256()
         }
     }
 
