@@ -7,7 +7,7 @@ use std::process::Command;
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use vca_sim_scene::eval::cli::{EvalCommand, PolicyKind};
+use vca_sim_scene::eval::cli::{EvalCommand, MaskKind, PolicyKind};
 use vca_sim_scene::eval::{GROUND_TRUTH_MASKS, PolicyLabel, Report, harness};
 
 /// A progress bar over `total` trials (hidden with `quiet`).
@@ -29,15 +29,15 @@ pub(crate) fn run(cmd: &EvalCommand, raw: &[String]) -> Result<()> {
     if cmd.policy != PolicyKind::Expert {
         return sibling_ml_eval("eval", raw);
     }
+    if cmd.masks == MaskKind::Tracker {
+        bail!("--masks tracker feeds a VCA policy's masks; the scripted expert reads the scene");
+    }
     let args = &cmd.eval;
     let plan = args.plan()?;
     let config = args
         .robot_config()
         .with_context(|| format!("loading {}", args.config.display()))?;
-    let label = PolicyLabel {
-        name: PolicyKind::Expert.label().into(),
-        masks: GROUND_TRUTH_MASKS.into(),
-    };
+    let label = PolicyLabel::ground_truth(PolicyKind::Expert.label());
     println!(
         "eval: policy scripted expert (labelled scripted-expert); masks: {GROUND_TRUTH_MASKS}; \
          {} condition(s) x {} trials, seeds {}..{}",

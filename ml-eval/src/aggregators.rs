@@ -157,10 +157,7 @@ mod tests {
             seed: 1_000_000,
             trial: TrialConfig::default(),
         };
-        let label = PolicyLabel {
-            name: "expert".into(),
-            masks: "ground truth".into(),
-        };
+        let label = PolicyLabel::ground_truth("expert");
         let kinds = [
             AggregatorKind::TemporalEnsembling,
             AggregatorKind::Latest,

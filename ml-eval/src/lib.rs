@@ -11,7 +11,8 @@
 //! [`plot`] its learning curves (CSV and PNG), [`memorise`] the memorisation check of the data
 //! path, [`aggregators`] the chunk aggregators under inference latency, [`recipe`] the named
 //! pipeline recipes, [`tracker_clips`] and [`tracker_run`] the tracker trained on simulated
-//! video. `vca-ml-eval` drives them.
+//! video, [`tracker_masks`] the trained tracker as a policy's mask source in the loop,
+//! [`tracker_quality`] its masks' quality against the ground truth. `vca-ml-eval` drives them.
 //!
 //! [`ChunkSource`]: vca_sim_scene::eval::ChunkSource
 
@@ -25,6 +26,8 @@ pub mod recipe;
 pub mod source;
 pub mod trace;
 pub mod tracker_clips;
+pub mod tracker_masks;
+pub mod tracker_quality;
 pub mod tracker_run;
 
 pub use source::PolicySource;

@@ -16,8 +16,7 @@ use vca_robot::config::RobotConfig;
 use vca_sim_scene::eval::collect::{self, CollectConfig, IDLE_TICKS, Recorded};
 use vca_sim_scene::eval::harness::run_trial;
 use vca_sim_scene::eval::{
-    ChunkSource, Condition, ConditionReport, GROUND_TRUTH_MASKS, PolicyLabel, Report, TrialConfig,
-    TrialResult,
+    ChunkSource, Condition, ConditionReport, PolicyLabel, Report, TrialConfig, TrialResult,
 };
 use vca_sim_scene::perturb::PerturbConfig;
 
@@ -185,10 +184,7 @@ pub fn run(cfg: &MemoriseConfig) -> Result<MemoriseResult, PipelineError> {
     }
     b.finish_and_clear();
     let report = ConditionReport::new(
-        &PolicyLabel {
-            name: "VCA".into(),
-            masks: GROUND_TRUTH_MASKS.into(),
-        },
+        &PolicyLabel::ground_truth("VCA"),
         &model_id,
         true,
         cfg.condition,

@@ -29,7 +29,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use vca_robot::config::RobotConfig;
 use vca_sim_scene::eval::collect::{self, CollectConfig, CollectError, Recorded};
 use vca_sim_scene::eval::{
-    ChunkSource, Condition, EvalError, EvalPlan, GROUND_TRUTH_MASKS, PolicyLabel, Report, harness,
+    ChunkSource, Condition, EvalError, EvalPlan, PolicyLabel, Report, harness,
 };
 use vca_sim_scene::perturb::PerturbConfig;
 
@@ -400,29 +400,20 @@ fn refuse_differences(dir: &Path, what: &str, differ: &[String]) -> Result<(), P
 pub fn evaluate(
     robot: &RobotConfig,
     plan: &EvalPlan,
-    label: &str,
+    label: &PolicyLabel,
     sources: harness::Sources,
     progress: bool,
 ) -> Result<Vec<vca_sim_scene::eval::ConditionReport>, EvalError> {
-    let b = bar(plan.conditions.len() * plan.trials, label, progress);
+    let b = bar(plan.conditions.len() * plan.trials, &label.name, progress);
     let threads = tch::get_num_threads();
     if sources.len() > 1 {
         // The threads started by the evaluation take this count.
         tch::set_num_threads(1);
     }
-    let rows = harness::evaluate_on(
-        robot,
-        plan,
-        &PolicyLabel {
-            name: label.into(),
-            masks: GROUND_TRUTH_MASKS.into(),
-        },
-        sources,
-        &mut |c, _| {
-            b.set_message(c.name());
-            b.inc(1);
-        },
-    );
+    let rows = harness::evaluate_on(robot, plan, label, sources, &mut |c, _| {
+        b.set_message(c.name());
+        b.inc(1);
+    });
     tch::set_num_threads(threads);
     b.finish_and_clear();
     rows
@@ -651,7 +642,7 @@ pub fn run(cfg: &PipelineConfig) -> Result<PipelineResult, PipelineError> {
             let rows = evaluate(
                 &robot,
                 &curve_plan,
-                &format!("{label}@{step}"),
+                &PolicyLabel::ground_truth(&format!("{label}@{step}")),
                 sources,
                 cfg.progress,
             )?;
@@ -683,14 +674,20 @@ pub fn run(cfg: &PipelineConfig) -> Result<PipelineResult, PipelineError> {
         rows.extend(evaluate(
             &robot,
             &cfg.eval,
-            "expert",
+            &PolicyLabel::ground_truth("expert"),
             harness::experts(cfg.eval_jobs),
             cfg.progress,
         )?);
     }
     for t in &mut trained {
         let sources = policy_sources(cfg, &robot, &t.checkpoint)?;
-        let policy_rows = evaluate(&robot, &cfg.eval, &t.label, sources, cfg.progress)?;
+        let policy_rows = evaluate(
+            &robot,
+            &cfg.eval,
+            &PolicyLabel::ground_truth(&t.label),
+            sources,
+            cfg.progress,
+        )?;
         if let Some(r) = policy_rows.first() {
             t.curve
                 .push(CurvePoint::new(t.steps, t.final_val, t.final_loss, r));

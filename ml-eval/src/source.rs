@@ -14,9 +14,12 @@ use vca_ml_worker::policy::vca::{VcaConfig, VcaPolicy};
 use vca_robot::action_bounds::ActionBounds;
 use vca_robot::config::RobotConfig;
 
+use crate::tracker_masks::{TRACKED_CAMERA, TrackerMasks};
+
 /// A trained policy in the loop. Its cameras must be scene camera names (`head`,
 /// `wrist_left`, `wrist_right` in config/sim.toml); the masked views get the ground-truth mask
-/// of the clicked instance in that view (empty before a click); actions are the scene's joint
+/// of the clicked instance in that view (empty before a click), or with
+/// [`PolicySource::with_tracker`] the trained tracker's mask; actions are the scene's joint
 /// positions, clamped into the robot's [`ActionBounds`] as vca-ml clamps them (counted:
 /// [`PolicySource::clamped`]).
 #[derive(Debug)]
@@ -27,6 +30,8 @@ pub struct PolicySource {
     clamped: u64,
     /// The last chunk's handover flag.
     handover: bool,
+    /// Where the masks come from: `None`, the simulator's ground truth.
+    tracker: Option<TrackerMasks>,
 }
 
 impl PolicySource {
@@ -38,7 +43,36 @@ impl PolicySource {
             bounds,
             clamped: 0,
             handover: false,
+            tracker: None,
         }
+    }
+
+    /// The same policy fed the masks of `tracker` (which watches the head camera) instead of
+    /// the ground truth. Errors when the policy masks a camera the tracker does not watch.
+    pub fn with_tracker(mut self, tracker: TrackerMasks) -> Result<Self, SourceError> {
+        let config = self.policy.config();
+        if let Some(cam) = config
+            .cameras
+            .iter()
+            .find(|c| c.masked && c.name != TRACKED_CAMERA)
+        {
+            return Err(SourceError::Policy(format!(
+                "the policy masks camera {:?}; the tracker watches {TRACKED_CAMERA:?} only",
+                cam.name
+            )));
+        }
+        if !config.has_masks() {
+            return Err(SourceError::Policy(
+                "the policy takes no mask (vanilla ACT): a tracker has nothing to feed it".into(),
+            ));
+        }
+        self.tracker = Some(tracker);
+        Ok(self)
+    }
+
+    /// The tracker feeding the masks, if any.
+    pub fn tracker(&self) -> Option<&TrackerMasks> {
+        self.tracker.as_ref()
     }
 
     /// Loads the checkpoint directory `dir` (on `device`, else the config's device) for the
@@ -86,24 +120,48 @@ impl ChunkSource for PolicySource {
     }
 
     fn views(&self) -> Vec<View> {
-        policy_views(self.policy.config())
+        let mut views = policy_views(self.policy.config());
+        views.extend(self.tracker.as_ref().map(|t| t.view().clone()));
+        views
     }
 
     fn chunk_len(&self) -> usize {
         self.policy.config().chunk_size as usize
     }
 
-    fn on_prompt(&mut self, _obs: &Observation<'_>, _target: u16) -> Result<(), SourceError> {
+    fn on_prompt(&mut self, _obs: &Observation<'_>, target: u16) -> Result<(), SourceError> {
         // The target reaches the network through the mask of every later observation.
+        if let Some(t) = &mut self.tracker {
+            t.on_prompt(target);
+        }
         Ok(())
     }
 
-    fn on_reset(&mut self, _obs: &Observation<'_>) {}
+    fn on_reset(&mut self, _obs: &Observation<'_>) {
+        if let Some(t) = &mut self.tracker {
+            t.on_reset();
+        }
+    }
 
     fn update(&mut self, _obs: &Observation<'_>) {}
 
     fn chunk(&mut self, obs: &Observation<'_>) -> Result<Vec<f32>, SourceError> {
-        let input = policy_observation(self.policy.config(), obs)?;
+        let input = match &mut self.tracker {
+            None => policy_observation(self.policy.config(), obs)?,
+            Some(tracker) => {
+                // The tracker's view comes last (see `views`).
+                let (tracked, frames) = obs
+                    .frames
+                    .split_last()
+                    .ok_or_else(|| SourceError::Policy("no frames rendered".into()))?;
+                let policy_obs = Observation { frames, ..*obs };
+                let mut input = policy_observation(self.policy.config(), &policy_obs)?;
+                if let Some(m) = input.masks.get_mut(TRACKED_CAMERA) {
+                    *m = tracker.mask(obs.tick, tracked, m.width, m.height)?;
+                }
+                input
+            }
+        };
         let chunk = self
             .policy
             .predict_chunk(&input)

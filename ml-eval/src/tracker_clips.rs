@@ -71,6 +71,14 @@ pub enum ClipError {
         /// Why.
         source: ExpertError,
     },
+    /// The tracker failed on a frame of the scene.
+    #[error("scene {seed}: tracker: {message}")]
+    Tracker {
+        /// The scene's seed.
+        seed: u64,
+        /// Why.
+        message: String,
+    },
 }
 
 /// The clips of scene `seed` (see the [module docs](self)); fewer than

@@ -34,10 +34,7 @@ fn trials() -> usize {
 }
 
 fn label(name: &str) -> PolicyLabel {
-    PolicyLabel {
-        name: name.into(),
-        masks: vca_sim_scene::eval::GROUND_TRUTH_MASKS.into(),
-    }
+    PolicyLabel::ground_truth(name)
 }
 
 fn basic() -> Condition {

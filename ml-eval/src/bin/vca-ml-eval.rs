@@ -14,12 +14,13 @@ use vca_ml_eval::configs::SimModel;
 use vca_ml_eval::memorise::{self, MemoriseConfig};
 use vca_ml_eval::pipeline::{self, PipelineConfig};
 use vca_ml_eval::recipe::Recipe;
+use vca_ml_eval::tracker_masks::TrackerMasks;
 use vca_ml_worker::policy::vca::EncoderKind;
 use vca_ml_worker::train::{LrDecay, TrainConfig};
 use vca_robot::config::RobotConfig;
-use vca_sim_scene::eval::cli::{EvalArgs, EvalCommand, PolicyKind};
+use vca_sim_scene::eval::cli::{EvalArgs, EvalCommand, MaskKind, PolicyKind};
 use vca_sim_scene::eval::{
-    ChunkSource, Condition, EvalPlan, GROUND_TRUTH_MASKS, Report, TrialConfig,
+    ChunkSource, Condition, EvalPlan, GROUND_TRUTH_MASKS, PolicyLabel, Report, TrialConfig,
 };
 use vca_sim_scene::perturb::PerturbConfig;
 use vca_sim_scene::task::TaskKind;
@@ -39,8 +40,8 @@ struct Cli {
 enum Cmd {
     /// Evaluate a checkpoint (or the expert) on the lock-step simulation: N trials per
     /// condition, a target clicked through the operator's Prompt path, the paper's categories.
-    /// Masks: the simulator's ground truth of the clicked instance (the tracker in the loop is
-    /// a later option).
+    /// Masks: the simulator's ground truth of the clicked instance, or a trained tracker
+    /// prompted with the click (--masks tracker --tracker DIR).
     Eval(EvalCommand),
     /// The learning pipeline: record expert episodes as MCAP, train VCA and vanilla ACT on
     /// them, evaluate both (and the expert) on unseen scenes, print the paper-style table.
@@ -65,6 +66,12 @@ enum Cmd {
     /// memory bank; checkpoints (official state-dict names) and tracker_curve.csv in --out,
     /// validation by the streaming tracker on scenes apart from the training ones. Resumable.
     TrainTracker(TrainTrackerArgs),
+    /// Measure a trained tracker's masks where the policy uses them: on unseen scenes the
+    /// scripted expert does the task while the tracker, prompted with the click, follows the
+    /// target; J (IoU) and F (boundary) against the ground truth at the policy's head-mask
+    /// resolution, per condition, with J on frames where the target is held, handed over or
+    /// occluded, and where sequences are first lost (J below 0.5).
+    TrackerQuality(TrackerQualityArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -142,6 +149,49 @@ struct TrainTrackerArgs {
     /// Output folder.
     #[arg(long, short)]
     out: PathBuf,
+}
+
+#[derive(Debug, clap::Args)]
+struct TrackerQualityArgs {
+    /// Robot config of the simulated robot.
+    #[arg(long, default_value = "config/sim.toml")]
+    config: PathBuf,
+    /// The trained tracker's checkpoint directory (train-tracker's --out).
+    #[arg(long)]
+    tracker: PathBuf,
+    /// Task of the scenes.
+    #[arg(long, default_value = "block-sorting")]
+    task: String,
+    /// Visual variants, comma-separated, or `all`.
+    #[arg(long, default_value = "basic")]
+    condition: String,
+    /// Sequences per condition (scenes seed, seed + 1, ...).
+    #[arg(long, default_value_t = 100)]
+    sequences: usize,
+    /// Scene seed of the first sequence (away from the tracker's training scenes).
+    #[arg(long, default_value_t = 1_000_000)]
+    seed: u64,
+    /// The head camera's size for the tracker, WxH (the size it was trained at).
+    #[arg(long, default_value = "256x192", value_parser = vca_sim_scene::render::parse_size)]
+    tracker_resolution: (u32, u32),
+    /// Policy ticks between tracked frames (5 at 50 Hz: 10 frames/s).
+    #[arg(long, default_value_t = 5)]
+    tracker_every: u64,
+    /// The policy's head-mask size, WxH, at which masks are compared.
+    #[arg(long, default_value = "64x48", value_parser = vca_sim_scene::render::parse_size)]
+    mask_size: (u32, u32),
+    /// The longest sequence, simulated seconds.
+    #[arg(long, default_value_t = 60.0)]
+    time_limit_s: f64,
+    /// libtorch intra-op threads (0: libtorch's default).
+    #[arg(long, default_value_t = 0)]
+    threads: i32,
+    /// Write every sequence's frames and the summaries as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -539,25 +589,51 @@ fn eval(cmd: &EvalCommand) -> Result<()> {
                         kind
                     );
                 }
-                Some(Box::new(s))
+                Some(match (cmd.masks, &cmd.tracker) {
+                    (MaskKind::GroundTruth, _) => Box::new(s),
+                    (MaskKind::Tracker, None) => bail!("--masks tracker needs --tracker DIR"),
+                    (MaskKind::Tracker, Some(t)) => {
+                        let tracker = TrackerMasks::load(
+                            t,
+                            s.policy().device(),
+                            cmd.tracker_resolution,
+                            cmd.tracker_every,
+                        )
+                        .with_context(|| format!("loading the tracker {}", t.display()))?;
+                        Box::new(s.with_tracker(tracker)?)
+                    }
+                })
             }
         })
     };
+    if cmd.masks == MaskKind::Tracker && cmd.policy != PolicyKind::Vca {
+        bail!(
+            "--masks tracker feeds a VCA policy's masks; --policy {:?} takes none",
+            cmd.policy
+        );
+    }
     let sources = (0..cmd.jobs).map(|_| load()).collect::<Result<Vec<_>>>()?;
+    let label = match (cmd.masks, &cmd.tracker) {
+        (MaskKind::Tracker, Some(t)) => PolicyLabel {
+            name: cmd.policy.label().into(),
+            masks: format!("tracker {} (prompted with the click)", t.display()),
+        },
+        _ => PolicyLabel::ground_truth(cmd.policy.label()),
+    };
     println!(
-        "eval: policy {} ({}); masks: {GROUND_TRUTH_MASKS} (tracker-in-the-loop eval is a later \
-         option); {} condition(s) x {} trials, seeds {}..{}; {} at once",
+        "eval: policy {} ({}); masks: {}; {} condition(s) x {} trials, seeds {}..{}; {} at once",
         cmd.policy.label(),
         sources[0]
             .as_ref()
             .map_or("scripted-expert".into(), |s| s.model_id()),
+        label.masks,
         plan.conditions.len(),
         plan.trials,
         plan.seed,
         plan.seed + plan.trials as u64,
         cmd.jobs
     );
-    let rows = pipeline::evaluate(&config, &plan, cmd.policy.label(), sources, !args.quiet)?;
+    let rows = pipeline::evaluate(&config, &plan, &label, sources, !args.quiet)?;
     let report = Report { rows };
     print!("{}", report.table());
     print_timings(&report);
@@ -918,10 +994,7 @@ fn run_aggregators(a: &AggregatorsArgs) -> Result<()> {
             ..TrialConfig::default()
         },
     };
-    let label = vca_sim_scene::eval::PolicyLabel {
-        name: a.policy.label().into(),
-        masks: GROUND_TRUTH_MASKS.into(),
-    };
+    let label = vca_sim_scene::eval::PolicyLabel::ground_truth(a.policy.label());
     let mut source = || -> Result<Option<Box<dyn ChunkSource>>, vca_sim_scene::eval::EvalError> {
         match (a.policy, &a.checkpoint) {
             (PolicyKind::Expert, _) | (_, None) => Ok(None),
@@ -1035,6 +1108,7 @@ fn main() -> Result<()> {
         Cmd::Trace(a) => run_trace(&a),
         Cmd::Aggregators(a) => run_aggregators(&a),
         Cmd::TrainTracker(a) => run_train_tracker(&a),
+        Cmd::TrackerQuality(a) => run_tracker_quality(&a),
     }
 }
 
@@ -1131,6 +1205,91 @@ fn run_train_tracker(a: &TrainTrackerArgs) -> Result<()> {
     );
     println!("tracker_train_wall {:.1} s", t0.elapsed().as_secs_f64());
     println!("checkpoint: {}", a.out.display());
+    Ok(())
+}
+
+fn run_tracker_quality(a: &TrackerQualityArgs) -> Result<()> {
+    use vca_ml_eval::tracker_quality::{QualitySpec, QualitySummary, sequence_quality};
+    if a.threads > 0 {
+        tch::set_num_threads(a.threads);
+    }
+    let kind = TaskKind::parse(&a.task).with_context(|| format!("unknown task {}", a.task))?;
+    let conditions = Condition::parse_list(kind, &a.condition)?;
+    let robot =
+        RobotConfig::load(&a.config).with_context(|| format!("loading {}", a.config.display()))?;
+    let mut masks = TrackerMasks::load(
+        &a.tracker,
+        tch::Device::Cpu,
+        a.tracker_resolution,
+        a.tracker_every,
+    )
+    .with_context(|| format!("loading the tracker {}", a.tracker.display()))?;
+    println!(
+        "tracker-quality: {} at {}x{} every {} ticks; masks compared at {}x{}; {} condition(s) \
+         x {} sequences, seeds {}..{}",
+        masks.model_id(),
+        a.tracker_resolution.0,
+        a.tracker_resolution.1,
+        a.tracker_every,
+        a.mask_size.0,
+        a.mask_size.1,
+        conditions.len(),
+        a.sequences,
+        a.seed,
+        a.seed + a.sequences as u64
+    );
+    let bar =
+        vca_ml_eval::pipeline::progress_bar(conditions.len() * a.sequences, "sequences", !a.quiet);
+    let mut json = Vec::new();
+    for c in &conditions {
+        let spec = QualitySpec {
+            condition: *c,
+            mask_size: a.mask_size,
+            time_limit_s: a.time_limit_s,
+        };
+        let frames_before = masks.counts().frames;
+        let t0 = Instant::now();
+        let mut sequences = Vec::with_capacity(a.sequences);
+        for k in 0..a.sequences as u64 {
+            bar.set_message(c.name());
+            sequences.push(sequence_quality(&robot, &spec, &mut masks, a.seed + k)?);
+            bar.inc(1);
+        }
+        let wall = t0.elapsed().as_secs_f64();
+        let q = QualitySummary::of(&sequences);
+        let name = c.column();
+        bar.suspend(|| {
+            println!("tracker_quality_{name}_j {:.4}", q.j);
+            println!("tracker_quality_{name}_f {:.4}", q.f);
+            println!("tracker_quality_{name}_jf {:.4}", (q.j + q.f) / 2.0);
+            println!("tracker_quality_{name}_j_held {:.4}", q.j_held);
+            println!(
+                "tracker_quality_{name}_j_after_handover {:.4}",
+                q.j_after_handover
+            );
+            println!("tracker_quality_{name}_j_occluded {:.4}", q.j_occluded);
+            println!(
+                "tracker_quality_{name}_lost {} of {} sequences (median first lost at tick {})",
+                q.lost, q.sequences, q.median_first_lost_tick
+            );
+            let tracked = masks.counts().frames - frames_before;
+            println!(
+                "tracker_quality_{name}_wall_per_frame {:.1} ms ({tracked} frames, simulation \
+                 and rendering included)",
+                1e3 * wall / tracked.max(1) as f64
+            );
+        });
+        json.push(serde_json::json!({
+            "condition": name,
+            "summary": q,
+            "sequences": sequences,
+        }));
+    }
+    bar.finish_and_clear();
+    if let Some(p) = &a.json {
+        std::fs::write(p, serde_json::to_string_pretty(&json)?)
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
     Ok(())
 }
 

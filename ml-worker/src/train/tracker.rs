@@ -424,6 +424,28 @@ pub fn clip_ious(tracker: &mut Tracker, clip: &Clip) -> Result<Vec<f64>, Tracker
     Ok(ious)
 }
 
+/// The network of a trained checkpoint directory (`tracker.json` and `model.safetensors`, as
+/// [`TrackerTrainer::save`] writes them) on `device`, frozen for inference. The var store
+/// owns the weights: keep it while the network runs.
+pub fn load_trained(
+    dir: &Path,
+    device: Device,
+) -> Result<(nn::VarStore, EfficientTam), TrackerTrainError> {
+    let config: TrackerConfig = read_json(&dir.join(CONFIG_FILE))?;
+    let mut vs = nn::VarStore::new(device);
+    let model = EfficientTam::new(&vs, config)?;
+    let weights = dir.join(WEIGHTS_FILE);
+    if !weights.is_file() {
+        return Err(TrackerTrainError::File {
+            path: weights,
+            message: "missing: not a trained tracker's checkpoint directory".into(),
+        });
+    }
+    load_safetensors(&vs, &weights)?;
+    vs.freeze();
+    Ok((vs, model))
+}
+
 fn optimizer(vs: &nn::VarStore, train: &TrackerTrainConfig) -> AdamW {
     let named: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
     AdamW::new(vec![(named, train.lr, train.weight_decay)])

@@ -142,7 +142,31 @@ pub struct EvalCommand {
     /// up to the machine's cores.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..))]
     pub jobs: u16,
+    /// Where a VCA policy's masks come from: ground-truth (the simulator's mask of the clicked
+    /// instance) or tracker (the trained tracker of --tracker, prompted with the click: the
+    /// paper's whole loop; vca-ml-eval).
+    #[arg(long, value_enum, default_value_t = MaskKind::GroundTruth)]
+    pub masks: MaskKind,
+    /// The trained tracker's checkpoint directory (vca-ml-eval train-tracker's --out).
+    #[arg(long, required_if_eq("masks", "tracker"))]
+    pub tracker: Option<PathBuf>,
+    /// The head camera's size for the tracker, WxH (the size it was trained at).
+    #[arg(long, default_value = "256x192", value_parser = crate::render::parse_size)]
+    pub tracker_resolution: (u32, u32),
+    /// Policy ticks between the tracker's frames, at least (5 at 50 Hz: the 10 frames/s it
+    /// was trained at; frames are rendered on chunk ticks, so the interval rounds up to one).
+    #[arg(long, default_value_t = 5)]
+    pub tracker_every: u64,
     /// Trials, conditions and output files.
     #[command(flatten)]
     pub eval: EvalArgs,
+}
+
+/// Where a masked policy's masks come from in an evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MaskKind {
+    /// The simulator's ground-truth mask of the clicked instance.
+    GroundTruth,
+    /// A trained tracker prompted with the click.
+    Tracker,
 }

@@ -406,6 +406,16 @@ pub struct PolicyLabel {
     pub masks: String,
 }
 
+impl PolicyLabel {
+    /// Policy `name` fed the simulator's ground-truth masks ([`super::GROUND_TRUTH_MASKS`]).
+    pub fn ground_truth(name: &str) -> Self {
+        Self {
+            name: name.into(),
+            masks: super::GROUND_TRUTH_MASKS.into(),
+        }
+    }
+}
+
 /// Runs `plan` for one policy (`source`: a learned policy; None: the scripted expert).
 /// `progress` is called after every trial with its condition and result. A trial that cannot
 /// run (the target not visible, the source's error) ends the evaluation with the error.
