@@ -5,11 +5,18 @@
 //! places, each with the clicked object's ground-truth mask in every frame and a click drawn
 //! uniformly on its mask in the first frame (SAM 2's first click: a point of the object).
 //!
+//! With `max_zoom` above 1, each clip is a crop of its frames (the same window in every frame,
+//! holding the click) scaled back to the frame size by a factor drawn log-uniformly in
+//! `[1, max_zoom]`: scale augmentation, so that the small objects of the head view also appear
+//! at sizes a network from random weights learns first (at 256x192 a block covers about 80
+//! pixels, a fraction of one 16-pixel token). Measurement clips are never zoomed.
+//!
 //! Scenes are the pipeline's: the same task, variant and seed give the same scene, so seed
 //! ranges keep training and measurement apart exactly as for the policies.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use tch::{Kind, Tensor};
 use vca_ml_worker::train::tracker::Clip;
 use vca_robot::config::RobotConfig;
 use vca_sim_scene::eval::Condition;
@@ -41,6 +48,8 @@ pub struct ClipSpec {
     pub min_area: f64,
     /// The longest episode, simulated seconds (the expert finishes basic tasks well within).
     pub time_limit_s: f64,
+    /// The largest zoom of a clip's crop (1: whole frames; see the [module docs](self)).
+    pub max_zoom: f64,
 }
 
 impl Default for ClipSpec {
@@ -53,6 +62,7 @@ impl Default for ClipSpec {
             clips_per_episode: 8,
             min_area: 4e-4,
             time_limit_s: 60.0,
+            max_zoom: 1.0,
         }
     }
 }
@@ -135,13 +145,106 @@ pub fn episode_clips(
             .map(|(i, _)| i)
             .collect();
         let p = on[rng.random_range(0..on.len())];
-        clips.push(Clip {
+        let clip = Clip {
             width: w,
             height: h,
             frames: frames[s..s + n].to_vec(),
             masks: masks[s..s + n].to_vec(),
             click: ((p % w as usize) as f32 + 0.5, (p / w as usize) as f32 + 0.5),
+        };
+        clips.push(if spec.max_zoom > 1.0 {
+            let zoom = spec.max_zoom.ln() * rng.random::<f64>();
+            zoomed(clip, zoom.exp(), &mut rng)
+        } else {
+            clip
         });
     }
     Ok(clips)
+}
+
+/// `clip` cropped to a window `1/zoom` of its size that holds the click (placed uniformly
+/// where it does), scaled back to the clip's size: frames bilinear, masks nearest.
+fn zoomed(clip: Clip, zoom: f64, rng: &mut ChaCha8Rng) -> Clip {
+    let (w, h) = (f64::from(clip.width), f64::from(clip.height));
+    let (cw, ch) = ((w / zoom).round().max(1.0), (h / zoom).round().max(1.0));
+    let (cx, cy) = (f64::from(clip.click.0), f64::from(clip.click.1));
+    // Left edges in [cx - cw, cx) within the frame: the click inside the window.
+    let x0 = rng.random_range((cx - cw + 1.0).max(0.0).floor()..=(cx.floor()).min(w - cw)) as i64;
+    let y0 = rng.random_range((cy - ch + 1.0).max(0.0).floor()..=(cy.floor()).min(h - ch)) as i64;
+    let (cw, ch) = (cw as i64, ch as i64);
+    let (fw, fh) = (i64::from(clip.width), i64::from(clip.height));
+    let resize = |data: &[u8], channels: i64, nearest: bool| -> Vec<u8> {
+        let t = Tensor::from_slice(data)
+            .view([fh, fw, channels])
+            .narrow(0, y0, ch)
+            .narrow(1, x0, cw)
+            .permute([2, 0, 1])
+            .unsqueeze(0)
+            .to_kind(Kind::Float);
+        let t = if nearest {
+            t.upsample_nearest2d([fh, fw], None, None)
+        } else {
+            t.upsample_bilinear2d([fh, fw], false, None, None)
+        };
+        let t = t
+            .round()
+            .clamp(0.0, 255.0)
+            .to_kind(Kind::Uint8)
+            .squeeze_dim(0)
+            .permute([1, 2, 0])
+            .contiguous()
+            .flatten(0, -1);
+        Vec::<u8>::try_from(&t).expect("a uint8 tensor converts")
+    };
+    let sx = w / cw as f64;
+    let sy = h / ch as f64;
+    Clip {
+        frames: clip.frames.iter().map(|f| resize(f, 3, false)).collect(),
+        masks: clip.masks.iter().map(|m| resize(m, 1, true)).collect(),
+        click: (
+            ((cx - x0 as f64) * sx) as f32,
+            ((cy - y0 as f64) * sy) as f32,
+        ),
+        ..clip
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_zoomed_clip_holds_the_clicked_object_larger() {
+        let (w, h) = (16u32, 12u32);
+        let mut mask = vec![0u8; 16 * 12];
+        for y in 5..7 {
+            for x in 5..7 {
+                mask[y * 16 + x] = 1;
+            }
+        }
+        let frame: Vec<u8> = mask.iter().flat_map(|&m| [m * 200, 10, 10]).collect();
+        let clip = Clip {
+            width: w,
+            height: h,
+            frames: vec![frame.clone(), frame],
+            masks: vec![mask.clone(), mask],
+            click: (6.5, 6.5),
+        };
+        for seed in 0..20 {
+            let z = zoomed(clip.clone(), 2.0, &mut ChaCha8Rng::seed_from_u64(seed));
+            z.check().unwrap();
+            let area = z.masks[0].iter().filter(|&&m| m != 0).count();
+            assert_eq!(area, 16, "seed {seed}: a 2x2 object at zoom 2");
+            let (x, y) = (z.click.0 as usize, z.click.1 as usize);
+            assert_eq!(
+                z.masks[0][y * 16 + x],
+                1,
+                "seed {seed}: the click is on the object"
+            );
+            // Frames and masks moved together: the object's pixels are the red ones.
+            for (i, &m) in z.masks[1].iter().enumerate() {
+                assert_eq!(m != 0, z.frames[1][3 * i] > 100, "seed {seed} pixel {i}");
+            }
+        }
+    }
 }

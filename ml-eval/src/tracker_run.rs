@@ -121,8 +121,13 @@ pub fn train_tracker(
         episode_ms.push(t0.elapsed().as_secs_f64() * 1e3);
         Ok(clips)
     };
+    // Validation measures the task itself: whole frames.
+    let val_spec = ClipSpec {
+        max_zoom: 1.0,
+        ..run.clips.clone()
+    };
     let val: Vec<Clip> = (0..run.val_episodes as u64)
-        .map(|k| episode_clips(config, &run.clips, run.val_seed + k))
+        .map(|k| episode_clips(config, &val_spec, run.val_seed + k))
         .collect::<Result<Vec<_>, _>>()?
         .into_iter()
         .flatten()

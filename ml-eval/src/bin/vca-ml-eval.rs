@@ -104,6 +104,11 @@ struct TrainTrackerArgs {
     /// Visual variant of the scenes.
     #[arg(long, default_value = "basic")]
     condition: String,
+    /// Scale augmentation: each training clip a crop holding the click, zoomed back to the
+    /// frame size by a factor drawn log-uniformly in [1, this] (1: whole frames). Validation
+    /// clips are whole frames.
+    #[arg(long, default_value_t = 1.0)]
+    max_zoom: f64,
     /// AdamW's learning rate.
     #[arg(long, default_value_t = 3e-4)]
     lr: f64,
@@ -1127,6 +1132,12 @@ fn run_train_tracker(a: &TrainTrackerArgs) -> Result<()> {
             a.model
         )
     })?;
+    if !(a.max_zoom >= 1.0 && a.max_zoom.is_finite()) {
+        bail!(
+            "--max-zoom {}: must be at least 1 (1: whole frames)",
+            a.max_zoom
+        );
+    }
     let kind = TaskKind::parse(&a.task).with_context(|| format!("unknown task {}", a.task))?;
     let conditions = Condition::parse_list(kind, &a.condition)?;
     let [condition] = conditions[..] else {
@@ -1159,6 +1170,7 @@ fn run_train_tracker(a: &TrainTrackerArgs) -> Result<()> {
             frames: usize::from(a.frames),
             frame_every: a.frame_every,
             clips_per_episode: a.clips_per_episode,
+            max_zoom: a.max_zoom,
             ..ClipSpec::default()
         },
         batch_size: a.batch_size,
