@@ -163,7 +163,8 @@ pub fn episode_clips(
 }
 
 /// `clip` cropped to a window `1/zoom` of its size that holds the click (placed uniformly
-/// where it does), scaled back to the clip's size: frames bilinear, masks nearest.
+/// where it does), scaled back to the clip's size (frames bilinear, masks nearest), with a new
+/// click drawn uniformly on the zoomed object.
 fn zoomed(clip: Clip, zoom: f64, rng: &mut ChaCha8Rng) -> Clip {
     let (w, h) = (f64::from(clip.width), f64::from(clip.height));
     let (cw, ch) = ((w / zoom).round().max(1.0), (h / zoom).round().max(1.0));
@@ -196,14 +197,22 @@ fn zoomed(clip: Clip, zoom: f64, rng: &mut ChaCha8Rng) -> Clip {
             .flatten(0, -1);
         Vec::<u8>::try_from(&t).expect("a uint8 tensor converts")
     };
-    let sx = w / cw as f64;
-    let sy = h / ch as f64;
+    let masks: Vec<Vec<u8>> = clip.masks.iter().map(|m| resize(m, 1, true)).collect();
+    // The click drawn afresh on the zoomed mask (the clicked pixel, inside the window, covers
+    // at least one pixel of it).
+    let on: Vec<usize> = masks[0]
+        .iter()
+        .enumerate()
+        .filter(|(_, m)| **m != 0)
+        .map(|(i, _)| i)
+        .collect();
+    let p = on[rng.random_range(0..on.len())];
     Clip {
         frames: clip.frames.iter().map(|f| resize(f, 3, false)).collect(),
-        masks: clip.masks.iter().map(|m| resize(m, 1, true)).collect(),
+        masks,
         click: (
-            ((cx - x0 as f64) * sx) as f32,
-            ((cy - y0 as f64) * sy) as f32,
+            (p % clip.width as usize) as f32 + 0.5,
+            (p / clip.width as usize) as f32 + 0.5,
         ),
         ..clip
     }
@@ -245,6 +254,12 @@ mod tests {
             for (i, &m) in z.masks[1].iter().enumerate() {
                 assert_eq!(m != 0, z.frames[1][3 * i] > 100, "seed {seed} pixel {i}");
             }
+        }
+        // Any factor: the click stays on the object (the trainer refuses a clip otherwise).
+        for seed in 0..50 {
+            let zoom = 1.0 + seed as f64 * 0.07;
+            let z = zoomed(clip.clone(), zoom, &mut ChaCha8Rng::seed_from_u64(seed));
+            z.check().unwrap_or_else(|e| panic!("zoom {zoom}: {e}"));
         }
     }
 }
