@@ -91,6 +91,85 @@ pub enum ClipError {
     },
 }
 
+/// The scripted expert doing the task of a seeded scene on the target the eval would click
+/// (`task::choose_target`), a policy tick at a time: what clips are cut from and what the
+/// tracker's quality is measured on.
+#[derive(Debug)]
+pub struct ExpertEpisode {
+    /// The simulation (its scene renders the frames).
+    pub sim: LockstepSim,
+    /// The prompted object.
+    pub target: u16,
+    tick: u64,
+    max_ticks: u64,
+    done: bool,
+}
+
+impl ExpertEpisode {
+    /// Scene `seed` of `condition`, the target prompted at tick 0; at most `time_limit_s`
+    /// simulated seconds.
+    pub fn start(
+        config: &RobotConfig,
+        condition: Condition,
+        time_limit_s: f64,
+        seed: u64,
+    ) -> Result<Self, ClipError> {
+        let task_spec = TaskSpec {
+            kind: condition.kind,
+            variant: condition.variant,
+            seed,
+        };
+        let mut sim = LockstepSim::new(config, &task_spec)?;
+        let target = task::choose_target(&sim.scene, seed);
+        sim.prompt_instance(target)
+            .map_err(|source| ClipError::Expert { seed, source })?;
+        let max_ticks = (time_limit_s * f64::from(config.rates.policy_hz)) as u64;
+        Ok(Self {
+            sim,
+            target,
+            tick: 0,
+            max_ticks,
+            done: max_ticks == 0,
+        })
+    }
+
+    /// The current policy tick (0 at the prompt).
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+
+    /// Whether the episode goes on.
+    pub fn running(&self) -> bool {
+        !self.done
+    }
+
+    /// One policy tick on, or the end: the expert idle once it has begun, or the time limit.
+    pub fn advance(&mut self) {
+        // The expert plans on the ticks after the click: idle only counts once it has begun.
+        if self.tick >= SETTLE_TICKS && self.sim.expert.is_idle() {
+            self.done = true;
+            return;
+        }
+        self.sim.policy_step();
+        self.tick += 1;
+        self.done = self.tick >= self.max_ticks;
+    }
+}
+
+/// A pixel drawn uniformly among the set pixels of `mask` (`width` columns; at least one set),
+/// as a click at its centre.
+fn click_on(mask: &[u8], width: u32, rng: &mut ChaCha8Rng) -> (f32, f32) {
+    let on: Vec<usize> = mask
+        .iter()
+        .enumerate()
+        .filter(|(_, m)| **m != 0)
+        .map(|(i, _)| i)
+        .collect();
+    let p = on[rng.random_range(0..on.len())];
+    let w = width as usize;
+    ((p % w) as f32 + 0.5, (p / w) as f32 + 0.5)
+}
+
 /// The clips of scene `seed` (see the [module docs](self)); fewer than
 /// `spec.clips_per_episode` when the episode is too short or the target seldom visible.
 pub fn episode_clips(
@@ -98,32 +177,19 @@ pub fn episode_clips(
     spec: &ClipSpec,
     seed: u64,
 ) -> Result<Vec<Clip>, ClipError> {
-    let task_spec = TaskSpec {
-        kind: spec.condition.kind,
-        variant: spec.condition.variant,
-        seed,
-    };
-    let mut sim = LockstepSim::new(config, &task_spec)?;
-    let mut renderer = Renderer::new(&sim.scene, Some(spec.resolution));
+    let mut episode = ExpertEpisode::start(config, spec.condition, spec.time_limit_s, seed)?;
+    let mut renderer = Renderer::new(&episode.sim.scene, Some(spec.resolution));
     let head = renderer.head();
-    let target = task::choose_target(&sim.scene, seed);
-    sim.prompt_instance(target)
-        .map_err(|source| ClipError::Expert { seed, source })?;
-    let max_ticks = (spec.time_limit_s * 50.0) as u64;
     let every = spec.frame_every.max(1);
     let mut frames: Vec<Vec<u8>> = Vec::new();
     let mut masks: Vec<Vec<u8>> = Vec::new();
-    for tick in 0..max_ticks {
-        if tick % every == 0 {
-            let f = renderer.render(&mut sim.scene, head);
+    while episode.running() {
+        if episode.tick() % every == 0 {
+            let f = renderer.render(&mut episode.sim.scene, head);
             frames.push(f.rgb.clone());
-            masks.push(f.mask_of(target));
+            masks.push(f.mask_of(episode.target));
         }
-        // The expert plans on the ticks after the click: idle only counts once it has begun.
-        if tick >= SETTLE_TICKS && sim.expert.is_idle() {
-            break;
-        }
-        sim.policy_step();
+        episode.advance();
     }
     let (w, h) = spec.resolution;
     let min_area = ((spec.min_area * f64::from(w) * f64::from(h)).ceil() as usize).max(1);
@@ -138,19 +204,12 @@ pub fn episode_clips(
             break;
         }
         let s = starts[rng.random_range(0..starts.len())];
-        let on: Vec<usize> = masks[s]
-            .iter()
-            .enumerate()
-            .filter(|(_, m)| **m != 0)
-            .map(|(i, _)| i)
-            .collect();
-        let p = on[rng.random_range(0..on.len())];
         let clip = Clip {
             width: w,
             height: h,
             frames: frames[s..s + n].to_vec(),
             masks: masks[s..s + n].to_vec(),
-            click: ((p % w as usize) as f32 + 0.5, (p / w as usize) as f32 + 0.5),
+            click: click_on(&masks[s], w, &mut rng),
         };
         clips.push(if spec.max_zoom > 1.0 {
             let zoom = spec.max_zoom.ln() * rng.random::<f64>();
@@ -200,20 +259,11 @@ fn zoomed(clip: Clip, zoom: f64, rng: &mut ChaCha8Rng) -> Clip {
     let masks: Vec<Vec<u8>> = clip.masks.iter().map(|m| resize(m, 1, true)).collect();
     // The click drawn afresh on the zoomed mask (the clicked pixel, inside the window, covers
     // at least one pixel of it).
-    let on: Vec<usize> = masks[0]
-        .iter()
-        .enumerate()
-        .filter(|(_, m)| **m != 0)
-        .map(|(i, _)| i)
-        .collect();
-    let p = on[rng.random_range(0..on.len())];
+    let click = click_on(&masks[0], clip.width, rng);
     Clip {
         frames: clip.frames.iter().map(|f| resize(f, 3, false)).collect(),
         masks,
-        click: (
-            (p % clip.width as usize) as f32 + 0.5,
-            (p / clip.width as usize) as f32 + 0.5,
-        ),
+        click,
         ..clip
     }
 }

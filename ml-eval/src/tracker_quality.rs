@@ -12,16 +12,11 @@
 use serde::Serialize;
 use vca_robot::config::RobotConfig;
 use vca_sim_scene::eval::Condition;
-use vca_sim_scene::lockstep::LockstepSim;
 use vca_sim_scene::scene::SceneEvent;
 use vca_sim_scene::service::Renderer;
-use vca_sim_scene::{TaskSpec, task};
 
-use crate::tracker_clips::ClipError;
+use crate::tracker_clips::{ClipError, ExpertEpisode};
 use crate::tracker_masks::TrackerMasks;
-
-/// Policy ticks after the click before the expert's idleness ends a sequence.
-const SETTLE_TICKS: u64 = 25;
 
 /// What sequences to measure on.
 #[derive(Debug, Clone, PartialEq)]
@@ -148,28 +143,22 @@ pub fn sequence_quality(
     masks: &mut TrackerMasks,
     seed: u64,
 ) -> Result<SequenceQuality, ClipError> {
-    let task_spec = TaskSpec {
-        kind: spec.condition.kind,
-        variant: spec.condition.variant,
-        seed,
-    };
-    let mut sim = LockstepSim::new(robot, &task_spec)?;
+    let mut episode = ExpertEpisode::start(robot, spec.condition, spec.time_limit_s, seed)?;
+    let target = episode.target;
     let view = masks.view().clone();
-    let mut tracker_view = Renderer::new(&sim.scene, Some((view.width, view.height)));
-    let mut truth_view = Renderer::new(&sim.scene, Some(spec.mask_size));
+    let mut tracker_view = Renderer::new(&episode.sim.scene, Some((view.width, view.height)));
+    let mut truth_view = Renderer::new(&episode.sim.scene, Some(spec.mask_size));
     let head = tracker_view.head();
     let (mw, mh) = (spec.mask_size.0 as usize, spec.mask_size.1 as usize);
-    let target = task::choose_target(&sim.scene, seed);
-    sim.prompt_instance(target)
-        .map_err(|source| ClipError::Expert { seed, source })?;
     masks.on_reset();
     masks.on_prompt(target);
-    let max_ticks = (spec.time_limit_s * 50.0) as u64;
     let mut frames = Vec::new();
     let mut clicked_area = None;
     let (mut held, mut handed_over) = (false, false);
     let every = masks.every();
-    for tick in 0..max_ticks {
+    while episode.running() {
+        let tick = episode.tick();
+        let sim = &mut episode.sim;
         for e in sim.take_events() {
             match e {
                 SceneEvent::Grasped { object, .. } if object == target => held = true,
@@ -199,10 +188,7 @@ pub fn sequence_quality(
                 occluded: 2 * area < clicked,
             });
         }
-        if tick >= SETTLE_TICKS && sim.expert.is_idle() {
-            break;
-        }
-        sim.policy_step();
+        episode.advance();
     }
     Ok(SequenceQuality {
         seed,
