@@ -32,6 +32,9 @@ fn train_config(steps: usize) -> TrackerTrainConfig {
 }
 
 fn trainer(steps: usize) -> TrackerTrainer {
+    // One intra-op thread: the test runner runs two tests at once on the 2-core CI host, and two
+    // libtorch pools of two threads each there made the 250-step test 3x slower than alone.
+    tch::set_num_threads(1);
     TrackerTrainer::new(TrackerConfig::tiny(), train_config(steps), Device::Cpu).unwrap()
 }
 
