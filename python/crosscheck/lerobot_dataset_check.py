@@ -8,10 +8,22 @@ Run with the LeRobot venv's python (python/crosscheck/setup-lerobot-venv), offli
                                  action chunk t..t+K with its padding flags, episode and frame
                                  indices, the task, and the SHA-256 of every image and mask
                                  (HWC uint8, masks 0/255). Exits non-zero on the first mismatch.
+  check-video PNG_ROOT VIDEO_ROOT MIN_PSNR
+                                 loads our lossless export (PNG image features) and our export of
+                                 the same episodes with video features (mp4) with LeRobotDataset;
+                                 every frame's non-camera values equal, every camera frame
+                                 decoded from the video within MIN_PSNR dB of the PNG one (also
+                                 through a delta_timestamps query of the previous and this
+                                 frame), masks equal; info.json's video info equal to what
+                                 LeRobot's get_video_info reads from each file.
   make DATASET_ROOT DUMP.json    writes a dataset with LeRobotDataset.create / add_frame /
                                  save_episode / finalize (two cameras, a mask as a grey PIL
                                  image, a 10-value state, 7 actions, two tasks) and dumps what it
                                  wrote, for our import to be compared against.
+  rewrite SRC_ROOT DST_ROOT       writes the frames of a dataset again with LeRobot's own writer
+                                 (LeRobotDataset.create with use_videos=True: cameras as video
+                                 features, LeRobot's encoder settings; masks stay images), the
+                                 same content as LeRobot would store it.
   bench DATASET_ROOT K N SEED    samples/s of LeRobotDataset with delta_timestamps for an action
                                  chunk of K, N random indices (images decoded), printed as
                                  `name value unit`.
@@ -95,6 +107,72 @@ def check(root: str, dump_path: str) -> None:
     print(f"lerobot_dataset_check: {len(frames)} frames of {ds.meta.total_episodes} episodes equal")
 
 
+def psnr(a: torch.Tensor, b: torch.Tensor) -> float:
+    """PSNR in dB of two images as LeRobot gives them (float in [0, 1]), on the 8-bit scale."""
+    a8 = (a * 255.0).round()
+    b8 = (b * 255.0).round()
+    mse = float(((a8 - b8) ** 2).mean())
+    return float("inf") if mse == 0 else 10.0 * np.log10(255.0**2 / mse)
+
+
+def check_video(png_root: str, video_root: str, min_psnr: str) -> None:
+    from lerobot.datasets.video_utils import get_video_info
+
+    floor = float(min_psnr)
+    png = LeRobotDataset(REPO_ID, root=png_root)
+    vid = LeRobotDataset(REPO_ID, root=video_root)
+    if len(png) != len(vid) or png.fps != vid.fps:
+        fail(f"{len(vid)} frames at {vid.fps} fps, the PNG export {len(png)} at {png.fps}")
+    cams = list(vid.meta.video_keys)
+    png_cams = [k for k in png.meta.camera_keys if k.startswith("observation.images.")]
+    if not cams or sorted(cams) != sorted(png_cams):
+        fail(f"video keys {cams}, the PNG export's cameras {png_cams}")
+    for key in cams:
+        want = vid.meta.features[key]["info"]
+        for ep in range(vid.meta.total_episodes):
+            path = vid.root / vid.meta.get_video_file_path(ep, key)
+            got = get_video_info(path)
+            for field in ("video.height", "video.width", "video.codec", "video.pix_fmt", "video.fps", "video.channels"):
+                if got[field] != want[field]:
+                    fail(f"{path}: {field} {got[field]!r}, info.json says {want[field]!r}")
+    delta = {k: [-1 / vid.fps, 0.0] for k in cams}
+    delta["action"] = [0.0, 1 / vid.fps]
+    chunked = LeRobotDataset(REPO_ID, root=video_root, delta_timestamps=delta)
+    worst = float("inf")
+    for i in range(len(png)):
+        a, b = png[i], vid[i]
+        for key in ("index", "episode_index", "frame_index", "task_index"):
+            if int(a[key]) != int(b[key]):
+                fail(f"frame {i}: {key} {int(b[key])} != {int(a[key])}")
+        for key in ("observation.state", "action"):
+            if not torch.equal(a[key], b[key]):
+                fail(f"frame {i}: {key} differs")
+        for key in png.meta.camera_keys:
+            if key in cams:
+                continue
+            if not torch.equal(a[key], b[key]):
+                fail(f"frame {i}: {key} (an image feature in both) differs")
+        c = chunked[i]
+        for key in cams:
+            if a[key].shape != b[key].shape:
+                fail(f"frame {i}: {key} shape {tuple(b[key].shape)} != {tuple(a[key].shape)}")
+            p = psnr(a[key], b[key])
+            worst = min(worst, p)
+            if p < floor:
+                fail(f"frame {i}: {key} PSNR {p:.1f} dB < {floor}")
+            if not torch.equal(c[key][1], b[key]):
+                fail(f"frame {i}: {key} through delta_timestamps differs from the plain query")
+            first = int(a["frame_index"]) == 0
+            if bool(c[f"{key}_is_pad"][0]) != first:
+                fail(f"frame {i}: {key}_is_pad {c[f'{key}_is_pad'].tolist()}")
+            if not first and psnr(png[i - 1][key], c[key][0]) < floor:
+                fail(f"frame {i}: {key} at -1/fps through delta_timestamps is not frame {i - 1}")
+    print(
+        f"lerobot_dataset_check: {len(png)} frames of {vid.meta.total_episodes} episodes, "
+        f"{len(cams)} video features, worst PSNR {worst:.1f} dB"
+    )
+
+
 def make(root: str, dump_path: str) -> None:
     from PIL import Image
 
@@ -139,6 +217,38 @@ def make(root: str, dump_path: str) -> None:
     print(f"lerobot_dataset_check: wrote {index} frames with LeRobotDataset.create to {root}")
 
 
+def rewrite(src_root: str, dst_root: str) -> None:
+    src = LeRobotDataset(REPO_ID, root=src_root)
+    own = {"timestamp", "frame_index", "episode_index", "index", "task_index"}
+    feats = {}
+    for key, f in src.meta.features.items():
+        if key in own:
+            continue
+        f = {"dtype": f["dtype"], "shape": tuple(f["shape"]), "names": f["names"]}
+        if key.startswith("observation.images."):
+            f["dtype"] = "video"
+        feats[key] = f
+    dst = LeRobotDataset.create(
+        REPO_ID, fps=src.fps, root=dst_root, features=feats, use_videos=True, robot_type=src.meta.robot_type
+    )
+    for i in range(len(src)):
+        item = src[i]
+        frame = {"task": item["task"]}
+        for key, f in feats.items():
+            v = item[key]
+            if f["dtype"] in ("image", "video"):
+                v = (v.permute(1, 2, 0) * 255.0).round().to(torch.uint8).numpy()
+            else:
+                v = v.numpy()
+            frame[key] = v
+        dst.add_frame(frame)
+        last = i + 1 == len(src) or int(src[i + 1]["episode_index"]) != int(item["episode_index"])
+        if last:
+            dst.save_episode()
+    dst.finalize()
+    print(f"lerobot_dataset_check: rewrote {len(src)} frames with LeRobot's writer to {dst_root}")
+
+
 def bench(root: str, k: int, n: int, seed: int) -> None:
     torch.set_num_threads(1)
     meta = LeRobotDataset(REPO_ID, root=root)
@@ -161,8 +271,12 @@ if __name__ == "__main__":
     cmd, args = sys.argv[1], sys.argv[2:]
     if cmd == "check":
         check(*args)
+    elif cmd == "check-video":
+        check_video(*args)
     elif cmd == "make":
         make(*args)
+    elif cmd == "rewrite":
+        rewrite(*args)
     elif cmd == "bench":
         bench(args[0], int(args[1]), int(args[2]), int(args[3]))
     else:

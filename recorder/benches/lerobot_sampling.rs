@@ -1,12 +1,17 @@
 //! Dataset sampling rate for training, ours against LeRobot's `LeRobotDataset`, on the same
 //! data in one run: synthetic episodes (3 cameras: a raw rgb8 head camera and two JPEG wrist
 //! cameras, the head masks, proprio and actions at 50 Hz) recorded through `Recorder`, exported
-//! with `vca_recorder::lerobot::export` (PNG image features) and imported back (rgb8).
+//! with `vca_recorder::lerobot::export` (PNG image features) and imported back (rgb8); with
+//! the `video` feature also exported with video features (mp4, LeRobot's defaults), and the
+//! same content written by LeRobot itself (`LeRobotDataset.create(use_videos=True)` fed the
+//! frames of the PNG export: `lerobot_dataset_check.py rewrite`), each sampled by
+//! `LeRobotDataset` in the same run.
 //! A sample is the observation at t (every image decoded, the mask, the state) and the action
 //! chunk t..t+K with its padding flags; indices are drawn at random (seeded, the same count on
 //! both sides), one thread each.
 //!
-//! `cargo bench -p vca-recorder --bench lerobot_sampling` prints `name value unit` lines.
+//! `cargo bench -p vca-recorder --bench lerobot_sampling [--features video]` prints `name value
+//! unit` lines.
 //! Sizes: `VCA_BENCH_WIDTH` x `VCA_BENCH_HEIGHT` (default 320 x 240), `VCA_BENCH_EPISODES` (4)
 //! of `VCA_BENCH_STEPS` (150) steps, `VCA_BENCH_SAMPLES` (300), K = `VCA_BENCH_K` (100).
 //! Needs the LeRobot venv (`python/crosscheck/setup-lerobot-venv`, run here).
@@ -20,7 +25,7 @@ use std::time::Instant;
 
 use lerobot_support::{Shape, record};
 use vca_recorder::dataset::{Dataset, DatasetOptions};
-use vca_recorder::lerobot::{ExportOptions, ImportOptions, export, import};
+use vca_recorder::lerobot::{ExportOptions, ImageStorage, ImportOptions, export, import};
 
 fn env(name: &str, default: usize) -> usize {
     std::env::var(name)
@@ -85,6 +90,7 @@ fn main() {
         &lerobot,
         &ExportOptions {
             cameras: cameras.clone(),
+            images: ImageStorage::Png,
             ..ExportOptions::default()
         },
         &mut |_, _| {},
@@ -99,7 +105,29 @@ fn main() {
         shape.width,
         shape.height
     );
-    println!("export_frames_per_s {:.1} frames/s", s.frames as f64 / dt);
+    println!(
+        "export_png_frames_per_s {:.1} frames/s",
+        s.frames as f64 / dt
+    );
+    let video = dir.path().join("lerobot_video");
+    if cfg!(feature = "video") {
+        let t = Instant::now();
+        let v = export(
+            &mcap,
+            &video,
+            &ExportOptions {
+                cameras: cameras.clone(),
+                images: ImageStorage::Video(Default::default()),
+                ..ExportOptions::default()
+            },
+            &mut |_, _| {},
+        )
+        .expect("video export");
+        println!(
+            "export_video_frames_per_s {:.1} frames/s",
+            v.frames as f64 / t.elapsed().as_secs_f64()
+        );
+    }
     let back = dir.path().join("back");
     let t = Instant::now();
     let imported =
@@ -133,20 +161,41 @@ fn main() {
     let Some(python) = python else {
         return;
     };
-    let out = Command::new(python)
-        .arg(crosscheck_script("lerobot_dataset_check.py"))
-        .arg("bench")
-        .arg(&lerobot)
-        .args([k.to_string(), n.to_string(), "7".into()])
-        .env("OMP_NUM_THREADS", "1")
-        .output()
-        .expect("run lerobot_dataset_check.py bench");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    print!("{}", String::from_utf8_lossy(&out.stdout));
+    let check = |args: &[&std::ffi::OsStr]| {
+        let out = Command::new(&python)
+            .arg(crosscheck_script("lerobot_dataset_check.py"))
+            .args(args)
+            .env("OMP_NUM_THREADS", "1")
+            .output()
+            .expect("run lerobot_dataset_check.py");
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let (k, n) = (k.to_string(), n.to_string());
+    let bench = |root: &Path, name: &str| {
+        let out = check(&[
+            "bench".as_ref(),
+            root.as_os_str(),
+            k.as_ref(),
+            n.as_ref(),
+            "7".as_ref(),
+        ]);
+        print!(
+            "{}",
+            out.replace("lerobot_dataset_", &format!("lerobot_dataset_{name}_"))
+        );
+    };
+    bench(&lerobot, "ours_png");
+    if cfg!(feature = "video") {
+        bench(&video, "ours_video");
+        let theirs = dir.path().join("lerobot_written_video");
+        check(&["rewrite".as_ref(), lerobot.as_os_str(), theirs.as_os_str()]);
+        bench(&theirs, "lerobot_written_video");
+    }
 }
 
 /// A script of `python/crosscheck/` (this crate sits in the workspace root).

@@ -6,7 +6,11 @@
 //!   (`python/crosscheck/lerobot_dataset_check.py check`);
 //! - a dataset written by LeRobot itself (`LeRobotDataset.create`, `add_frame`, `save_episode`)
 //!   imported by us equals what LeRobot was given;
-//! - a bad info.json field is named in the error.
+//! - a bad info.json field is named in the error;
+//! - with the `video` feature, the export with video features (mp4 as LeRobot writes them):
+//!   LeRobot's `LeRobotDataset` opens it and every decoded frame matches the lossless export's
+//!   at PSNR >= 35 dB, through plain and `delta_timestamps` queries
+//!   (`lerobot_dataset_check.py check-video`).
 //!
 //! The Python checks need the LeRobot venv (`python/crosscheck/setup-lerobot-venv`, run here);
 //! it failing to build is a test failure. `VCA_SKIP_PY_ORACLES=1` skips them deliberately.
@@ -19,7 +23,9 @@ use std::process::Command;
 use lerobot_support::{Shape, record};
 use serde_json::{Value, json};
 use vca_recorder::dataset::{Dataset, DatasetOptions, Hwc};
-use vca_recorder::lerobot::{ExportOptions, ImportOptions, LeRobotError, export, import};
+use vca_recorder::lerobot::{
+    ExportOptions, ImageStorage, ImportOptions, LeRobotError, export, import,
+};
 use vca_recorder::sha256_hex;
 
 const SHAPE: Shape = Shape {
@@ -50,6 +56,8 @@ fn export_options() -> ExportOptions {
         cameras: cameras(),
         masked_views: vec!["head".into()],
         mask_class: 1,
+        // Bit-exact: the round trips below compare digests.
+        images: ImageStorage::Png,
         ..ExportOptions::default()
     }
 }
@@ -314,6 +322,80 @@ fn a_dataset_written_by_lerobot_imports_equal() {
             .to_string_lossy()
             .starts_with("so100_lerobot_ep000000_pick_the_cube")
     );
+}
+
+/// Camera frames as a camera sees a scene (smooth shading, an object moving across it), a
+/// video codec's kind of content, at a size SVT-AV1 takes (64x64 at least) where the object's
+/// edges are the share of the frame they are in a camera's view.
+#[cfg(feature = "video")]
+const VIDEO_SHAPE: Shape = Shape {
+    width: 160,
+    height: 128,
+    steps: 30,
+    prompt_at: 6,
+    wrists: 1,
+};
+
+#[cfg(feature = "video")]
+#[test]
+fn lerobot_dataset_decodes_our_video_export_close_to_the_lossless_one() {
+    use vca_recorder::lerobot::{VideoCodec, VideoOptions};
+    let Some(python) = lerobot_python() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let episodes = dir.path().join("episodes");
+    std::fs::create_dir_all(&episodes).unwrap();
+    record(&episodes, 0, "pick cube", VIDEO_SHAPE);
+    record(&episodes, 1, "open drawer", VIDEO_SHAPE);
+    record(
+        &episodes,
+        2,
+        "pick cube",
+        Shape {
+            steps: 11,
+            ..VIDEO_SHAPE
+        },
+    );
+    let png = dir.path().join("png");
+    export(&episodes, &png, &export_options(), &mut |_, _| {}).unwrap();
+    for codec in [VideoCodec::Av1, VideoCodec::H264] {
+        let video = dir.path().join(format!("{codec:?}"));
+        let options = ExportOptions {
+            images: ImageStorage::Video(VideoOptions {
+                codec: Some(codec),
+                ..VideoOptions::default()
+            }),
+            // Small files: the episodes spread over several mp4 files per camera.
+            video_file_size_mb: 0,
+            ..export_options()
+        };
+        let s = export(&episodes, &video, &options, &mut |_, _| {}).unwrap();
+        assert_eq!((s.episodes, s.frames), (3, 71));
+        assert_eq!(s.video_files, 2 * 3, "a file per camera per episode");
+        let info: Value =
+            serde_json::from_str(&std::fs::read_to_string(video.join("meta/info.json")).unwrap())
+                .unwrap();
+        let head = &info["features"]["observation.images.head"];
+        assert_eq!(head["dtype"], "video");
+        assert_eq!(head["info"]["video.codec"], codec.canonical_name());
+        assert!(
+            video
+                .join("videos/observation.images.wrist_left/chunk-000/file-002.mp4")
+                .is_file()
+        );
+        let out = run_check(
+            &python,
+            &[
+                "check-video".as_ref(),
+                png.as_os_str(),
+                video.as_os_str(),
+                "35".as_ref(),
+            ],
+        );
+        assert!(out.contains("71 frames of 3 episodes"), "{codec:?}: {out}");
+        eprintln!("{codec:?}: {out}");
+    }
 }
 
 /// An edit of info.json.

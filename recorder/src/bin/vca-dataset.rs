@@ -4,6 +4,7 @@
 //! ```text
 //! vca-dataset export --episodes DIR --out LEROBOT_DIR [--cameras head,wrist_left,wrist_right]
 //!                    [--masked-views head] [--mask-class 0] [--fps N] [--robot-type NAME]
+//!                    [--images video|png] [--video-codec av1|h264] [--crf 30]
 //! vca-dataset import --lerobot LEROBOT_DIR --out DIR [--robot NAME] [--mask-class 0]
 //! ```
 
@@ -12,13 +13,16 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use vca_recorder::lerobot::{ExportOptions, ImportOptions, export, import};
+use vca_recorder::lerobot::{
+    ExportOptions, ImageStorage, ImportOptions, VideoCodec, VideoOptions, export, import,
+};
 
 /// Exports recorded episodes to a LeRobot v3 dataset, or imports one as episodes.
 ///
 /// Export: the frames are the training dataset's samples (every policy timestep with a recent
 /// frame of every camera, idle ones included): `observation.state` (proprio), `action` (the
-/// commanded action of the tick), `observation.images.<camera>` (RGB PNG image features) and
+/// commanded action of the tick), `observation.images.<camera>` (mp4 video features as LeRobot
+/// writes them: AV1, yuv420p, a keyframe every 2 frames, crf 30; or RGB PNG image features) and
 /// `observation.mask.<view>` (the mask of one class, a grey PNG: 0 background, 255 object),
 /// with the task from each episode's metadata and `meta/stats.json`. Load it with
 /// `LeRobotDataset(repo_id, root=OUT)`.
@@ -35,7 +39,7 @@ struct Args {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// MCAP episodes to a new LeRobot v3 dataset (images stored as PNG image features).
+    /// MCAP episodes to a new LeRobot v3 dataset (cameras as mp4 video features or PNG images).
     Export {
         /// Folder of `*.mcap` episodes (damaged files are skipped with a warning).
         #[arg(long)]
@@ -62,6 +66,18 @@ enum Command {
         /// `robot_type` in info.json (default: the robot named in the episodes' metadata).
         #[arg(long)]
         robot_type: Option<String>,
+        /// How the cameras are stored: video (mp4 files under videos/, LeRobot's usual form,
+        /// lossy; needs a build with the `video` feature) or png (image features in the
+        /// parquet files, lossless). Default: video where this build has it, else png.
+        #[arg(long)]
+        images: Option<Images>,
+        /// The video codec: av1 (SVT-AV1, LeRobot's default) or h264 (x264). Default: av1
+        /// where the frames are at least 64x64 (SVT-AV1's smallest), else h264.
+        #[arg(long, value_enum)]
+        video_codec: Option<VideoCodec>,
+        /// The video's constant rate factor (lower: better and larger; LeRobot's default 30).
+        #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u32).range(0..=63))]
+        crf: u32,
     },
     /// A LeRobot v3 dataset to MCAP episodes (one file per episode).
     Import {
@@ -78,6 +94,15 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         mask_class: u8,
     },
+}
+
+/// `--images`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Images {
+    /// mp4 video features.
+    Video,
+    /// PNG image features.
+    Png,
 }
 
 fn bar() -> ProgressBar {
@@ -101,13 +126,30 @@ fn main() -> anyhow::Result<()> {
             mask_class,
             fps,
             robot_type,
+            images,
+            video_codec,
+            crf,
         } => {
+            let video = VideoOptions {
+                codec: video_codec,
+                crf,
+                ..VideoOptions::default()
+            };
+            let images = match images {
+                Some(Images::Video) => ImageStorage::Video(video),
+                Some(Images::Png) => ImageStorage::Png,
+                None => match ImageStorage::default() {
+                    ImageStorage::Video(_) => ImageStorage::Video(video),
+                    png => png,
+                },
+            };
             let options = ExportOptions {
                 cameras,
                 masked_views: masked_views.into_iter().filter(|v| !v.is_empty()).collect(),
                 mask_class,
                 fps,
                 robot_type,
+                images,
                 ..ExportOptions::default()
             };
             let bar = bar();
@@ -122,12 +164,13 @@ fn main() -> anyhow::Result<()> {
                 eprintln!("skipped: {skipped}");
             }
             println!(
-                "{}: {} episodes, {} frames, {} tasks, {} data files, {} fps",
+                "{}: {} episodes, {} frames, {} tasks, {} data files, {} video files, {} fps",
                 s.root.display(),
                 s.episodes,
                 s.frames,
                 s.tasks,
                 s.data_files,
+                s.video_files,
                 s.fps
             );
         }

@@ -48,6 +48,15 @@ pub enum LeRobotError {
         /// What went wrong.
         message: String,
     },
+    /// A video file could not be written or read (FFmpeg's complaint, or a frame that does not
+    /// fit the video).
+    #[error("{file}: video: {message}")]
+    Video {
+        /// The mp4 file.
+        file: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
     /// The episodes to export cannot be read or do not fit one dataset.
     #[error(transparent)]
     Dataset(#[from] DatasetError),

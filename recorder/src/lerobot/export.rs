@@ -3,7 +3,9 @@
 //!
 //! The frames are the samples of a [`Dataset`] over the folder (idle timesteps included,
 //! timesteps without a recent frame of every camera left out, as the trainer sees them): the
-//! images decoded to RGB (raw or JPEG in the recording) and stored as PNG, the mask of
+//! images decoded to RGB (raw or JPEG in the recording) and stored as mp4 video features
+//! (LeRobot's usual form, [`super::video`]; lossy, needs the `video` feature) or as PNG image
+//! features in the parquet files (lossless), the mask of
 //! `mask_class` of each masked view as a grey PNG (0/255), the proprio state and the commanded
 //! action of the tick. The rate (`fps`) is the median interval between consecutive timesteps
 //! unless given. Each episode's task is the `task_name` of its `vca_episode` metadata.
@@ -17,13 +19,57 @@ use serde_json::{Value, json};
 use super::info::{Dtype, Feature, Info, format_path};
 use super::stats::Running;
 use super::table::{Column, ROW_GROUP_ROWS, TableWriter, image_type, vector_type};
+use super::video::{VideoOptions, VideoSpan, feature_info};
 use super::{
     ACTION, CODEBASE_VERSION, DEFAULT_CHUNKS_SIZE, DEFAULT_DATA_FILE_SIZE_IN_MB, DEFAULT_DATA_PATH,
-    DEFAULT_EPISODES_PATH, IMAGES_PREFIX, LeRobotError, MASK_PREFIX, STATE, STATS_PATH, TASKS_PATH,
+    DEFAULT_EPISODES_PATH, DEFAULT_VIDEO_FILE_SIZE_IN_MB, DEFAULT_VIDEO_PATH, IMAGES_PREFIX,
+    LeRobotError, MASK_PREFIX, STATE, STATS_PATH, TASKS_PATH,
 };
 use crate::dataset::file::McapFile;
 use crate::dataset::{Dataset, DatasetOptions, Hwc};
 use crate::session::EPISODE_METADATA;
+
+#[cfg(feature = "video")]
+use super::mp4::CameraVideo;
+
+/// Without the `video` feature no camera video is ever opened ([`export()`] refuses first).
+#[cfg(not(feature = "video"))]
+enum CameraVideo {}
+
+#[cfg(not(feature = "video"))]
+impl CameraVideo {
+    fn start_episode(&mut self) -> Result<VideoSpan, LeRobotError> {
+        match *self {}
+    }
+    fn push(&mut self, _: &Hwc) -> Result<(), LeRobotError> {
+        match *self {}
+    }
+    fn finish(self) -> Result<usize, LeRobotError> {
+        match self {}
+    }
+}
+
+/// How camera frames are stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImageStorage {
+    /// mp4 video features under `videos/`, as LeRobot stores cameras by default (lossy; needs
+    /// this crate's `video` feature).
+    Video(VideoOptions),
+    /// PNG image features inside the parquet files: lossless, a round trip is bit-exact.
+    Png,
+}
+
+impl Default for ImageStorage {
+    /// Video (LeRobot's defaults) where this build has FFmpeg (the `video` feature), PNG
+    /// otherwise.
+    fn default() -> Self {
+        if cfg!(feature = "video") {
+            ImageStorage::Video(VideoOptions::default())
+        } else {
+            ImageStorage::Png
+        }
+    }
+}
 
 /// What to export.
 #[derive(Debug, Clone, PartialEq)]
@@ -40,11 +86,16 @@ pub struct ExportOptions {
     pub robot_type: Option<String>,
     /// A data file is closed once it passes this many MB.
     pub data_file_size_mb: u64,
+    /// How the cameras are stored (masks are always lossless PNG image features).
+    pub images: ImageStorage,
+    /// A video file is closed once it passes this many MB (at an episode's start).
+    pub video_file_size_mb: u64,
 }
 
 impl Default for ExportOptions {
     /// The dataset reader's default cameras and masked view, class 0, rate from the data,
-    /// 100 MB data files.
+    /// 100 MB data files, cameras as [`ImageStorage::default`] stores them in 200 MB video
+    /// files.
     fn default() -> Self {
         let d = DatasetOptions::default();
         ExportOptions {
@@ -54,6 +105,8 @@ impl Default for ExportOptions {
             fps: None,
             robot_type: None,
             data_file_size_mb: DEFAULT_DATA_FILE_SIZE_IN_MB,
+            images: ImageStorage::default(),
+            video_file_size_mb: DEFAULT_VIDEO_FILE_SIZE_IN_MB,
         }
     }
 }
@@ -71,6 +124,8 @@ pub struct ExportSummary {
     pub tasks: usize,
     /// Data files written.
     pub data_files: usize,
+    /// Video files written (all cameras; 0 with PNG images).
+    pub video_files: usize,
     /// The rate written to info.json, Hz.
     pub fps: u32,
     /// Episode files the dataset reader skipped (damaged), with why.
@@ -143,6 +198,8 @@ struct EpisodeRow {
     file_index: u64,
     from: u64,
     source: String,
+    /// Per camera with video: where its frames are.
+    videos: Vec<VideoSpan>,
 }
 
 /// Exports the episodes of `episodes` to a new LeRobot v3 dataset at `out` (which must not
@@ -153,6 +210,18 @@ pub fn export(
     options: &ExportOptions,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<ExportSummary, LeRobotError> {
+    let video = match options.images {
+        ImageStorage::Video(v) => Some(v),
+        ImageStorage::Png => None,
+    };
+    if video.is_some() && !cfg!(feature = "video") {
+        return Err(LeRobotError::Invalid(
+            "video features need vca-recorder built with its `video` feature (the system's \
+             FFmpeg libraries: cargo build --features vca-recorder/video); or store the \
+             cameras as PNG images"
+                .into(),
+        ));
+    }
     check_empty(out)?;
     let ds = Dataset::open(
         episodes,
@@ -215,7 +284,11 @@ pub fn export(
         Feature::vector((0..dims.1).map(|i| format!("action_{i}")).collect()),
     );
     for (k, &(h, w)) in image_keys.iter().zip(&image_shapes) {
-        features.insert(k.clone(), Feature::image(h, w, 3));
+        let feature = match video {
+            Some(v) => Feature::video(h, w, feature_info(w, h, fps, v.codec_for(w, h))),
+            None => Feature::image(h, w, 3),
+        };
+        features.insert(k.clone(), feature);
     }
     for (k, &(h, w)) in mask_keys.iter().zip(&mask_shapes) {
         features.insert(k.clone(), Feature::image(h, w, 1));
@@ -234,7 +307,9 @@ pub fn export(
         (STATE.to_owned(), vector_type(dims.0)),
         (ACTION.to_owned(), vector_type(dims.1)),
     ];
-    for k in image_keys.iter().chain(&mask_keys) {
+    // Video features live in their mp4 files, not in the data tables.
+    let image_columns: &[String] = if video.is_some() { &[] } else { &image_keys };
+    for k in image_columns.iter().chain(&mask_keys) {
         columns.push((k.clone(), image_type()));
     }
     columns.push(("timestamp".into(), DataType::Float32));
@@ -269,7 +344,29 @@ pub fn export(
         hf_metadata.clone(),
     )?;
     let mut data_files = 1;
-    let mut rows = Rows::new(image_keys.len(), mask_keys.len());
+    let mut rows = Rows::new(image_columns.len(), mask_keys.len());
+    #[cfg(feature = "video")]
+    let mut cameras: Vec<CameraVideo> = match video {
+        Some(v) => image_keys
+            .iter()
+            .zip(&image_shapes)
+            .map(|(k, &(h, w))| {
+                CameraVideo::new(
+                    out,
+                    k,
+                    w,
+                    h,
+                    fps,
+                    v,
+                    options.video_file_size_mb,
+                    DEFAULT_CHUNKS_SIZE,
+                )
+            })
+            .collect(),
+        None => Vec::new(),
+    };
+    #[cfg(not(feature = "video"))]
+    let mut cameras: Vec<CameraVideo> = Vec::new();
     let mut current: Option<u32> = None;
     let mut frame_in_episode = 0u64;
     let total = ds.len();
@@ -305,6 +402,10 @@ pub fn export(
             if !tasks.contains(&task) {
                 tasks.push(task.clone());
             }
+            let videos = cameras
+                .iter_mut()
+                .map(CameraVideo::start_episode)
+                .collect::<Result<Vec<_>, _>>()?;
             episode_rows.push(EpisodeRow {
                 task,
                 length: 0,
@@ -316,6 +417,7 @@ pub fn export(
                     .unwrap_or_default()
                     .to_string_lossy()
                     .into_owned(),
+                videos,
             });
             current = Some(s.episode);
             frame_in_episode = 0;
@@ -327,16 +429,22 @@ pub fn export(
         let name = format!("frame-{frame_in_episode:06}.png");
         for (c, img) in s.images.iter().enumerate() {
             check_shape(file, &image_keys[c], img, image_shapes[c])?;
-            let png = super::image::encode_png(img).map_err(|message| LeRobotError::Image {
-                file: file.clone(),
-                field: image_keys[c].clone(),
-                frame: i as u64,
-                message,
-            })?;
             if let Some(r) = stats.get_mut(&image_keys[c]) {
                 r.push_image(&img.data);
             }
-            rows.images[c].push((png, name.clone()));
+            match cameras.get_mut(c) {
+                Some(camera) => camera.push(img)?,
+                None => {
+                    let png =
+                        super::image::encode_png(img).map_err(|message| LeRobotError::Image {
+                            file: file.clone(),
+                            field: image_keys[c].clone(),
+                            frame: i as u64,
+                            message,
+                        })?;
+                    rows.images[c].push((png, name.clone()));
+                }
+            }
         }
         for (v, mask) in s.masks.iter().enumerate() {
             check_shape(file, &mask_keys[v], mask, mask_shapes[v])?;
@@ -393,8 +501,13 @@ pub fn export(
         writer.write(rows.take(dims))?;
     }
     writer.finish()?;
+    let mut video_files = 0;
+    for camera in cameras {
+        video_files += camera.finish()?;
+    }
 
-    write_episodes(out, &episode_rows)?;
+    let video_keys: &[String] = if video.is_some() { &image_keys } else { &[] };
+    write_episodes(out, &episode_rows, video_keys, fps)?;
     write_tasks(out, &tasks)?;
     let stats_json: serde_json::Map<String, Value> = stats
         .iter()
@@ -419,16 +532,16 @@ pub fn export(
         total_tasks: tasks.len() as u64,
         chunks_size: DEFAULT_CHUNKS_SIZE,
         data_files_size_in_mb: options.data_file_size_mb,
-        video_files_size_in_mb: 200,
+        video_files_size_in_mb: options.video_file_size_mb,
         fps,
         splits: BTreeMap::from([("train".into(), format!("0:{}", episode_rows.len()))]),
         data_path: DEFAULT_DATA_PATH.into(),
-        video_path: None,
+        video_path: video.map(|_| DEFAULT_VIDEO_PATH.into()),
         features,
     };
     info.save(out)?;
     tracing::info!(
-        root = %out.display(), episodes = episode_rows.len(), frames = total, fps,
+        root = %out.display(), episodes = episode_rows.len(), frames = total, fps, video_files,
         "LeRobot dataset written"
     );
     Ok(ExportSummary {
@@ -437,6 +550,7 @@ pub fn export(
         frames: total,
         tasks: tasks.len(),
         data_files,
+        video_files,
         fps,
         skipped: ds.skipped().iter().map(|e| e.to_string()).collect(),
     })
@@ -516,8 +630,15 @@ fn hf_features(columns: &[(String, DataType)], dims: (usize, usize)) -> Value {
     json!({"info": {"features": f}})
 }
 
-fn write_episodes(out: &Path, rows: &[EpisodeRow]) -> Result<(), LeRobotError> {
-    use arrow_array::{ArrayRef, Int64Array, RecordBatch, StringArray};
+/// The episodes table; `video_keys[c]` is the feature of `EpisodeRow::videos[c]`, whose
+/// episode ends `length / fps` after it starts.
+fn write_episodes(
+    out: &Path,
+    rows: &[EpisodeRow],
+    video_keys: &[String],
+    fps: u32,
+) -> Result<(), LeRobotError> {
+    use arrow_array::{ArrayRef, Float64Array, Int64Array, RecordBatch, StringArray};
     use std::sync::Arc;
     let path = out.join(format_path(DEFAULT_EPISODES_PATH, 0, 0));
     let i64s = |f: &dyn Fn(usize, &EpisodeRow) -> u64| -> ArrayRef {
@@ -525,10 +646,10 @@ fn write_episodes(out: &Path, rows: &[EpisodeRow]) -> Result<(), LeRobotError> {
             rows.iter().enumerate().map(|(i, r)| f(i, r) as i64),
         ))
     };
-    let columns: Vec<(&str, ArrayRef)> = vec![
-        ("episode_index", i64s(&|i, _| i as u64)),
+    let mut columns: Vec<(String, ArrayRef)> = vec![
+        ("episode_index".into(), i64s(&|i, _| i as u64)),
         (
-            "tasks",
+            "tasks".into(),
             super::table::string_lists(
                 &rows
                     .iter()
@@ -536,23 +657,49 @@ fn write_episodes(out: &Path, rows: &[EpisodeRow]) -> Result<(), LeRobotError> {
                     .collect::<Vec<_>>(),
             ),
         ),
-        ("length", i64s(&|_, r| r.length)),
-        ("data/chunk_index", i64s(&|_, r| r.chunk_index)),
-        ("data/file_index", i64s(&|_, r| r.file_index)),
-        ("dataset_from_index", i64s(&|_, r| r.from)),
-        ("dataset_to_index", i64s(&|_, r| r.from + r.length)),
-        ("meta/episodes/chunk_index", i64s(&|_, _| 0)),
-        ("meta/episodes/file_index", i64s(&|_, _| 0)),
+        ("length".into(), i64s(&|_, r| r.length)),
+        ("data/chunk_index".into(), i64s(&|_, r| r.chunk_index)),
+        ("data/file_index".into(), i64s(&|_, r| r.file_index)),
+        ("dataset_from_index".into(), i64s(&|_, r| r.from)),
+        ("dataset_to_index".into(), i64s(&|_, r| r.from + r.length)),
+    ];
+    for (c, key) in video_keys.iter().enumerate() {
+        let span = |r: &EpisodeRow| r.videos[c];
+        let f64s = |f: &dyn Fn(&EpisodeRow) -> f64| -> ArrayRef {
+            Arc::new(Float64Array::from_iter_values(rows.iter().map(f)))
+        };
+        columns.extend([
+            (
+                format!("videos/{key}/chunk_index"),
+                i64s(&|_, r| span(r).chunk_index),
+            ),
+            (
+                format!("videos/{key}/file_index"),
+                i64s(&|_, r| span(r).file_index),
+            ),
+            (
+                format!("videos/{key}/from_timestamp"),
+                f64s(&|r| span(r).from_timestamp),
+            ),
+            (
+                format!("videos/{key}/to_timestamp"),
+                f64s(&|r| span(r).from_timestamp + r.length as f64 / f64::from(fps)),
+            ),
+        ]);
+    }
+    columns.extend([
+        ("meta/episodes/chunk_index".into(), i64s(&|_, _| 0)),
+        ("meta/episodes/file_index".into(), i64s(&|_, _| 0)),
         (
-            "vca/source_file",
+            "vca/source_file".into(),
             Arc::new(StringArray::from_iter_values(
                 rows.iter().map(|r| r.source.as_str()),
-            )),
+            )) as ArrayRef,
         ),
-    ];
+    ]);
     let schema: Vec<(String, DataType)> = columns
         .iter()
-        .map(|(n, a)| ((*n).to_owned(), a.data_type().clone()))
+        .map(|(n, a)| (n.clone(), a.data_type().clone()))
         .collect();
     let mut w = TableWriter::create(&path, &schema, HashMap::new())?;
     let batch = RecordBatch::try_new(w.schema(), columns.into_iter().map(|(_, a)| a).collect())

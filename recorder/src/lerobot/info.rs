@@ -72,6 +72,8 @@ pub struct Feature {
     pub shape: Vec<usize>,
     /// Names of the dimensions (vectors: one per value; images: `height, width, channels`).
     pub names: Option<Vec<String>>,
+    /// A video feature's `info` (`video.codec`, `video.pix_fmt`, `video.fps`, ...), as written.
+    pub info: Option<Value>,
 }
 
 impl Feature {
@@ -81,6 +83,7 @@ impl Feature {
             dtype: Dtype::Float32,
             shape: vec![names.len()],
             names: Some(names),
+            info: None,
         }
     }
 
@@ -90,6 +93,17 @@ impl Feature {
             dtype: Dtype::Image,
             shape: vec![height, width, channels],
             names: Some(vec!["height".into(), "width".into(), "channels".into()]),
+            info: None,
+        }
+    }
+
+    /// A video feature of `height x width x 3` frames, with its `info`
+    /// ([`super::video::feature_info`]).
+    pub fn video(height: usize, width: usize, info: Value) -> Feature {
+        Feature {
+            dtype: Dtype::Video,
+            info: Some(info),
+            ..Feature::image(height, width, 3)
         }
     }
 
@@ -99,11 +113,16 @@ impl Feature {
             dtype,
             shape: vec![1],
             names: None,
+            info: None,
         }
     }
 
     fn to_json(&self) -> Value {
-        json!({"dtype": self.dtype.as_str(), "shape": self.shape, "names": self.names})
+        let mut v = json!({"dtype": self.dtype.as_str(), "shape": self.shape, "names": self.names});
+        if let Some(info) = &self.info {
+            v["info"] = info.clone();
+        }
+        v
     }
 }
 
@@ -331,6 +350,7 @@ impl Info {
                     dtype,
                     shape,
                     names,
+                    info: obj.get("info").filter(|i| i.is_object()).cloned(),
                 },
             );
         }

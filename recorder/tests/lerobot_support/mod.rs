@@ -27,14 +27,32 @@ pub struct Shape {
     pub wrists: usize,
 }
 
+/// Frame `i` of camera `cam`: shading and an object moving across it whose edges blur over a
+/// few pixels, as a camera sees a scene (what a video codec is made for), different for every
+/// frame and camera.
 pub fn pixels(shape: Shape, i: usize, cam: u32) -> Vec<u8> {
-    let (w, h) = (shape.width, shape.height);
-    (0..w * h * 3)
-        .map(|p| {
-            let (x, y, c) = ((p / 3) % w, (p / 3) / w, p % 3);
-            ((x * 3 + y * 5 + c * 70 + i as u32 * 9 + cam * 40) % 256) as u8
-        })
-        .collect()
+    let (w, h) = (f64::from(shape.width), f64::from(shape.height));
+    let x0 = (i as f64 * 2.0 + f64::from(cam) * 5.0) % (w / 2.0);
+    let (x1, y0) = (x0 + w / 4.0, h / 4.0 + f64::from(cam % 2));
+    let y1 = y0 + h / 4.0;
+    let ramp = |d: f64| (d / 3.0 + 0.5).clamp(0.0, 1.0);
+    let object = [200.0, 40.0 + f64::from(cam) * 40.0, 30.0];
+    let mut out = Vec::with_capacity((shape.width * shape.height * 3) as usize);
+    for y in 0..shape.height {
+        for x in 0..shape.width {
+            let (fx, fy) = (f64::from(x), f64::from(y));
+            let a = ramp((fx - x0).min(x1 - fx)) * ramp((fy - y0).min(y1 - fy));
+            let base = [
+                30.0 + fx * 160.0 / w,
+                50.0 + fy * 150.0 / h,
+                90.0 + f64::from(cam) * 30.0 + i as f64,
+            ];
+            for c in 0..3 {
+                out.push((base[c] * (1.0 - a) + object[c] * a).round().min(255.0) as u8);
+            }
+        }
+    }
+    out
 }
 
 pub fn square(shape: Shape, i: usize, class: u8) -> Vec<u8> {
