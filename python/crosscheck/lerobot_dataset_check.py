@@ -16,10 +16,18 @@ Run with the LeRobot venv's python (python/crosscheck/setup-lerobot-venv), offli
                                  through a delta_timestamps query of the previous and this
                                  frame), masks equal; info.json's video info equal to what
                                  LeRobot's get_video_info reads from each file.
-  make DATASET_ROOT DUMP.json    writes a dataset with LeRobotDataset.create / add_frame /
+  make DATASET_ROOT DUMP.json [VCODEC]
+                                 writes a dataset with LeRobotDataset.create / add_frame /
                                  save_episode / finalize (two cameras, a mask as a grey PIL
                                  image, a 10-value state, 7 actions, two tasks) and dumps what it
-                                 wrote, for our import to be compared against.
+                                 wrote, for our import to be compared against. With VCODEC
+                                 (h264, libsvtav1): the cameras as video features encoded by
+                                 LeRobot with that codec, 128x96 frames of a scene a camera could
+                                 see (shading, a moving object), their raw RGB bytes in
+                                 DUMP.json.frames (frame by frame, head then wrist_left).
+  frames DATASET_ROOT OUT        the camera frames as LeRobotDataset decodes them (HWC uint8,
+                                 round(255 x)), frame by frame in the order of meta's camera
+                                 keys (observation.images.* only), raw bytes to OUT.
   rewrite SRC_ROOT DST_ROOT       writes the frames of a dataset again with LeRobot's own writer
                                  (LeRobotDataset.create with use_videos=True: cameras as video
                                  features, LeRobot's encoder settings; masks stay images), the
@@ -173,18 +181,36 @@ def check_video(png_root: str, video_root: str, min_psnr: str) -> None:
     )
 
 
-def make(root: str, dump_path: str) -> None:
+def camera_scene(h: int, w: int, i: int, cam: int) -> np.ndarray:
+    """A frame a camera could see: shading and an object with soft edges moving across it."""
+    y, x = np.mgrid[0:h, 0:w].astype(np.float64)
+    x0 = (2.0 * i + 7.0 * cam) % (w / 2)
+    y0 = h / 4 + cam
+    ramp = lambda d: np.clip(d / 3.0 + 0.5, 0.0, 1.0)  # noqa: E731
+    a = ramp(np.minimum(x - x0, x0 + w / 4 - x)) * ramp(np.minimum(y - y0, y0 + h / 4 - y))
+    base = np.stack([30 + x * 160 / w, 50 + y * 150 / h, np.full_like(x, 90.0 + 30 * cam + i)], -1)
+    obj = np.array([200.0, 40.0 + 40 * cam, 30.0])
+    return np.clip(np.round(base * (1 - a[..., None]) + obj * a[..., None]), 0, 255).astype(np.uint8)
+
+
+def make(root: str, dump_path: str, vcodec: str | None = None) -> None:
     from PIL import Image
 
-    h, w = 12, 16
+    video = vcodec is not None
+    h, w = (96, 128) if video else (12, 16)
+    cam = "video" if video else "image"
     feats = {
         "observation.state": {"dtype": "float32", "shape": (10,), "names": [f"s{i}" for i in range(10)]},
         "action": {"dtype": "float32", "shape": (7,), "names": [f"a{i}" for i in range(7)]},
-        "observation.images.head": {"dtype": "image", "shape": (h, w, 3), "names": ["height", "width", "channels"]},
-        "observation.images.wrist_left": {"dtype": "image", "shape": (h, w, 3), "names": ["height", "width", "channels"]},
+        "observation.images.head": {"dtype": cam, "shape": (h, w, 3), "names": ["height", "width", "channels"]},
+        "observation.images.wrist_left": {"dtype": cam, "shape": (h, w, 3), "names": ["height", "width", "channels"]},
         "observation.mask.head": {"dtype": "image", "shape": (h, w, 1), "names": ["height", "width", "channels"]},
     }
-    ds = LeRobotDataset.create(REPO_ID, fps=30, root=root, features=feats, use_videos=False, robot_type="so100")
+    extra = {"vcodec": vcodec} if video else {}
+    ds = LeRobotDataset.create(
+        REPO_ID, fps=30, root=root, features=feats, use_videos=video, robot_type="so100", **extra
+    )
+    raw = open(dump_path + ".frames", "wb") if video else None
     rng = np.random.default_rng(7)
     frames = []
     index = 0
@@ -192,8 +218,13 @@ def make(root: str, dump_path: str) -> None:
         for f in range(n):
             state = rng.random(10, dtype=np.float32)
             action = rng.standard_normal(7).astype(np.float32)
-            head = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
-            wrist = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+            if video:
+                head, wrist = camera_scene(h, w, f + 10 * ep, 0), camera_scene(h, w, f + 10 * ep, 1)
+                raw.write(head.tobytes())
+                raw.write(wrist.tobytes())
+            else:
+                head = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+                wrist = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
             mask = np.zeros((h, w), dtype=np.uint8)
             mask[f % 6 : f % 6 + 4, ep * 3 : ep * 3 + 5] = 255
             ds.add_frame({
@@ -213,8 +244,21 @@ def make(root: str, dump_path: str) -> None:
             index += 1
         ds.save_episode()
     ds.finalize()
-    json.dump({"fps": 30, "episodes": 3, "frames": frames}, open(dump_path, "w"))
+    if raw is not None:
+        raw.close()
+    json.dump({"fps": 30, "episodes": 3, "frames": frames, "height": h, "width": w}, open(dump_path, "w"))
     print(f"lerobot_dataset_check: wrote {index} frames with LeRobotDataset.create to {root}")
+
+
+def frames(root: str, out: str) -> None:
+    ds = LeRobotDataset(REPO_ID, root=root)
+    cams = [k for k in ds.meta.camera_keys if k.startswith("observation.images.")]
+    with open(out, "wb") as f:
+        for i in range(len(ds)):
+            item = ds[i]
+            for key in cams:
+                f.write(np.ascontiguousarray(chw_to_hwc_u8(item[key])).tobytes())
+    print(f"lerobot_dataset_check: {len(ds)} frames of {cams} decoded by LeRobotDataset ({ds.video_backend})")
 
 
 def rewrite(src_root: str, dst_root: str) -> None:
@@ -275,6 +319,8 @@ if __name__ == "__main__":
         check_video(*args)
     elif cmd == "make":
         make(*args)
+    elif cmd == "frames":
+        frames(*args)
     elif cmd == "rewrite":
         rewrite(*args)
     elif cmd == "bench":

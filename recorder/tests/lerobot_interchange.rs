@@ -10,7 +10,8 @@
 //! - with the `video` feature, the export with video features (mp4 as LeRobot writes them):
 //!   LeRobot's `LeRobotDataset` opens it and every decoded frame matches the lossless export's
 //!   at PSNR >= 35 dB, through plain and `delta_timestamps` queries
-//!   (`lerobot_dataset_check.py check-video`).
+//!   (`lerobot_dataset_check.py check-video`); and datasets LeRobot writes with video features
+//!   (H.264 and AV1, its own encoder) import exactly as LeRobotDataset itself decodes them.
 //!
 //! The Python checks need the LeRobot venv (`python/crosscheck/setup-lerobot-venv`, run here);
 //! it failing to build is a test failure. `VCA_SKIP_PY_ORACLES=1` skips them deliberately.
@@ -398,6 +399,84 @@ fn lerobot_dataset_decodes_our_video_export_close_to_the_lossless_one() {
     }
 }
 
+#[cfg(feature = "video")]
+#[test]
+fn a_video_dataset_written_by_lerobot_imports_as_lerobot_decodes_it() {
+    use vca_recorder::lerobot::video::psnr;
+    let Some(python) = lerobot_python() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    for vcodec in ["h264", "libsvtav1"] {
+        let root = dir.path().join(vcodec);
+        let dump = dir.path().join(format!("{vcodec}.json"));
+        run_check(
+            &python,
+            &[
+                "make".as_ref(),
+                root.as_os_str(),
+                dump.as_os_str(),
+                vcodec.as_ref(),
+            ],
+        );
+        let want: Value = serde_json::from_str(&std::fs::read_to_string(&dump).unwrap()).unwrap();
+        let frames = want["frames"].as_array().unwrap();
+        let (h, w) = (
+            want["height"].as_u64().unwrap() as usize,
+            want["width"].as_u64().unwrap() as usize,
+        );
+        let given = std::fs::read(dir.path().join(format!("{vcodec}.json.frames"))).unwrap();
+        assert_eq!(given.len(), frames.len() * 2 * h * w * 3);
+        // The oracle: the frames as LeRobotDataset (torchcodec) decodes LeRobot's videos.
+        let decoded = dir.path().join(format!("{vcodec}.decoded"));
+        run_check(
+            &python,
+            &["frames".as_ref(), root.as_os_str(), decoded.as_os_str()],
+        );
+        let theirs = std::fs::read(&decoded).unwrap();
+        assert_eq!(theirs.len(), given.len());
+        let out = dir.path().join(format!("{vcodec}-episodes"));
+        let s = import(&root, &out, &ImportOptions::default(), &mut |_, _| {}).unwrap();
+        assert_eq!((s.files.len(), s.frames), (3, frames.len()), "{vcodec}");
+        let ds = Dataset::open(&out, options(0)).unwrap();
+        assert_eq!(ds.len(), frames.len(), "{vcodec}");
+        let mut worst = f64::INFINITY;
+        for (i, f) in frames.iter().enumerate() {
+            let s = ds.get(i).unwrap();
+            assert_eq!(i64::from(s.episode), f["episode_index"].as_i64().unwrap());
+            let state: Vec<f32> = f["state"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap() as f32)
+                .collect();
+            assert_eq!(s.proprio, state, "{vcodec}: state of frame {i}");
+            for c in 0..2 {
+                let off = (i * 2 + c) * h * w * 3;
+                let img = &s.images[c];
+                assert_eq!((img.height, img.width), (h, w));
+                assert!(
+                    theirs[off..off + h * w * 3] == img.data[..],
+                    "{vcodec}: camera {c} of frame {i} differs from LeRobot's decoding"
+                );
+                worst = worst.min(psnr(&given[off..off + h * w * 3], &img.data));
+            }
+            assert_eq!(
+                sha256_hex(&s.masks[0].data),
+                f["mask_head"],
+                "{vcodec}: mask of frame {i}"
+            );
+        }
+        // LeRobot's own encoding loss, for the record (its AV1 at preset 12 repeats a frame
+        // between keyframes of this scene nearly as it was).
+        eprintln!(
+            "{vcodec}: {} frames imported as LeRobot decodes them; worst PSNR against the \
+             frames it was given {worst:.1} dB",
+            frames.len()
+        );
+    }
+}
+
 /// An edit of info.json.
 type Edit = fn(&mut Value);
 
@@ -407,12 +486,15 @@ fn bad_info_json_fields_are_named() {
     let (_, lerobot) = recorded_and_exported(dir.path());
     let info_path = lerobot.join("meta/info.json");
     let original = std::fs::read_to_string(&info_path).unwrap();
-    let cases: [(&str, Edit); 4] = [
+    let cases: [(&str, Edit); 5] = [
         ("codebase_version", |d| {
             d["codebase_version"] = json!("v2.1")
         }),
+        ("features.observation.mask.head.dtype", |d| {
+            d["features"]["observation.mask.head"]["dtype"] = json!("video")
+        }),
         ("features.observation.images.head.dtype", |d| {
-            d["features"]["observation.images.head"]["dtype"] = json!("video")
+            d["features"]["observation.images.head"]["dtype"] = json!("audio")
         }),
         ("features.observation.state.shape", |d| {
             d["features"]["observation.state"]["shape"] = json!([6])

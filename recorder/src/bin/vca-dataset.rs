@@ -27,7 +27,8 @@ use vca_recorder::lerobot::{
 /// with the task from each episode's metadata and `meta/stats.json`. Load it with
 /// `LeRobotDataset(repo_id, root=OUT)`.
 ///
-/// Import: a LeRobot v3 dataset whose images are image features (not mp4 videos) and whose
+/// Import: a LeRobot v3 dataset whose cameras are image features or (in a build with the
+/// `video` feature) mp4 video features, and whose
 /// `observation.state` is a VCA proprio state (10 values for one arm, 29 for two), one MCAP
 /// file per episode, read by `vca-train --episodes DIR`.
 #[derive(Debug, Parser)]

@@ -9,8 +9,11 @@
 //! `index`. The episode's `vca_episode` metadata carries the task (from `meta/tasks.parquet`),
 //! the robot type, and an empty outcome (LeRobot records none).
 //!
-//! Supported: image features stored in the parquet files (PNG or JPEG bytes). Refused, with
-//! the file and field named: other versions than v3.0, video features (mp4), a missing or
+//! Supported: image features stored in the parquet files (PNG or JPEG bytes) and, with the
+//! `video` feature, camera video features (mp4 of any codec the system's FFmpeg decodes: each
+//! frame found at its episode's `from_timestamp` plus its `timestamp`, within LeRobot's
+//! default tolerance, [`VIDEO_TOLERANCE_S`]). Refused, with the file and field named: other
+//! versions than v3.0, video features without the `video` feature, masks as video, a missing or
 //! non-float state or action, and a state that is no VCA proprio state (10 values for one
 //! arm, 29 for two: end-effector poses and grippers; LeRobot datasets of joint positions must
 //! be converted first). Other features are ignored and listed in the summary.
@@ -23,9 +26,11 @@ use vca_protocol::msg::{
 };
 use vca_protocol::{Keys, Message, rle};
 
-use super::info::{Dtype, Info};
+use super::info::{Dtype, Info, format_path};
 use super::table::{Columns, read_all};
+use super::video::VideoSpan;
 use super::{ACTION, IMAGES_PREFIX, INFO_PATH, LeRobotError, MASK_PREFIX, STATE, TASKS_PATH};
+use crate::dataset::Hwc;
 use crate::session::{EPISODE_METADATA, PART_SUFFIX};
 use crate::writer::{EpisodeWriter, WriterOptions};
 
@@ -34,6 +39,8 @@ use crate::writer::{EpisodeWriter, WriterOptions};
 pub const BASE_NS: u64 = 1_735_689_600_000_000_000;
 /// Spacing of the synthetic episode start times, ns.
 pub const EPISODE_SPACING_NS: u64 = 3_600_000_000_000;
+/// How far a video frame's time may be from the time asked for, s (LeRobot's `tolerance_s`).
+pub const VIDEO_TOLERANCE_S: f64 = 1e-4;
 
 /// How to import.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -70,11 +77,18 @@ pub struct ImportSummary {
     pub ignored: Vec<String>,
 }
 
+/// A camera feature: its name, its key, and whether it is a video feature (else an image one).
+struct Camera {
+    name: String,
+    key: String,
+    video: bool,
+}
+
 /// The features the import reads, checked against info.json.
 struct Plan {
     state_dim: usize,
     action_dim: usize,
-    cameras: Vec<(String, String)>,
+    cameras: Vec<Camera>,
     masks: Vec<(String, String)>,
     ignored: Vec<String>,
 }
@@ -116,10 +130,10 @@ fn plan(root: &Path, info: &Info) -> Result<Plan, LeRobotError> {
     let action_dim = vector(ACTION)?;
     let (mut cameras, mut masks, mut ignored) = (Vec::new(), Vec::new(), Vec::new());
     for (key, f) in &info.features {
-        let (name, list) = if let Some(c) = key.strip_prefix(IMAGES_PREFIX) {
-            (c, &mut cameras)
+        let (name, is_camera) = if let Some(c) = key.strip_prefix(IMAGES_PREFIX) {
+            (c, true)
         } else if let Some(v) = key.strip_prefix(MASK_PREFIX) {
-            (v, &mut masks)
+            (v, false)
         } else {
             if ![
                 STATE,
@@ -136,15 +150,30 @@ fn plan(root: &Path, info: &Info) -> Result<Plan, LeRobotError> {
             }
             continue;
         };
-        match f.dtype {
-            Dtype::Image => {}
-            Dtype::Video => {
+        let video = match f.dtype {
+            Dtype::Image => false,
+            Dtype::Video if !is_camera => {
                 return Err(bad(
                     format!("features.{key}.dtype"),
-                    "video features (mp4) are not supported: store the frames as images \
-                     (LeRobotDataset.create(..., use_videos=False))"
+                    "a mask as a video feature (lossy): masks must be image features".into(),
+                ));
+            }
+            Dtype::Video if !cfg!(feature = "video") => {
+                return Err(bad(
+                    format!("features.{key}.dtype"),
+                    "video features need vca-recorder built with its `video` feature (the \
+                     system's FFmpeg libraries: cargo build --features vca-recorder/video)"
                         .into(),
                 ));
+            }
+            Dtype::Video => {
+                if info.video_path.is_none() {
+                    return Err(bad(
+                        "video_path".into(),
+                        format!("missing, but {key} is a video feature"),
+                    ));
+                }
+                true
             }
             d => {
                 return Err(bad(
@@ -152,7 +181,7 @@ fn plan(root: &Path, info: &Info) -> Result<Plan, LeRobotError> {
                     format!("{} (image)", d.as_str()),
                 ));
             }
-        }
+        };
         if vca_protocol::Keys::new("r")
             .and_then(|k| k.camera(name))
             .is_err()
@@ -162,7 +191,15 @@ fn plan(root: &Path, info: &Info) -> Result<Plan, LeRobotError> {
                 format!("{name:?} is no valid camera name (1-64 of A-Z a-z 0-9 _ -)"),
             ));
         }
-        list.push((name.to_owned(), key.clone()));
+        if is_camera {
+            cameras.push(Camera {
+                name: name.to_owned(),
+                key: key.clone(),
+                video,
+            });
+        } else {
+            masks.push((name.to_owned(), key.clone()));
+        }
     }
     Ok(Plan {
         state_dim,
@@ -265,7 +302,7 @@ pub fn import(
     let info = Info::load(root)?;
     let plan = plan(root, &info)?;
     for (view, _) in &plan.masks {
-        if !plan.cameras.iter().any(|(c, _)| c == view) {
+        if !plan.cameras.iter().any(|c| &c.name == view) {
             tracing::warn!(view, "mask feature without a camera of the same name");
         }
     }
@@ -287,6 +324,12 @@ pub fn import(
     } else {
         2
     };
+    let spans = if plan.cameras.iter().any(|c| c.video) {
+        video_spans(root, &plan)?
+    } else {
+        HashMap::new()
+    };
+    let mut videos: Vec<Option<VideoFrames>> = plan.cameras.iter().map(|_| None).collect();
     let total = info.total_frames as usize;
     let mut done_frames = 0usize;
     let mut files = Vec::new();
@@ -308,7 +351,13 @@ pub fn import(
             let images = plan
                 .cameras
                 .iter()
-                .map(|(_, k)| cols.image_bytes(k))
+                .map(|c| {
+                    if c.video {
+                        Ok(Vec::new())
+                    } else {
+                        cols.image_bytes(&c.key)
+                    }
+                })
                 .collect::<Result<Vec<_>, _>>()?;
             let masks = plan
                 .masks
@@ -364,17 +413,37 @@ pub fn import(
                 o.last_ns = t;
                 let stamp = Time::from_nanos(t as i64);
                 let frame = index[r] as u64;
-                for (c, (camera, key)) in plan.cameras.iter().enumerate() {
-                    let img = super::image::decode(&images[c][r], 3).map_err(|message| {
-                        LeRobotError::Image {
-                            file: path.clone(),
-                            field: key.clone(),
-                            frame,
-                            message,
-                        }
-                    })?;
+                for (c, camera) in plan.cameras.iter().enumerate() {
+                    let img = if camera.video {
+                        let span = spans.get(&(camera.key.clone(), ep)).ok_or_else(|| {
+                            LeRobotError::Invalid(format!(
+                                "{}: episode {ep} has no videos/{}/... columns in the \
+                                 episodes table",
+                                root.join(super::EPISODES_DIR).display(),
+                                camera.key
+                            ))
+                        })?;
+                        let file = root.join(
+                            format_path(
+                                info.video_path.as_deref().unwrap_or_default(),
+                                span.chunk_index,
+                                span.file_index,
+                            )
+                            .replace("{video_key}", &camera.key),
+                        );
+                        video_frame(&mut videos[c], &file, span.from_timestamp + ts)?
+                    } else {
+                        super::image::decode(&images[c][r], 3).map_err(|message| {
+                            LeRobotError::Image {
+                                file: path.clone(),
+                                field: camera.key.clone(),
+                                frame,
+                                message,
+                            }
+                        })?
+                    };
                     let msg = Image {
-                        header: Header::new(stamp, camera.clone()),
+                        header: Header::new(stamp, camera.name.clone()),
                         height: img.height as u32,
                         width: img.width as u32,
                         encoding: "rgb8".into(),
@@ -383,7 +452,7 @@ pub fn import(
                         data: img.data,
                     };
                     let topic = keys
-                        .camera(camera)
+                        .camera(&camera.name)
                         .map_err(|e| LeRobotError::Invalid(e.to_string()))?;
                     o.writer
                         .write_raw(&topic, Image::DEF.name, &encode(&msg)?, t, t)?;
@@ -463,10 +532,82 @@ pub fn import(
     Ok(ImportSummary {
         files,
         frames: done_frames,
-        cameras: plan.cameras.into_iter().map(|(c, _)| c).collect(),
+        cameras: plan.cameras.into_iter().map(|c| c.name).collect(),
         masked_views: plan.masks.into_iter().map(|(v, _)| v).collect(),
         ignored: plan.ignored,
     })
+}
+
+/// Where each episode's frames are in each video feature's files, by (key, episode).
+type Spans = HashMap<(String, i64), VideoSpan>;
+
+/// The [`Spans`] of the episodes tables.
+fn video_spans(root: &Path, plan: &Plan) -> Result<Spans, LeRobotError> {
+    let mut out = HashMap::new();
+    for path in parquet_files(root, super::EPISODES_DIR)? {
+        for batch in read_all(&path)? {
+            let cols = Columns {
+                file: &path,
+                batch: &batch,
+            };
+            let episodes = cols.i64s("episode_index")?;
+            for c in plan.cameras.iter().filter(|c| c.video) {
+                let k = &c.key;
+                let chunk = cols.i64s(&format!("videos/{k}/chunk_index"))?;
+                let file = cols.i64s(&format!("videos/{k}/file_index"))?;
+                let from = cols.f64s(&format!("videos/{k}/from_timestamp"))?;
+                for (i, &ep) in episodes.iter().enumerate() {
+                    if chunk[i] < 0 || file[i] < 0 || !from[i].is_finite() || from[i] < 0.0 {
+                        return Err(LeRobotError::field(
+                            &path,
+                            format!("videos/{k}"),
+                            format!(
+                                "episode {ep}: chunk {}, file {}, from {} s",
+                                chunk[i], file[i], from[i]
+                            ),
+                        ));
+                    }
+                    out.insert(
+                        (k.clone(), ep),
+                        VideoSpan {
+                            chunk_index: chunk[i] as u64,
+                            file_index: file[i] as u64,
+                            from_timestamp: from[i],
+                        },
+                    );
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(feature = "video")]
+type VideoFrames = super::mp4::VideoReader;
+
+/// Without the `video` feature no video feature gets past [`plan`].
+#[cfg(not(feature = "video"))]
+enum VideoFrames {}
+
+/// The frame of `file` shown at `t` s, through the camera's open reader (reopened when the
+/// file changes).
+#[cfg(feature = "video")]
+fn video_frame(reader: &mut Option<VideoFrames>, file: &Path, t: f64) -> Result<Hwc, LeRobotError> {
+    if reader.as_ref().is_none_or(|r| r.path() != file) {
+        *reader = Some(VideoFrames::open(file)?);
+    }
+    let r = reader.as_mut().expect("opened above");
+    Ok(r.frame_at(t, VIDEO_TOLERANCE_S)?.clone())
+}
+
+#[cfg(not(feature = "video"))]
+fn video_frame(reader: &mut Option<VideoFrames>, _: &Path, _: f64) -> Result<Hwc, LeRobotError> {
+    match reader {
+        Some(r) => match *r {},
+        None => Err(LeRobotError::Invalid(
+            "video features need the `video` feature".into(),
+        )),
+    }
 }
 
 fn row_error(path: &Path, field: &str, row: usize, e: LeRobotError) -> LeRobotError {

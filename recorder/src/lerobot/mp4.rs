@@ -357,86 +357,205 @@ pub struct DecodedVideo {
 
 /// Decodes every frame of the first video stream of `path` to RGB.
 pub fn read_video(path: &Path) -> Result<DecodedVideo, LeRobotError> {
-    init(path)?;
-    let mut input = ffmpeg::format::input(&path).map_err(|e| ff(path, "opening", e))?;
-    let stream = input
-        .streams()
-        .best(ffmpeg::media::Type::Video)
-        .ok_or_else(|| LeRobotError::Video {
-            file: path.to_owned(),
-            message: "no video stream".into(),
-        })?;
-    let index = stream.index();
-    let time_base = f64::from(stream.time_base());
-    let rate = stream.avg_frame_rate();
-    let fps = if rate.denominator() != 0 {
-        f64::from(rate)
-    } else {
-        0.0
-    };
-    let context = codec::context::Context::from_parameters(stream.parameters())
-        .map_err(|e| ff(path, "the stream's parameters", e))?;
-    let mut decoder = context
-        .decoder()
-        .video()
-        .map_err(|e| ff(path, "opening a decoder", e))?;
-    let codec = decoder.id().name().to_owned();
-    let (width, height) = (decoder.width(), decoder.height());
-    let mut scaler = scaling::Context::get(
-        decoder.format(),
-        width,
-        height,
-        Pixel::RGB24,
-        width,
-        height,
-        scaling::Flags::BILINEAR,
-    )
-    .map_err(|e| ff(path, "a YUV to RGB converter", e))?;
+    let mut reader = VideoReader::open(path)?;
     let mut frames = Vec::new();
-    let mut receive = |decoder: &mut ffmpeg::decoder::Video,
-                       frames: &mut Vec<(f64, Hwc)>|
-     -> Result<(), LeRobotError> {
+    while let Some(f) = reader.next_frame()? {
+        frames.push(f);
+    }
+    Ok(DecodedVideo {
+        codec: reader.codec.clone(),
+        fps: reader.fps,
+        frames,
+    })
+}
+
+/// An mp4 file decoded frame by frame, in presentation order, to RGB; [`VideoReader::frame_at`]
+/// finds the frame shown at a time as LeRobot's decoders do (within a tolerance).
+pub struct VideoReader {
+    path: PathBuf,
+    input: ffmpeg::format::context::Input,
+    decoder: ffmpeg::decoder::Video,
+    scaler: scaling::Context,
+    stream: usize,
+    time_base: f64,
+    /// Decoded frames not handed out yet.
+    ready: std::collections::VecDeque<(f64, Hwc)>,
+    /// The last frame handed out by [`Self::frame_at`].
+    current: Option<(f64, Hwc)>,
+    flushed: bool,
+    /// The codec's name as LeRobot records it (`av1`, `h264`, ...).
+    pub codec: String,
+    /// Frames per second of the stream (its average rate; 0 when unknown).
+    pub fps: f64,
+}
+
+impl std::fmt::Debug for VideoReader {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("VideoReader")
+            .field("path", &self.path)
+            .field("codec", &self.codec)
+            .field("fps", &self.fps)
+            .finish_non_exhaustive()
+    }
+}
+
+impl VideoReader {
+    /// Opens the first video stream of `path`.
+    pub fn open(path: &Path) -> Result<VideoReader, LeRobotError> {
+        init(path)?;
+        let input = ffmpeg::format::input(&path).map_err(|e| ff(path, "opening", e))?;
+        let stream = input
+            .streams()
+            .best(ffmpeg::media::Type::Video)
+            .ok_or_else(|| LeRobotError::Video {
+                file: path.to_owned(),
+                message: "no video stream".into(),
+            })?;
+        let index = stream.index();
+        let time_base = f64::from(stream.time_base());
+        let rate = stream.avg_frame_rate();
+        let fps = if rate.denominator() != 0 {
+            f64::from(rate)
+        } else {
+            0.0
+        };
+        let context = codec::context::Context::from_parameters(stream.parameters())
+            .map_err(|e| ff(path, "the stream's parameters", e))?;
+        let decoder = context
+            .decoder()
+            .video()
+            .map_err(|e| ff(path, "opening a decoder", e))?;
+        let codec = decoder.id().name().to_owned();
+        let scaler = scaling::Context::get(
+            decoder.format(),
+            decoder.width(),
+            decoder.height(),
+            Pixel::RGB24,
+            decoder.width(),
+            decoder.height(),
+            scaling::Flags::BILINEAR,
+        )
+        .map_err(|e| ff(path, "a YUV to RGB converter", e))?;
+        Ok(VideoReader {
+            path: path.to_owned(),
+            input,
+            decoder,
+            scaler,
+            stream: index,
+            time_base,
+            ready: Default::default(),
+            current: None,
+            flushed: false,
+            codec,
+            fps,
+        })
+    }
+
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The next frame in presentation order (time in s, RGB), `None` after the last.
+    pub fn next_frame(&mut self) -> Result<Option<(f64, Hwc)>, LeRobotError> {
+        loop {
+            if let Some(f) = self.ready.pop_front() {
+                return Ok(Some(f));
+            }
+            if self.flushed {
+                return Ok(None);
+            }
+            let mut packet = ffmpeg::Packet::empty();
+            match packet.read(&mut self.input) {
+                Ok(()) => {
+                    if packet.stream() != self.stream {
+                        continue;
+                    }
+                    self.decoder
+                        .send_packet(&packet)
+                        .map_err(|e| ff(&self.path, "decoding", e))?;
+                }
+                Err(ffmpeg::Error::Eof) => {
+                    self.decoder
+                        .send_eof()
+                        .map_err(|e| ff(&self.path, "flushing the decoder", e))?;
+                    self.flushed = true;
+                }
+                Err(e) => return Err(ff(&self.path, "reading a packet", e)),
+            }
+            self.receive()?;
+        }
+    }
+
+    fn receive(&mut self) -> Result<(), LeRobotError> {
         let mut decoded = frame::Video::empty();
-        while decoder.receive_frame(&mut decoded).is_ok() {
+        while self.decoder.receive_frame(&mut decoded).is_ok() {
             let mut rgb = frame::Video::empty();
-            scaler
+            self.scaler
                 .run(&decoded, &mut rgb)
-                .map_err(|e| ff(path, "converting to RGB", e))?;
+                .map_err(|e| ff(&self.path, "converting to RGB", e))?;
+            let (width, height) = (rgb.width() as usize, rgb.height() as usize);
             let stride = rgb.stride(0);
-            let row = width as usize * 3;
+            let row = width * 3;
             let plane = rgb.data(0);
-            let mut data = Vec::with_capacity(row * height as usize);
-            for y in 0..height as usize {
+            let mut data = Vec::with_capacity(row * height);
+            for y in 0..height {
                 data.extend_from_slice(&plane[y * stride..y * stride + row]);
             }
             let pts = decoded.timestamp().or(decoded.pts()).unwrap_or(0);
-            frames.push((
-                pts as f64 * time_base,
+            self.ready.push_back((
+                pts as f64 * self.time_base,
                 Hwc {
-                    width: width as usize,
-                    height: height as usize,
+                    width,
+                    height,
                     channels: 3,
                     data,
                 },
             ));
         }
         Ok(())
-    };
-    for (s, packet) in input.packets() {
-        if s.index() != index {
-            continue;
-        }
-        decoder
-            .send_packet(&packet)
-            .map_err(|e| ff(path, "decoding", e))?;
-        receive(&mut decoder, &mut frames)?;
     }
-    decoder
-        .send_eof()
-        .map_err(|e| ff(path, "flushing the decoder", e))?;
-    receive(&mut decoder, &mut frames)?;
-    frames.sort_by(|a, b| a.0.total_cmp(&b.0));
-    Ok(DecodedVideo { codec, fps, frames })
+
+    /// The frame shown at `t` s: the one whose time is within `tolerance` s of it (LeRobot's
+    /// `tolerance_s`, 1e-4 by default). Queries go forward through the file (earlier frames are
+    /// dropped as it goes); one before the last answered starts over from the beginning.
+    pub fn frame_at(&mut self, t: f64, tolerance: f64) -> Result<&Hwc, LeRobotError> {
+        if self
+            .current
+            .as_ref()
+            .is_some_and(|(ct, _)| t < ct - tolerance)
+        {
+            *self = VideoReader::open(&self.path)?;
+        }
+        loop {
+            match &self.current {
+                Some((ct, _)) if (ct - t).abs() <= tolerance => break,
+                Some((ct, _)) if *ct > t => {
+                    return Err(LeRobotError::Video {
+                        file: self.path.clone(),
+                        message: format!(
+                            "no frame at {t:.6} s (within {tolerance} s): the next is at \
+                             {ct:.6} s"
+                        ),
+                    });
+                }
+                _ => {}
+            }
+            match self.next_frame()? {
+                Some(f) => self.current = Some(f),
+                None => {
+                    return Err(LeRobotError::Video {
+                        file: self.path.clone(),
+                        message: format!(
+                            "no frame at {t:.6} s: the video ends at {:.6} s",
+                            self.current.as_ref().map_or(0.0, |c| c.0)
+                        ),
+                    });
+                }
+            }
+        }
+        Ok(&self.current.as_ref().expect("a frame was found").1)
+    }
 }
 
 #[cfg(test)]
@@ -501,6 +620,30 @@ mod tests {
                 assert!(p >= 35.0, "{codec:?} frame {i}: PSNR {p:.1} dB");
             }
         }
+    }
+
+    #[test]
+    fn frames_are_found_at_their_times_forward_and_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.mp4");
+        let (w, h) = (160, 128);
+        let mut v = VideoWriter::create(&path, w, h, 50, VideoOptions::default()).unwrap();
+        for i in 0..10 {
+            v.push(&scene(w, h, i)).unwrap();
+        }
+        v.finish().unwrap();
+        let mut r = VideoReader::open(&path).unwrap();
+        for i in [2, 3, 7, 1, 9] {
+            let img = r.frame_at(i as f64 / 50.0 + 3e-5, 1e-4).unwrap();
+            assert!(psnr(&scene(w, h, i).data, &img.data) >= 35.0, "frame {i}");
+        }
+        let err = r.frame_at(0.011, 1e-4).unwrap_err().to_string();
+        assert!(
+            err.contains("a.mp4") && err.contains("no frame at 0.011"),
+            "{err}"
+        );
+        let err = r.frame_at(0.5, 1e-4).unwrap_err().to_string();
+        assert!(err.contains("the video ends at 0.18"), "{err}");
     }
 
     #[test]
