@@ -10,7 +10,8 @@
 //! - with the `video` feature, the export with video features (mp4 as LeRobot writes them):
 //!   LeRobot's `LeRobotDataset` opens it and every decoded frame matches the lossless export's
 //!   at PSNR >= 35 dB, through plain and `delta_timestamps` queries
-//!   (`lerobot_dataset_check.py check-video`); and datasets LeRobot writes with video features
+//!   (`lerobot_dataset_check.py check-video`), and our import of it gives every sample back
+//!   (states, actions and masks exact, images at 35 dB or better); and datasets LeRobot writes with video features
 //!   (H.264 and AV1, its own encoder) import exactly as LeRobotDataset itself decodes them.
 //!
 //! The Python checks need the LeRobot venv (`python/crosscheck/setup-lerobot-venv`, run here);
@@ -340,10 +341,9 @@ const VIDEO_SHAPE: Shape = Shape {
 #[cfg(feature = "video")]
 #[test]
 fn lerobot_dataset_decodes_our_video_export_close_to_the_lossless_one() {
+    use vca_recorder::lerobot::video::psnr;
     use vca_recorder::lerobot::{VideoCodec, VideoOptions};
-    let Some(python) = lerobot_python() else {
-        return;
-    };
+    let python = lerobot_python();
     let dir = tempfile::tempdir().unwrap();
     let episodes = dir.path().join("episodes");
     std::fs::create_dir_all(&episodes).unwrap();
@@ -362,7 +362,7 @@ fn lerobot_dataset_decodes_our_video_export_close_to_the_lossless_one() {
     export(&episodes, &png, &export_options(), &mut |_, _| {}).unwrap();
     for codec in [VideoCodec::Av1, VideoCodec::H264] {
         let video = dir.path().join(format!("{codec:?}"));
-        let options = ExportOptions {
+        let video_options = ExportOptions {
             images: ImageStorage::Video(VideoOptions {
                 codec: Some(codec),
                 ..VideoOptions::default()
@@ -371,7 +371,7 @@ fn lerobot_dataset_decodes_our_video_export_close_to_the_lossless_one() {
             video_file_size_mb: 0,
             ..export_options()
         };
-        let s = export(&episodes, &video, &options, &mut |_, _| {}).unwrap();
+        let s = export(&episodes, &video, &video_options, &mut |_, _| {}).unwrap();
         assert_eq!((s.episodes, s.frames), (3, 71));
         assert_eq!(s.video_files, 2 * 3, "a file per camera per episode");
         let info: Value =
@@ -385,8 +385,27 @@ fn lerobot_dataset_decodes_our_video_export_close_to_the_lossless_one() {
                 .join("videos/observation.images.wrist_left/chunk-000/file-002.mp4")
                 .is_file()
         );
+        // Back through our import: every sample as recorded but for the codec's loss.
+        let back = dir.path().join(format!("{codec:?}-back"));
+        import(&video, &back, &ImportOptions::default(), &mut |_, _| {}).unwrap();
+        let original = Dataset::open(&episodes, options(1)).unwrap();
+        let again = Dataset::open(&back, options(0)).unwrap();
+        assert_eq!(again.len(), original.len());
+        for i in 0..original.len() {
+            let (a, b) = (original.get(i).unwrap(), again.get(i).unwrap());
+            assert_eq!(a.proprio, b.proprio, "{codec:?}: state of sample {i}");
+            assert_eq!(a.actions, b.actions, "{codec:?}: actions of sample {i}");
+            assert_eq!(a.masks, b.masks, "{codec:?}: masks of sample {i}");
+            for (x, y) in a.images.iter().zip(&b.images) {
+                let p = psnr(&x.data, &y.data);
+                assert!(p >= 35.0, "{codec:?}: sample {i}: {p:.1} dB");
+            }
+        }
+        let Some(python) = &python else {
+            continue;
+        };
         let out = run_check(
-            &python,
+            python,
             &[
                 "check-video".as_ref(),
                 png.as_os_str(),
