@@ -282,6 +282,10 @@ def rewrite(src_root: str, dst_root: str) -> None:
             v = item[key]
             if f["dtype"] in ("image", "video"):
                 v = (v.permute(1, 2, 0) * 255.0).round().to(torch.uint8).numpy()
+                if v.shape[2] == 1:  # a mask: a grey PIL image, as LeRobot's image writer takes one
+                    from PIL import Image
+
+                    v = Image.fromarray(v[..., 0], mode="L")
             else:
                 v = v.numpy()
             frame[key] = v
