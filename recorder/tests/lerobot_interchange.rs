@@ -496,6 +496,40 @@ fn a_video_dataset_written_by_lerobot_imports_as_lerobot_decodes_it() {
     }
 }
 
+#[cfg(not(feature = "video"))]
+#[test]
+fn video_without_the_feature_is_refused_saying_how_to_build_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let (episodes, lerobot) = recorded_and_exported(dir.path());
+    let options = ExportOptions {
+        images: ImageStorage::Video(Default::default()),
+        ..export_options()
+    };
+    let err = export(&episodes, &dir.path().join("v"), &options, &mut |_, _| {}).unwrap_err();
+    assert!(
+        err.to_string().contains("--features vca-recorder/video"),
+        "{err}"
+    );
+    assert_eq!(ExportOptions::default().images, ImageStorage::Png);
+    // A dataset with a video feature is refused by the import, naming the field.
+    let info_path = lerobot.join("meta/info.json");
+    let mut doc: Value =
+        serde_json::from_str(&std::fs::read_to_string(&info_path).unwrap()).unwrap();
+    doc["features"]["observation.images.head"]["dtype"] = json!("video");
+    std::fs::write(&info_path, doc.to_string()).unwrap();
+    let err = import(
+        &lerobot,
+        &dir.path().join("back"),
+        &ImportOptions::default(),
+        &mut |_, _| {},
+    )
+    .unwrap_err();
+    assert!(
+        matches!(&err, LeRobotError::Field { field, .. } if field == "features.observation.images.head.dtype"),
+        "{err}"
+    );
+}
+
 /// An edit of info.json.
 type Edit = fn(&mut Value);
 

@@ -215,12 +215,10 @@ pub fn export(
         ImageStorage::Png => None,
     };
     if video.is_some() && !cfg!(feature = "video") {
-        return Err(LeRobotError::Invalid(
-            "video features need vca-recorder built with its `video` feature (the system's \
-             FFmpeg libraries: cargo build --features vca-recorder/video); or store the \
-             cameras as PNG images"
-                .into(),
-        ));
+        return Err(LeRobotError::Invalid(format!(
+            "{}; or store the cameras as PNG images",
+            super::video::NOT_BUILT
+        )));
     }
     check_empty(out)?;
     let ds = Dataset::open(

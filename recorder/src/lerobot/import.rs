@@ -161,9 +161,7 @@ fn plan(root: &Path, info: &Info) -> Result<Plan, LeRobotError> {
             Dtype::Video if !cfg!(feature = "video") => {
                 return Err(bad(
                     format!("features.{key}.dtype"),
-                    "video features need vca-recorder built with its `video` feature (the \
-                     system's FFmpeg libraries: cargo build --features vca-recorder/video)"
-                        .into(),
+                    super::video::NOT_BUILT.into(),
                 ));
             }
             Dtype::Video => {
@@ -604,9 +602,7 @@ fn video_frame(reader: &mut Option<VideoFrames>, file: &Path, t: f64) -> Result<
 fn video_frame(reader: &mut Option<VideoFrames>, _: &Path, _: f64) -> Result<Hwc, LeRobotError> {
     match reader {
         Some(r) => match *r {},
-        None => Err(LeRobotError::Invalid(
-            "video features need the `video` feature".into(),
-        )),
+        None => Err(LeRobotError::Invalid(super::video::NOT_BUILT.into())),
     }
 }
 

@@ -100,6 +100,10 @@ impl VideoOptions {
     }
 }
 
+/// Why a build without the `video` feature cannot read or write video features.
+pub const NOT_BUILT: &str = "video features need vca-recorder built with its `video` feature \
+     (the system's FFmpeg libraries: cargo build --features vca-recorder/video)";
+
 /// The pixel format written (LeRobot's default).
 pub const PIX_FMT: &str = "yuv420p";
 
