@@ -413,7 +413,7 @@ pub fn import(
                 let frame = index[r] as u64;
                 for (c, camera) in plan.cameras.iter().enumerate() {
                     let img = if camera.video {
-                        let span = spans.get(&(camera.key.clone(), ep)).ok_or_else(|| {
+                        let span = spans.get(&(c, ep)).ok_or_else(|| {
                             LeRobotError::Invalid(format!(
                                 "{}: episode {ep} has no videos/{}/... columns in the \
                                  episodes table",
@@ -536,8 +536,9 @@ pub fn import(
     })
 }
 
-/// Where each episode's frames are in each video feature's files, by (key, episode).
-type Spans = HashMap<(String, i64), VideoSpan>;
+/// Where each episode's frames are in each video feature's files, by (the camera's index in
+/// [`Plan::cameras`], episode).
+type Spans = HashMap<(usize, i64), VideoSpan>;
 
 /// The [`Spans`] of the episodes tables.
 fn video_spans(root: &Path, plan: &Plan) -> Result<Spans, LeRobotError> {
@@ -549,8 +550,8 @@ fn video_spans(root: &Path, plan: &Plan) -> Result<Spans, LeRobotError> {
                 batch: &batch,
             };
             let episodes = cols.i64s("episode_index")?;
-            for c in plan.cameras.iter().filter(|c| c.video) {
-                let k = &c.key;
+            for (c, camera) in plan.cameras.iter().enumerate().filter(|(_, c)| c.video) {
+                let k = &camera.key;
                 let chunk = cols.i64s(&format!("videos/{k}/chunk_index"))?;
                 let file = cols.i64s(&format!("videos/{k}/file_index"))?;
                 let from = cols.f64s(&format!("videos/{k}/from_timestamp"))?;
@@ -566,7 +567,7 @@ fn video_spans(root: &Path, plan: &Plan) -> Result<Spans, LeRobotError> {
                         ));
                     }
                     out.insert(
-                        (k.clone(), ep),
+                        (c, ep),
                         VideoSpan {
                             chunk_index: chunk[i] as u64,
                             file_index: file[i] as u64,

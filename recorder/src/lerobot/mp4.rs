@@ -38,6 +38,27 @@ fn init(path: &Path) -> Result<(), LeRobotError> {
     Ok(())
 }
 
+/// libswscale's converter between two pixel formats at one size (its defaults: BT.601,
+/// limited range; bilinear chroma).
+fn converter(
+    path: &Path,
+    from: Pixel,
+    to: Pixel,
+    width: u32,
+    height: u32,
+) -> Result<scaling::Context, LeRobotError> {
+    scaling::Context::get(
+        from,
+        width,
+        height,
+        to,
+        width,
+        height,
+        scaling::Flags::BILINEAR,
+    )
+    .map_err(|e| ff(path, &format!("a {from:?} to {to:?} converter"), e))
+}
+
 /// An mp4 file being written, one RGB frame at a time.
 pub struct VideoWriter {
     path: PathBuf,
@@ -46,7 +67,8 @@ pub struct VideoWriter {
     scaler: scaling::Context,
     rgb: frame::Video,
     stream_time_base: Rational,
-    fps: Rational,
+    /// The encoder's time base, 1 / fps.
+    time_base: Rational,
     width: usize,
     height: usize,
     frames: i64,
@@ -142,16 +164,13 @@ impl VideoWriter {
             .write_header()
             .map_err(|e| ff(path, "writing the header", e))?;
         let stream_time_base = output.stream(0).map(|s| s.time_base()).unwrap_or(time_base);
-        let scaler = scaling::Context::get(
+        let scaler = converter(
+            path,
             Pixel::RGB24,
-            width as u32,
-            height as u32,
             Pixel::YUV420P,
             width as u32,
             height as u32,
-            scaling::Flags::BILINEAR,
-        )
-        .map_err(|e| ff(path, "an RGB to YUV converter", e))?;
+        )?;
         Ok(VideoWriter {
             path: path.to_owned(),
             output,
@@ -159,7 +178,7 @@ impl VideoWriter {
             scaler,
             rgb: frame::Video::new(Pixel::RGB24, width as u32, height as u32),
             stream_time_base,
-            fps: time_base,
+            time_base,
             width,
             height,
             frames: 0,
@@ -213,7 +232,7 @@ impl VideoWriter {
         let mut packet = ffmpeg::Packet::empty();
         while self.encoder.receive_packet(&mut packet).is_ok() {
             packet.set_stream(0);
-            packet.rescale_ts(self.fps, self.stream_time_base);
+            packet.rescale_ts(self.time_base, self.stream_time_base);
             self.bytes += packet.size() as u64;
             packet
                 .write_interleaved(&mut self.output)
@@ -426,16 +445,13 @@ impl VideoReader {
             .video()
             .map_err(|e| ff(path, "opening a decoder", e))?;
         let codec = decoder.id().name().to_owned();
-        let scaler = scaling::Context::get(
+        let scaler = converter(
+            path,
             decoder.format(),
-            decoder.width(),
-            decoder.height(),
             Pixel::RGB24,
             decoder.width(),
             decoder.height(),
-            scaling::Flags::BILINEAR,
-        )
-        .map_err(|e| ff(path, "a YUV to RGB converter", e))?;
+        )?;
         Ok(VideoReader {
             path: path.to_owned(),
             input,
