@@ -6,7 +6,8 @@
 //! validation L1 must go down, the checkpoint must load and predict a chunk of the config's
 //! dimensions, and a truncated episode is skipped by name while training goes on. Frames of
 //! another size are resized as vca-ml resizes live frames; a camera the episodes do not record
-//! is an error that names it and what was recorded.
+//! is an error that names it and what was recorded; another robot's state (`Proprio.num_arms` 0)
+//! trains a model of that proprio size.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -78,6 +79,13 @@ fn proprio(ep: usize, i: usize, size: u32) -> Vec<f32> {
     vec![x, y, 0.1, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.5]
 }
 
+/// Another robot's state (`Proprio.num_arms` 0): six joint angles (rad), as an imported
+/// LeRobot dataset of an SO-100 arm carries them, nothing in VCA's layout.
+fn joint_state(ep: usize, i: usize, size: u32) -> Vec<f32> {
+    let [x, y] = position(ep, i, size);
+    vec![3.0 * x, 3.0 * y, -2.5, 1.5, 0.3, 2.0]
+}
+
 /// The commanded target: the next (x, y).
 fn action(ep: usize, i: usize, size: u32) -> Vec<f32> {
     position(ep, i + 1, size).to_vec()
@@ -117,9 +125,20 @@ fn command(command: CommandKind) -> AnyMessage {
     .into()
 }
 
-/// Records `episodes` episodes of `size`x`size` frames into `dir` through the recorder;
-/// returns their files.
+/// Records `episodes` episodes of `size`x`size` frames into `dir` through the recorder, with
+/// the one-arm proprio state; returns their files.
 fn record(dir: &Path, episodes: usize, size: u32) -> Vec<PathBuf> {
+    record_states(dir, episodes, size, 1, proprio)
+}
+
+/// [`record`] with the state `state` of `num_arms` arms (0: another robot's layout).
+fn record_states(
+    dir: &Path,
+    episodes: usize,
+    size: u32,
+    num_arms: u8,
+    state: fn(usize, usize, u32) -> Vec<f32>,
+) -> Vec<PathBuf> {
     let keys = Keys::new(ROBOT).unwrap();
     let mut rec = Recorder::new(RecorderConfig {
         dir: dir.to_owned(),
@@ -185,8 +204,8 @@ fn record(dir: &Path, episodes: usize, size: u32) -> Vec<PathBuf> {
             let state = Proprio {
                 header: Header::new(Time::from_nanos(t as i64), "robot"),
                 t_obs: i as u64,
-                num_arms: 1,
-                state: proprio(ep, i, size),
+                num_arms,
+                state: state(ep, i, size),
                 joint_positions: vec![0.1; 7],
                 joint_velocities: vec![],
             };
@@ -495,7 +514,7 @@ fn vca_train_fits_the_named_model_to_the_robot_and_its_recordings() {
     };
     std::fs::write(&robot, robot_toml(CAMERA)).unwrap();
     let out = dir.path().join("ckpt");
-    let train = |out: &Path| {
+    let train = |episodes: &Path, out: &Path| {
         vca_train(&[
             "--episodes",
             episodes.to_str().unwrap(),
@@ -516,7 +535,7 @@ fn vca_train_fits_the_named_model_to_the_robot_and_its_recordings() {
             "--quiet",
         ])
     };
-    let run = train(&out);
+    let run = train(&episodes, &out);
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(run.status.success(), "vca-train --robot failed:\n{stderr}");
     assert!(stderr.contains("model fitted to the robot"), "{stderr}");
@@ -552,8 +571,30 @@ fn vca_train_fits_the_named_model_to_the_robot_and_its_recordings() {
     let chunk = policy.predict_chunk(&obs).unwrap();
     assert_eq!(chunk.actions.len(), named.chunk_size as usize * 2);
 
+    // Another robot's state (an imported LeRobot dataset's joint positions): the proprio
+    // size comes from the recording as well.
+    let other = dir.path().join("other");
+    std::fs::create_dir(&other).unwrap();
+    record_states(&other, 2, 40, 0, joint_state);
+    let out_other = dir.path().join("ckpt-other");
+    let run = train(&other, &out_other);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "another robot's state:\n{stderr}");
+    let config: VcaConfig =
+        serde_json::from_str(&std::fs::read_to_string(out_other.join("config.json")).unwrap())
+            .unwrap();
+    assert_eq!((config.proprio_dim, config.action_dim), (6, 2));
+    let policy = VcaPolicy::load(&out_other, None).unwrap();
+    let chunk = policy
+        .predict_chunk(&Observation {
+            proprio: joint_state(0, 5, 40),
+            ..obs.clone()
+        })
+        .unwrap();
+    assert_eq!(chunk.actions.len(), named.chunk_size as usize * 2);
+
     std::fs::write(&robot, robot_toml("head")).unwrap();
-    let run = train(&dir.path().join("ckpt2"));
+    let run = train(&episodes, &dir.path().join("ckpt2"));
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(!run.status.success());
     assert!(

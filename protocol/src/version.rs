@@ -25,7 +25,11 @@ use crate::error::DecodeError;
 ///   waiting in the target queue, for the console (a version-4 receiver would misread the
 ///   report, so the bus says so up front; episodes' recorded frames, proprio and actions keep
 ///   their layout).
-pub const PROTOCOL_VERSION: u16 = 5;
+/// - 6: `Proprio.num_arms` 0: `state` is another robot's state in its own layout (1 to
+///   `MAX_OTHER_STATE_DIM` values, no gripper rule), so that a LeRobot dataset of another
+///   robot imports as episodes (no byte moves; a version-5 receiver would refuse such a
+///   Proprio, so the bus says so up front; recordings keep their layout).
+pub const PROTOCOL_VERSION: u16 = 6;
 
 /// Key of the protocol version in MCAP channel metadata (value: the decimal version).
 pub const MCAP_METADATA_KEY: &str = "vca_protocol_version";
@@ -69,7 +73,7 @@ mod tests {
     #[test]
     fn tags() {
         let t = tag("vca_msgs/msg/Prompt");
-        assert_eq!(&t[..4], b"vc\x05\x00");
+        assert_eq!(&t[..4], b"vc\x06\x00");
         assert_eq!(check_tag(&t), Ok("vca_msgs/msg/Prompt"));
         assert_eq!(check_tag(b""), Err(DecodeError::MissingVersion));
         assert_eq!(check_tag(b"vc\x01"), Err(DecodeError::MissingVersion));
@@ -78,11 +82,11 @@ mod tests {
             Err(DecodeError::MissingVersion)
         );
         assert_eq!(
-            check_tag(b"vc\x05\x00\xff"),
+            check_tag(b"vc\x06\x00\xff"),
             Err(DecodeError::MissingVersion)
         );
         assert_eq!(
-            check_tag(&[b"vc\x05\x00".as_slice(), &[b'a'; 200]].concat()),
+            check_tag(&[b"vc\x06\x00".as_slice(), &[b'a'; 200]].concat()),
             Err(DecodeError::MissingVersion)
         );
         // A version-1 sender (before ActionChunk.handover) is told apart, not misread.
@@ -106,6 +110,14 @@ mod tests {
             check_tag(b"vc\x04\x00vca_msgs/msg/WorkerHealth"),
             Err(DecodeError::UnknownVersion {
                 got: 4,
+                supported: PROTOCOL_VERSION
+            })
+        );
+        // A version-5 rt-core or worker (before Proprio's 0 arms) too.
+        assert_eq!(
+            check_tag(b"vc\x05\x00vca_msgs/msg/Proprio"),
+            Err(DecodeError::UnknownVersion {
+                got: 5,
                 supported: PROTOCOL_VERSION
             })
         );

@@ -232,6 +232,20 @@ fn dimension_mismatches_are_rejected() {
     p.num_arms = 1;
     p.state = vec![0.0; 10];
     assert!(encode(&p).is_ok());
+    // No arms of VCA's layout: another robot's state, any length from 1 value, no gripper
+    // rule (a joint angle of 3 rad is no gripper opening).
+    p.num_arms = 0;
+    p.state = vec![3.0; 6];
+    assert!(encode(&p).is_ok());
+    p.state.clear();
+    assert!(encode(&p).is_err());
+    p.state = vec![0.0; vca_protocol::msg::MAX_OTHER_STATE_DIM + 1];
+    assert!(encode(&p).is_err());
+    p.state = vec![f32::NAN; 6];
+    assert!(encode(&p).is_err());
+    p.num_arms = 3;
+    p.state = vec![0.0; 29];
+    assert!(encode(&p).is_err());
 }
 
 #[test]

@@ -16,10 +16,12 @@ Run with the LeRobot venv's python (python/crosscheck/setup-lerobot-venv), offli
                                  through a delta_timestamps query of the previous and this
                                  frame), masks equal; info.json's video info equal to what
                                  LeRobot's get_video_info reads from each file.
-  make DATASET_ROOT DUMP.json [VCODEC]
+  make DATASET_ROOT DUMP.json [VCODEC [STATE_DIM [ACTION_DIM]]]
                                  writes a dataset with LeRobotDataset.create / add_frame /
                                  save_episode / finalize (two cameras, a mask as a grey PIL
-                                 image, a 10-value state, 7 actions, two tasks) and dumps what it
+                                 image, a 10-value state, 7 actions, two tasks; or STATE_DIM
+                                 and ACTION_DIM values, e.g. 6 and 6 as an SO-100 arm's joint
+                                 positions) and dumps what it
                                  wrote, for our import to be compared against. With VCODEC
                                  (h264, libsvtav1): the cameras as video features encoded by
                                  LeRobot with that codec, 128x96 frames of a scene a camera could
@@ -193,15 +195,19 @@ def camera_scene(h: int, w: int, i: int, cam: int) -> np.ndarray:
     return np.clip(np.round(base * (1 - a[..., None]) + obj * a[..., None]), 0, 255).astype(np.uint8)
 
 
-def make(root: str, dump_path: str, vcodec: str | None = None) -> None:
+def make(root: str, dump_path: str, vcodec: str = "png", state_dim: str = "10", action_dim: str = "7") -> None:
+    """A dataset of 3 episodes by LeRobotDataset.create: cameras as PNG images (vcodec png) or
+    videos of that codec, a state of state_dim values (10: VCA's one-arm layout; SO-100's is 6
+    joint positions) and actions of action_dim."""
     from PIL import Image
 
-    video = vcodec is not None
+    video = vcodec != "png"
+    ns, na = int(state_dim), int(action_dim)
     h, w = (96, 128) if video else (12, 16)
     cam = "video" if video else "image"
     feats = {
-        "observation.state": {"dtype": "float32", "shape": (10,), "names": [f"s{i}" for i in range(10)]},
-        "action": {"dtype": "float32", "shape": (7,), "names": [f"a{i}" for i in range(7)]},
+        "observation.state": {"dtype": "float32", "shape": (ns,), "names": [f"s{i}" for i in range(ns)]},
+        "action": {"dtype": "float32", "shape": (na,), "names": [f"a{i}" for i in range(na)]},
         "observation.images.head": {"dtype": cam, "shape": (h, w, 3), "names": ["height", "width", "channels"]},
         "observation.images.wrist_left": {"dtype": cam, "shape": (h, w, 3), "names": ["height", "width", "channels"]},
         "observation.mask.head": {"dtype": "image", "shape": (h, w, 1), "names": ["height", "width", "channels"]},
@@ -216,8 +222,10 @@ def make(root: str, dump_path: str, vcodec: str | None = None) -> None:
     index = 0
     for ep, (task, n) in enumerate([("pick the cube", 9), ("open the drawer", 6), ("pick the cube", 4)]):
         for f in range(n):
-            state = rng.random(10, dtype=np.float32)
-            action = rng.standard_normal(7).astype(np.float32)
+            state = rng.random(ns, dtype=np.float32)
+            if ns != 10:
+                state = (state - 0.5) * 6.0  # joint angles in rad, not grippers in [0, 1]
+            action = rng.standard_normal(na).astype(np.float32)
             if video:
                 head, wrist = camera_scene(h, w, f + 10 * ep, 0), camera_scene(h, w, f + 10 * ep, 1)
                 raw.write(head.tobytes())

@@ -258,9 +258,18 @@ fn a_dataset_written_by_lerobot_imports_equal() {
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path().join("made");
     let dump = dir.path().join("made.json");
+    // Another robot's state: an SO-100 arm's 6 joint positions (angles up to 3 rad, no
+    // gripper opening in [0, 1]) and 6 actions, not VCA's end-effector layout.
     run_check(
         &python,
-        &["make".as_ref(), root.as_os_str(), dump.as_os_str()],
+        &[
+            "make".as_ref(),
+            root.as_os_str(),
+            dump.as_os_str(),
+            "png".as_ref(),
+            "6".as_ref(),
+            "6".as_ref(),
+        ],
     );
     let want: Value = serde_json::from_str(&std::fs::read_to_string(&dump).unwrap()).unwrap();
     let frames = want["frames"].as_array().unwrap();
@@ -268,6 +277,21 @@ fn a_dataset_written_by_lerobot_imports_equal() {
     let s = import(&root, &out, &ImportOptions::default(), &mut |_, _| {}).unwrap();
     assert_eq!((s.files.len(), s.frames), (3, frames.len()));
     assert_eq!(s.cameras, ["head", "wrist_left"]);
+    assert_eq!(
+        (s.state, s.action_dim),
+        ((6, 0), 6),
+        "another robot's layout"
+    );
+    assert!(
+        frames
+            .iter()
+            .any(|f| f["state"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|q| q.as_f64().unwrap().abs() > 1.0)),
+        "the fixture has values no gripper rule would take"
+    );
     let ds = Dataset::open(&out, options(0)).unwrap();
     assert_eq!(ds.len(), frames.len());
     for (i, f) in frames.iter().enumerate() {
@@ -282,7 +306,7 @@ fn a_dataset_written_by_lerobot_imports_equal() {
         };
         assert_eq!(s.proprio, floats(&f["state"]), "state of frame {i}");
         assert_eq!(
-            &s.actions[..7],
+            &s.actions[..6],
             floats(&f["action"]).as_slice(),
             "frame {i}"
         );
@@ -550,7 +574,7 @@ fn bad_info_json_fields_are_named() {
             d["features"]["observation.images.head"]["dtype"] = json!("audio")
         }),
         ("features.observation.state.shape", |d| {
-            d["features"]["observation.state"]["shape"] = json!([6])
+            d["features"]["observation.state"]["shape"] = json!([1025])
         }),
         ("features.action", |d| {
             d["features"].as_object_mut().unwrap().remove("action");

@@ -17,7 +17,7 @@ pub use command::{CommandKind, EpisodeOutcome, FailureCategory, OperatorCommand}
 pub use health::{LatencyStats, NO_CLASS, WorkerHealth, WorkerRole};
 pub use masks::{ClassMask, Masks};
 pub use prompt::{MAX_CLASSES, Prompt, PromptKind, PromptPoint};
-pub use proprio::{ARM_STATE_DIM, Proprio, RELATIVE_POSE_DIM, state_dim};
+pub use proprio::{ARM_STATE_DIM, MAX_OTHER_STATE_DIM, Proprio, RELATIVE_POSE_DIM, state_dim};
 pub use sensor::{CompressedImage, Image, JointState, bytes_per_pixel};
 pub use status::{
     BusLoad, EStopSource, JointHealth, LoopStats, RejectionCounters, RtState, RtStatus,

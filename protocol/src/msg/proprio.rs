@@ -11,7 +11,11 @@ pub const ARM_STATE_DIM: usize = 10;
 /// Values of the relative pose of arm 1 in arm 0's end-effector frame: translation (3), 6-D rotation (6).
 pub const RELATIVE_POSE_DIM: usize = 9;
 
-/// Length of [`Proprio::state`] for `num_arms` arms: 10 for one arm, 29 for two.
+/// Longest [`Proprio::state`] of another robot's layout (`num_arms` 0).
+pub const MAX_OTHER_STATE_DIM: usize = 1024;
+
+/// Length of [`Proprio::state`] for `num_arms` arms in VCA's layout: 10 for one arm, 29 for
+/// two (0 arms, another robot's layout, has no fixed length: see [`Proprio::num_arms`]).
 pub fn state_dim(num_arms: u8) -> usize {
     ARM_STATE_DIM * usize::from(num_arms) + if num_arms == 2 { RELATIVE_POSE_DIM } else { 0 }
 }
@@ -23,12 +27,16 @@ pub struct Proprio {
     pub header: Header,
     /// Policy tick of this observation. A chunk computed from it carries the same `t_obs`.
     pub t_obs: u64,
-    /// Number of arms, 1 or 2.
+    /// Number of arms of VCA's state layout, 1 or 2; or 0: `state` is another robot's state
+    /// in that robot's own layout (e.g. a LeRobot dataset's `observation.state` of joint
+    /// positions), 1 to [`MAX_OTHER_STATE_DIM`] values, taken as they are (version 6). rt-core
+    /// always publishes 1 or 2.
     pub num_arms: u8,
     /// Policy state ([`state_dim`] values): per arm the end-effector position in the robot frame
     /// (m), the first two columns of its rotation matrix (Zhou et al. 2019; column-major:
     /// r11 r21 r31 r12 r22 r32), and the gripper opening in [0, 1]; then, for two arms, the pose
     /// of arm 1's end effector in arm 0's end-effector frame (translation m, 6-D rotation).
+    /// With `num_arms` 0, another robot's state (finite, any meaning).
     pub state: Vec<f32>,
     /// Measured joint positions, arm by arm, each arm's joints (rad) then its gripper ([0, 1]).
     pub joint_positions: Vec<f64>,
@@ -43,7 +51,7 @@ impl Message for Proprio {
                std_msgs/Header header\n\
                # Policy tick of this observation; a chunk computed from it carries the same t_obs.\n\
                uint64 t_obs\n\
-               # 1 or 2\n\
+               # 1 or 2; 0: state is another robot's, in its own layout (1 to 1024 values)\n\
                uint8 num_arms\n\
                # Per arm: ee position (m, robot frame), first two rotation columns (r11 r21 r31 r12 r22 r32),\n\
                # gripper [0,1]; for two arms then arm 1's ee pose in arm 0's ee frame (m, 6-D rotation). 10 or 29 values.\n\
@@ -57,8 +65,17 @@ impl Message for Proprio {
 
     fn validate(&self) -> Result<(), ValidationError> {
         self.header.validate()?;
-        check::range("Proprio.num_arms", f64::from(self.num_arms), 1.0, 2.0)?;
-        check::len("Proprio.state", state_dim(self.num_arms), self.state.len())?;
+        check::range("Proprio.num_arms", f64::from(self.num_arms), 0.0, 2.0)?;
+        if self.num_arms == 0 {
+            check::range(
+                "Proprio.state.len()",
+                self.state.len() as f64,
+                1.0,
+                MAX_OTHER_STATE_DIM as f64,
+            )?;
+        } else {
+            check::len("Proprio.state", state_dim(self.num_arms), self.state.len())?;
+        }
         check::finite32("Proprio.state", &self.state)?;
         for arm in 0..usize::from(self.num_arms) {
             let gripper = self.state[arm * ARM_STATE_DIM + ARM_STATE_DIM - 1];

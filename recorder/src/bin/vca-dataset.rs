@@ -28,9 +28,10 @@ use vca_recorder::lerobot::{
 /// `LeRobotDataset(repo_id, root=OUT)`.
 ///
 /// Import: a LeRobot v3 dataset whose cameras are image features or (in a build with the
-/// `video` feature) mp4 video features, and whose
-/// `observation.state` is a VCA proprio state (10 values for one arm, 29 for two), one MCAP
-/// file per episode, read by `vca-train --episodes DIR`.
+/// `video` feature) mp4 video features, one MCAP file per episode, read by `vca-train
+/// --episodes DIR` (with `--robot` naming the cameras, it takes the state and action sizes
+/// from them). Any state and action size: a VCA proprio state (10 values for one arm, 29 for
+/// two) keeps its arms, another robot's state (e.g. joint positions) is carried as it is.
 #[derive(Debug, Parser)]
 #[command(name = "vca-dataset", version)]
 struct Args {
@@ -197,13 +198,20 @@ fn main() -> anyhow::Result<()> {
             if !s.ignored.is_empty() {
                 eprintln!("not imported: {}", s.ignored.join(", "));
             }
+            let (state, arms) = s.state;
+            let layout = match arms {
+                0 => "another robot's layout".to_owned(),
+                n => format!("VCA's layout, {n} arm(s)"),
+            };
             println!(
-                "{}: {} episodes, {} frames, cameras {:?}, masks {:?}",
+                "{}: {} episodes, {} frames, cameras {:?}, masks {:?}, state {state} values \
+                 ({layout}), actions {} values",
                 out.display(),
                 s.files.len(),
                 s.frames,
                 s.cameras,
-                s.masked_views
+                s.masked_views,
+                s.action_dim
             );
         }
     }

@@ -5,8 +5,10 @@
 //! one rgb8 `Image` per `observation.images.<camera>` feature on `vca/<robot>/camera/<camera>`,
 //! one `Masks` message per `observation.mask.<view>` feature (class `mask_class`, present when
 //! any pixel is set; also written as a mono8 image for Foxglove), the `Proprio` state from
-//! `observation.state` and the `Action` from `action`, both with `t_obs` = the frame's global
-//! `index`. The episode's `vca_episode` metadata carries the task (from `meta/tasks.parquet`),
+//! `observation.state` and the `Action` from `action` (any number of values: a state of VCA's
+//! layout, 10 values for one arm or 29 for two, becomes a Proprio of that many arms, any other
+//! a Proprio of 0 arms, another robot's state carried as it is), both with `t_obs` = the
+//! frame's global `index`. The episode's `vca_episode` metadata carries the task (from `meta/tasks.parquet`),
 //! the robot type, and an empty outcome (LeRobot records none).
 //!
 //! Supported: image features stored in the parquet files (PNG or JPEG bytes) and, with the
@@ -14,15 +16,15 @@
 //! frame found at its episode's `from_timestamp` plus its `timestamp`, within LeRobot's
 //! default tolerance, [`VIDEO_TOLERANCE_S`]). Refused, with the file and field named: other
 //! versions than v3.0, video features without the `video` feature, masks as video, a missing or
-//! non-float state or action, and a state that is no VCA proprio state (10 values for one
-//! arm, 29 for two: end-effector poses and grippers; LeRobot datasets of joint positions must
-//! be converted first). Other features are ignored and listed in the summary.
+//! non-float state or action, and a state of more than `MAX_OTHER_STATE_DIM` values. Other
+//! features are ignored and listed in the summary.
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 use vca_protocol::msg::{
-    Action, ActionSource, ActionSpace, ClassMask, Header, Image, Masks, Proprio, Time, state_dim,
+    Action, ActionSource, ActionSpace, ClassMask, Header, Image, MAX_OTHER_STATE_DIM, Masks,
+    Proprio, Time, state_dim,
 };
 use vca_protocol::{Keys, Message, rle};
 
@@ -75,6 +77,11 @@ pub struct ImportSummary {
     pub masked_views: Vec<String>,
     /// Features ignored (neither state, action, image, mask nor LeRobot's own columns).
     pub ignored: Vec<String>,
+    /// Values of the state, and the `Proprio.num_arms` it was written with (0: another
+    /// robot's state, carried as it is).
+    pub state: (usize, u8),
+    /// Values of each action.
+    pub action_dim: usize,
 }
 
 /// A camera feature: its name, its key, and whether it is a video feature (else an image one).
@@ -116,15 +123,10 @@ fn plan(root: &Path, info: &Info) -> Result<Plan, LeRobotError> {
         }
     };
     let state_dim = vector(STATE)?;
-    if state_dim != state_dim_of(1) && state_dim != state_dim_of(2) {
+    if state_dim > MAX_OTHER_STATE_DIM {
         return Err(bad(
             format!("features.{STATE}.shape"),
-            format!(
-                "[{state_dim}]: a VCA proprio state has {} values (one arm) or {} (two arms): \
-                 end-effector position, 6-D rotation and gripper per arm",
-                state_dim_of(1),
-                state_dim_of(2)
-            ),
+            format!("[{state_dim}]: at most {MAX_OTHER_STATE_DIM} values"),
         ));
     }
     let action_dim = vector(ACTION)?;
@@ -208,8 +210,10 @@ fn plan(root: &Path, info: &Info) -> Result<Plan, LeRobotError> {
     })
 }
 
-fn state_dim_of(arms: u8) -> usize {
-    state_dim(arms)
+/// The `Proprio.num_arms` of a state of `dim` values: 1 or 2 where it is VCA's layout of that
+/// many arms, else 0 (another robot's state, carried as it is).
+fn num_arms_of(dim: usize) -> u8 {
+    (1..=2).find(|&arms| state_dim(arms) == dim).unwrap_or(0)
 }
 
 /// The task strings by task index (`meta/tasks.parquet`: `task_index` and the index column).
@@ -317,11 +321,14 @@ pub fn import(
     );
     let keys = Keys::new(&robot).map_err(|e| LeRobotError::Invalid(e.to_string()))?;
     std::fs::create_dir_all(out).map_err(|e| LeRobotError::io(out, e))?;
-    let num_arms: u8 = if plan.state_dim == state_dim_of(1) {
-        1
-    } else {
-        2
-    };
+    let num_arms = num_arms_of(plan.state_dim);
+    if num_arms == 0 {
+        tracing::info!(
+            state = plan.state_dim,
+            "the state is not VCA's proprio layout (10 values for one arm, 29 for two): carried \
+             as another robot's state (Proprio.num_arms 0)"
+        );
+    }
     let spans = if plan.cameras.iter().any(|c| c.video) {
         video_spans(root, &plan)?
     } else {
@@ -533,6 +540,8 @@ pub fn import(
         cameras: plan.cameras.into_iter().map(|c| c.name).collect(),
         masked_views: plan.masks.into_iter().map(|(v, _)| v).collect(),
         ignored: plan.ignored,
+        state: (plan.state_dim, num_arms),
+        action_dim: plan.action_dim,
     })
 }
 
