@@ -10,6 +10,12 @@
 //! - `variant`: two cameras 3x64x64, pre-norm (final encoder norm), GELU, resnet34, 1 encoder
 //!   layer, 2 decoder layers, no CVAE, min/max state normalisation.
 //!
+//! Training (`lerobot_act.py train`): one training pass of both cases as LeRobot's trainer runs
+//! it (train mode, a normalised batch with padded actions, the CVAE noise fixed, dropout 0 so
+//! that it is exact) gives LeRobot's loss terms and every parameter's gradient, and our
+//! optimiser groups are `get_optim_params`'; with LeRobot's dropout (0.1) training passes are
+//! random and eval passes are not.
+//!
 //! Needs the LeRobot oracle venv (`python/crosscheck/setup-lerobot-venv`, which this test runs;
 //! it builds the venv once, beside the project venv's torch). Without the project venv the test
 //! fails, unless `VCA_SKIP_PY_ORACLES=1` says to skip the Python oracles on purpose.
@@ -19,9 +25,11 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
-use tch::{Device, Tensor};
-use vca_ml_worker::policy::act::model::StateDictError;
-use vca_ml_worker::policy::act::{CheckpointError, InferenceOptions, LerobotAct};
+use tch::{Device, Kind, Tensor};
+use vca_ml_worker::policy::act::model::{
+    Act, ActInputs, StateDictError, act_loss, load_state_dict, new_lerobot_act,
+};
+use vca_ml_worker::policy::act::{ActConfig, CheckpointError, InferenceOptions, LerobotAct};
 
 mod lerobot_common;
 
@@ -156,6 +164,171 @@ fn lerobot_loads_what_we_save_and_gives_the_same_actions() {
             assert!(d <= 1e-4, "{case}: {who} on our export differs by {d:e}");
         }
     }
+}
+
+/// The oracle's training passes: `<case>/policy/`, `<case>/train.safetensors`,
+/// `<case>/groups.json` (`lerobot_act.py train`).
+fn train_oracle() -> Option<&'static Path> {
+    static DIR: OnceLock<Option<PathBuf>> = OnceLock::new();
+    DIR.get_or_init(|| made_by_lerobot("train")).as_deref()
+}
+
+#[test]
+fn a_training_pass_equals_lerobot_s_loss_gradients_and_parameter_groups() {
+    let Some(dir) = train_oracle() else { return };
+    for case in CASES {
+        let case_dir = dir.join(case);
+        let oracle: HashMap<String, Tensor> =
+            Tensor::read_safetensors(case_dir.join("train.safetensors"))
+                .unwrap()
+                .into_iter()
+                .collect();
+        let policy_dir = case_dir.join("policy");
+        // The oracle ran with dropout 0 (exact); the saved config keeps LeRobot's 0.1.
+        let mut config = ActConfig::from_json_file(&policy_dir.join("config.json")).unwrap();
+        assert_eq!(config.dropout, 0.1);
+        config.dropout = 0.0;
+        let (vs, act) = new_lerobot_act(&config, Device::Cpu);
+        load_state_dict(
+            &vs,
+            Tensor::read_safetensors(policy_dir.join("model.safetensors")).unwrap(),
+        )
+        .unwrap();
+        let batch = |key: &str| oracle[&format!("batch/{key}")].shallow_clone();
+        let cameras: Vec<Tensor> = config.image_features().map(|(k, _)| batch(k)).collect();
+        let state = batch("observation.state");
+        let inputs = ActInputs {
+            state: Some(&state),
+            env_state: None,
+            images: cameras.iter().collect(),
+        };
+        let (actions, pad) = (batch("action"), batch("action_is_pad").to_kind(Kind::Bool));
+        let out = act.forward_train(&inputs, &actions, &pad, &oracle["noise"], true);
+        let terms = act_loss(&out, &actions, &pad, config.kl_weight);
+        let value = |key: &str| oracle[key].double_value(&[0]);
+        let (l1, kld, loss) = (value("l1_loss"), value("kld_loss"), value("loss"));
+        eprintln!(
+            "lerobot training pass {case}: loss ours {:.6} lerobot {loss:.6}, l1 {:.6} / {l1:.6}, kld {:.6} / {kld:.6}",
+            terms.loss.double_value(&[]),
+            terms.l1,
+            terms.kld
+        );
+        assert_eq!(out.posterior.is_some(), config.use_vae);
+        assert!(
+            (terms.l1 - l1).abs() <= 1e-5,
+            "{case}: l1 {} vs {l1}",
+            terms.l1
+        );
+        assert!(
+            (terms.kld - kld).abs() <= 1e-4 * kld.max(1.0),
+            "{case}: kld"
+        );
+        assert!(
+            (terms.loss.double_value(&[]) - loss).abs() <= 1e-4 * loss.max(1.0),
+            "{case}: loss"
+        );
+        // Padding counts: the loss without the mask differs.
+        let unmasked = act_loss(&out, &actions, &pad.zeros_like(), config.kl_weight);
+        assert!(
+            (unmasked.l1 - l1).abs() > 1e-3,
+            "{case}: the padding mask is inert"
+        );
+
+        terms.loss.backward();
+        let vars = vs.variables();
+        let mut worst = (0.0f64, String::new());
+        let mut compared = 0;
+        for (key, theirs) in &oracle {
+            let Some(name) = key.strip_prefix("grad/") else {
+                continue;
+            };
+            let ours = vars[name].grad();
+            assert!(ours.defined(), "{case}: no gradient for {name}");
+            let scale = theirs.abs().max().double_value(&[]).max(1e-3);
+            let d = (&ours - theirs).abs().max().double_value(&[]) / scale;
+            if d > worst.0 {
+                worst = (d, name.to_owned());
+            }
+            compared += 1;
+        }
+        eprintln!(
+            "lerobot training pass {case}: {compared} gradients, worst relative difference {:.2e} ({})",
+            worst.0, worst.1
+        );
+        assert!(
+            worst.0 <= 1e-3,
+            "{case}: gradient of {} differs by {:e}",
+            worst.1,
+            worst.0
+        );
+
+        // The optimiser's parameter groups are get_optim_params': the backbone apart.
+        let groups: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(case_dir.join("groups.json")).unwrap())
+                .unwrap();
+        let ours = Act::optim_groups(&vs);
+        let theirs = groups["groups"].as_array().unwrap();
+        assert_eq!(theirs.len(), 2);
+        for (g, t) in ours.iter().zip(theirs) {
+            let mut names: Vec<&str> = g.iter().map(|(n, _)| n.as_str()).collect();
+            names.sort_unstable();
+            let want: Vec<&str> = t["names"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|n| n.as_str().unwrap())
+                .collect();
+            assert_eq!(names, want, "{case}: a parameter group differs");
+        }
+        assert_eq!(
+            compared,
+            ours[0].len() + ours[1].len(),
+            "{case}: every parameter has a gradient"
+        );
+    }
+}
+
+#[test]
+fn dropout_acts_in_training_only() {
+    let Some(dir) = train_oracle() else { return };
+    let case_dir = dir.join("small");
+    let policy_dir = case_dir.join("policy");
+    let config = ActConfig::from_json_file(&policy_dir.join("config.json")).unwrap();
+    let (vs, act) = new_lerobot_act(&config, Device::Cpu);
+    load_state_dict(
+        &vs,
+        Tensor::read_safetensors(policy_dir.join("model.safetensors")).unwrap(),
+    )
+    .unwrap();
+    let oracle: HashMap<String, Tensor> =
+        Tensor::read_safetensors(case_dir.join("train.safetensors"))
+            .unwrap()
+            .into_iter()
+            .collect();
+    let state = oracle["batch/observation.state"].shallow_clone();
+    let camera = oracle["batch/observation.images.top"].shallow_clone();
+    let inputs = ActInputs {
+        state: Some(&state),
+        env_state: None,
+        images: vec![&camera],
+    };
+    let actions = &oracle["batch/action"];
+    let pad = oracle["batch/action_is_pad"].to_kind(Kind::Bool);
+    let zero = oracle["noise"].zeros_like();
+    tch::no_grad(|| {
+        let pass = |train| {
+            act.forward_train(&inputs, actions, &pad, &zero, train)
+                .actions
+        };
+        // The same latent (the posterior's mean) each time: eval passes repeat exactly,
+        // training passes draw their dropout masks.
+        let (e1, e2) = (pass(false), pass(false));
+        assert_eq!((&e1 - &e2).abs().max().double_value(&[]), 0.0);
+        let (t1, t2) = (pass(true), pass(true));
+        let d = (&t1 - &t2).abs().max().double_value(&[]);
+        assert!(d > 1e-3, "dropout 0.1 in training changed nothing: {d:e}");
+        assert!((&t1 - &e1).abs().max().double_value(&[]) > 1e-3);
+    });
 }
 
 /// Writes a copy of the policy folder whose model.safetensors went through `edit`.

@@ -8,6 +8,16 @@ ml-worker/benches/act_latency.rs).
                                       go to OUT_DIR/<name>/io.safetensors. `small`: post-norm, ReLU,
                                       one camera, resnet18, CVAE. `variant`: pre-norm, GELU, two
                                       cameras, resnet34, no CVAE, two decoder layers, min/max state.
+    lerobot_act.py train OUT_DIR      one training pass of the `small` and `variant` ACTs (saved
+                                      to OUT_DIR/<name>/policy as `parity` saves them) as
+                                      LeRobot's training runs it: ACTPolicy.forward in train mode
+                                      on a seeded normalised batch with padded actions, the CVAE
+                                      noise fixed (torch.randn_like patched to return `noise`),
+                                      dropout 0 so that the pass is exact; its loss terms, every
+                                      parameter's gradient (`grad/<name>`) and the batch go to
+                                      OUT_DIR/<name>/train.safetensors, and the parameter groups
+                                      of get_optim_params (names and learning rates) to
+                                      OUT_DIR/<name>/groups.json.
     lerobot_act.py robot OUT_DIR      a small ACT with random weights fitted to the simulated robot
                                       (config/sim.toml): cameras head, wrist_left, wrist_right at
                                       3x48x64, state 14 (joint positions and grippers), action 14,
@@ -179,6 +189,59 @@ def parity(out: Path) -> None:
         print(f"parity {kind}: actions", tuple(actions.shape), "mean |a|", actions.abs().mean().item())
 
 
+def train(out: Path) -> None:
+    import json
+
+    for seed, kind in enumerate(["small", "variant"], start=7):
+        config = make_config(kind)
+        path = save(config, out / kind, seed=seed)
+        policy = ACTPolicy.from_pretrained(path)
+        for m in policy.modules():
+            if isinstance(m, torch.nn.Dropout):
+                m.p = 0.0
+            elif isinstance(m, torch.nn.MultiheadAttention):
+                m.dropout = 0.0
+        policy.train()
+        gen = torch.Generator().manual_seed(seed + 100)
+        b, k = 3, config.chunk_size
+        batch = {STATE: torch.randn(b, 14, generator=gen)}
+        for cam, feature in config.image_features.items():
+            batch[cam] = torch.randn(b, *feature.shape, generator=gen)
+        batch[ACTION] = torch.randn(b, k, 14, generator=gen)
+        pad = torch.zeros(b, k, dtype=torch.bool)
+        pad[1, k - 3 :] = True
+        pad[2, k - 7 :] = True
+        batch["action_is_pad"] = pad
+        noise = torch.randn(b, config.latent_dim, generator=gen)
+        real_randn_like = torch.randn_like
+        torch.randn_like = lambda t, **kw: noise.clone()
+        try:
+            loss, terms = policy.forward(dict(batch))
+        finally:
+            torch.randn_like = real_randn_like
+        loss.backward()
+        tensors = {f"batch/{key}": v.contiguous() for key, v in batch.items()}
+        tensors["batch/action_is_pad"] = pad.to(torch.uint8)
+        tensors["noise"] = noise
+        tensors["loss"] = loss.detach().reshape(1)
+        tensors["l1_loss"] = torch.tensor([terms["l1_loss"]])
+        tensors["kld_loss"] = torch.tensor([terms.get("kld_loss", 0.0)])
+        for name, param in policy.named_parameters():
+            if param.grad is not None:
+                tensors[f"grad/{name}"] = param.grad.contiguous()
+        save_file(tensors, str(out / kind / "train.safetensors"))
+        names = {id(p): n for n, p in policy.named_parameters()}
+        groups = [
+            {"names": sorted(names[id(p)] for p in g["params"]), "lr": g.get("lr", config.optimizer_lr)}
+            for g in policy.get_optim_params()
+        ]
+        json.dump(
+            {"groups": groups, "weight_decay": config.optimizer_weight_decay, "kl_weight": config.kl_weight},
+            open(out / kind / "groups.json", "w"),
+        )
+        print(f"train {kind}: loss {loss.item():.6f}", terms)
+
+
 def robot(out: Path) -> None:
     config = make_config("robot")
     path = save(config, out, seed=11)
@@ -238,6 +301,8 @@ if __name__ == "__main__":
         out.mkdir(parents=True, exist_ok=True)
     if mode == "parity":
         parity(out)
+    elif mode == "train":
+        train(out)
     elif mode == "robot":
         robot(out)
     elif mode == "run":

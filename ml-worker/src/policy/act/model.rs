@@ -1,5 +1,9 @@
-//! The ACT network, as LeRobot's `ACT` module (`policies/act/modeling_act.py`), in inference:
-//! the latent is zeros and the CVAE encoder is not run.
+//! The ACT network, as LeRobot's `ACT` module (`policies/act/modeling_act.py`). In inference
+//! ([`Act::forward`]) the latent is zeros and the CVAE encoder is not run; in training
+//! ([`Act::forward_train`], LeRobot's `ACTPolicy.forward` in train mode) the CVAE encoder gives
+//! the posterior over `[CLS, (state), actions]` (padded actions masked), the latent is drawn
+//! from it with the caller's noise, and dropout acts; [`act_loss`] is `ACTPolicy.forward`'s loss
+//! and [`Act::optim_groups`] its `get_optim_params` (the backbone apart).
 //!
 //! Encoder tokens: `[latent, (state), (env state), image pixels of camera 0, camera 1, ...]`;
 //! learned 1-D positional embeddings for the 1-D tokens, 2-D sinusoidal ones for the pixels;
@@ -51,9 +55,21 @@ pub struct VaeEncoder {
 
 impl VaeEncoder {
     /// (mu, log sigma^2), each (B, latent_dim), of the CVAE posterior given the state (B, S)
-    /// and the action chunk (B, chunk_size, A) (LeRobot's training branch, without padding
-    /// mask: every action is real).
+    /// and the action chunk (B, chunk_size, A), every action real, in eval mode.
     pub fn posterior(&self, state: Option<&Tensor>, actions: &Tensor) -> (Tensor, Tensor) {
+        self.posterior_t(state, actions, None, false)
+    }
+
+    /// [`VaeEncoder::posterior`] as LeRobot's training branch computes it: `action_is_pad`
+    /// (B, chunk_size), `true` for padding, masks those actions' tokens as keys; `train`:
+    /// dropout.
+    pub fn posterior_t(
+        &self,
+        state: Option<&Tensor>,
+        actions: &Tensor,
+        action_is_pad: Option<&Tensor>,
+        train: bool,
+    ) -> (Tensor, Tensor) {
         let b = actions.size()[0];
         let mut tokens = vec![self.cls_embed.unsqueeze(0).expand([b, 1, -1], false)];
         if let (Some(proj), Some(s)) = (&self.robot_state_input_proj, state) {
@@ -61,13 +77,72 @@ impl VaeEncoder {
         }
         tokens.push(self.action_input_proj.forward(actions));
         let x = Tensor::cat(&tokens, 1);
-        let out = self.encoder.forward(&x, Some(&self.pos_enc));
+        let key_padding_mask = action_is_pad.map(|pad| {
+            let lead = tokens.len() as i64 - 1;
+            let real = Tensor::zeros([b, lead], (Kind::Bool, pad.device()));
+            Tensor::cat(&[real, pad.to_kind(Kind::Bool)], 1)
+        });
+        let out = self
+            .encoder
+            .forward_t(&x, Some(&self.pos_enc), key_padding_mask.as_ref(), train);
         let params = self.latent_output_proj.forward(&out.select(1, 0));
         let latent = params.size()[1] / 2;
         (
             params.narrow(1, 0, latent),
             params.narrow(1, latent, latent),
         )
+    }
+}
+
+/// What one training forward pass gives ([`Act::forward_train`]).
+#[derive(Debug)]
+pub struct ActTrainOutput {
+    /// The predicted chunk, (B, chunk_size, action_dim), normalised.
+    pub actions: Tensor,
+    /// The CVAE posterior (mu, log sigma^2), each (B, latent_dim); `None` without `use_vae`.
+    pub posterior: Option<(Tensor, Tensor)>,
+}
+
+/// [`act_loss`]'s terms, as `ACTPolicy.forward` returns them.
+#[derive(Debug)]
+pub struct ActLoss {
+    /// `l1_loss + kl_weight * kld_loss` (scalar, differentiable).
+    pub loss: Tensor,
+    /// The masked L1 term: `|a - a_hat|` with padded actions zeroed, averaged over every
+    /// element (padding included, as LeRobot averages).
+    pub l1: f64,
+    /// The KL divergence from the standard normal, summed over the latent, averaged over the
+    /// batch (0 without `use_vae`).
+    pub kld: f64,
+}
+
+/// `ACTPolicy.forward`'s loss of `out` against the normalised target chunk `actions` (B, K, A)
+/// with `action_is_pad` (B, K), `true` for padding.
+pub fn act_loss(
+    out: &ActTrainOutput,
+    actions: &Tensor,
+    action_is_pad: &Tensor,
+    kl_weight: f64,
+) -> ActLoss {
+    let real = action_is_pad
+        .to_kind(Kind::Bool)
+        .logical_not()
+        .unsqueeze(-1)
+        .to_kind(Kind::Float);
+    let l1 = ((actions - &out.actions).abs() * real).mean(Kind::Float);
+    let (loss, kld) = match &out.posterior {
+        Some((mu, log_sigma_x2)) => {
+            let kld = ((log_sigma_x2 + 1.0 - mu.pow_tensor_scalar(2) - log_sigma_x2.exp()) * -0.5)
+                .sum_dim_intlist(-1, false, Kind::Float)
+                .mean(Kind::Float);
+            (&l1 + &kld * kl_weight, kld.double_value(&[]))
+        }
+        None => (l1.shallow_clone(), 0.0),
+    };
+    ActLoss {
+        l1: l1.double_value(&[]),
+        kld,
+        loss,
     }
 }
 
@@ -183,19 +258,65 @@ impl Act {
     /// The inputs must match the config (the checkpoint layer checks them with typed errors);
     /// here a mismatch panics inside libtorch.
     pub fn forward(&self, inputs: &ActInputs<'_>) -> Tensor {
+        let (b, device) = batch_of(inputs);
+        let latent = Tensor::zeros([b, self.config.latent_dim], (Kind::Float, device));
+        self.decode(inputs, &latent, false)
+    }
+
+    /// One training pass (`ACTPolicy.forward` in train mode): with `use_vae` the CVAE
+    /// posterior of the target chunk `actions` (B, chunk_size, action_dim; normalised) with
+    /// `action_is_pad` (B, chunk_size), and the latent `mu + exp(log sigma^2 / 2) * noise`
+    /// (`noise` (B, latent_dim) standard normal, drawn by the caller so that a run is
+    /// reproducible and comparable); without it the latent is zeros. `train`: dropout (false
+    /// for a validation pass, which LeRobot runs in eval mode).
+    pub fn forward_train(
+        &self,
+        inputs: &ActInputs<'_>,
+        actions: &Tensor,
+        action_is_pad: &Tensor,
+        noise: &Tensor,
+        train: bool,
+    ) -> ActTrainOutput {
+        let (b, device) = batch_of(inputs);
+        let (latent, posterior) = match &self.vae {
+            Some(vae) => {
+                let (mu, log_sigma_x2) =
+                    vae.posterior_t(inputs.state, actions, Some(action_is_pad), train);
+                let latent = &mu + (&log_sigma_x2 / 2.0).exp() * noise;
+                (latent, Some((mu, log_sigma_x2)))
+            }
+            None => (
+                Tensor::zeros([b, self.config.latent_dim], (Kind::Float, device)),
+                None,
+            ),
+        };
+        ActTrainOutput {
+            actions: self.decode(inputs, &latent, train),
+            posterior,
+        }
+    }
+
+    /// The parameters `ACTPolicy.get_optim_params` groups: (everything but the backbone, the
+    /// backbone), each the trainable variables of `vs` by name (the frozen batch norms are
+    /// buffers, not among them). `vs` must hold this network under `model` (as
+    /// [`new_lerobot_act`] builds it).
+    pub fn optim_groups(vs: &nn::VarStore) -> [Vec<(String, Tensor)>; 2] {
+        let mut groups: [Vec<(String, Tensor)>; 2] = Default::default();
+        for (name, t) in vs.variables() {
+            if t.requires_grad() {
+                groups[usize::from(name.starts_with("model.backbone"))].push((name, t));
+            }
+        }
+        groups
+    }
+
+    /// The encoder and decoder over the inputs with `latent` (B, latent_dim).
+    fn decode(&self, inputs: &ActInputs<'_>, latent: &Tensor, train: bool) -> Tensor {
         let c = &self.config;
-        let first = inputs
-            .images
-            .first()
-            .copied()
-            .or(inputs.env_state)
-            .or(inputs.state)
-            .expect("at least one input");
-        let (b, device) = (first.size()[0], first.device());
-        let latent = Tensor::zeros([b, c.latent_dim], (Kind::Float, device));
+        let (b, device) = batch_of(inputs);
 
         // 1-D tokens, (B, 1, D) each.
-        let mut tokens = vec![self.encoder_latent_input_proj.forward(&latent).unsqueeze(1)];
+        let mut tokens = vec![self.encoder_latent_input_proj.forward(latent).unsqueeze(1)];
         if let (Some(proj), Some(s)) = (&self.encoder_robot_state_input_proj, inputs.state) {
             tokens.push(proj.forward(s).unsqueeze(1));
         }
@@ -214,13 +335,13 @@ impl Act {
         }
         let tokens = Tensor::cat(&tokens, 1);
         let pos = Tensor::cat(&pos, 1);
-        let memory = self.encoder.forward(&tokens, Some(&pos));
+        let memory = self.encoder.forward_t(&tokens, Some(&pos), None, train);
 
         let queries = Tensor::zeros([b, c.chunk_size as i64, c.dim_model], (Kind::Float, device));
         let query_pos = self.decoder_pos_embed.unsqueeze(0);
         let out = self
             .decoder
-            .forward(&queries, &memory, Some(&query_pos), Some(&pos));
+            .forward_t(&queries, &memory, Some(&query_pos), Some(&pos), train);
         self.action_head.forward(&out)
     }
 
@@ -238,6 +359,18 @@ impl Act {
             images.iter().map(|img| backbone.layer4(img)).collect()
         }
     }
+}
+
+/// The batch size and device of the inputs (the first image, else a state).
+fn batch_of(inputs: &ActInputs<'_>) -> (i64, Device) {
+    let first = inputs
+        .images
+        .first()
+        .copied()
+        .or(inputs.env_state)
+        .or(inputs.state)
+        .expect("at least one input");
+    (first.size()[0], first.device())
 }
 
 fn randn() -> nn::Init {

@@ -1,6 +1,12 @@
 //! ACT's transformer, as LeRobot's `ACTEncoder`, `ACTEncoderLayer`, `ACTDecoder` and
-//! `ACTDecoderLayer` compute it in eval mode (dropout is the identity), plus the positional
-//! embeddings (`ACTSinusoidalPositionEmbedding2d`, `create_sinusoidal_pos_embedding`).
+//! `ACTDecoderLayer` compute it, plus the positional embeddings
+//! (`ACTSinusoidalPositionEmbedding2d`, `create_sinusoidal_pos_embedding`).
+//!
+//! **Dropout** (`ActConfig::dropout`, p) where LeRobot's modules have it, in training only (the
+//! `*_t` methods with `train`; the others are eval mode, where dropout is the identity): on the
+//! attention weights of every `nn.MultiheadAttention(dropout=p)` (after the softmax), on each
+//! residual branch before it is added (`dropout1`, `dropout2`, `dropout3`), and between the
+//! feed-forward's activation and `linear2` (`dropout`).
 //!
 //! Layout: LeRobot works sequence-first, (S, B, D); this module works batch-first, (B, S, D),
 //! which is what libtorch's fused `scaled_dot_product_attention` wants. Positional embeddings
@@ -15,20 +21,28 @@ use tch::{Device, Kind, Tensor};
 
 use super::config::{ActConfig, Activation};
 
-/// `nn.MultiheadAttention(dim, heads)` in inference: `in_proj_weight` (3D, D), `in_proj_bias`
+/// `nn.MultiheadAttention(dim, heads, dropout)`: `in_proj_weight` (3D, D), `in_proj_bias`
 /// (3D), `out_proj` (D -> D); attention through libtorch's `scaled_dot_product_attention`
-/// (scale 1/sqrt(D/heads), as PyTorch's).
+/// (scale 1/sqrt(D/heads), as PyTorch's; its `dropout_p` drops attention weights after the
+/// softmax, as `nn.MultiheadAttention` does in training).
 #[derive(Debug)]
 pub struct MultiheadAttention {
     in_proj_weight: Tensor,
     in_proj_bias: Tensor,
     out_proj: nn::Linear,
     heads: i64,
+    /// Dropout probability of the attention weights in training.
+    dropout: f64,
 }
 
 impl MultiheadAttention {
-    /// Parameters under `p` (e.g. `model.encoder.layers.0.self_attn`).
+    /// Parameters under `p` (e.g. `model.encoder.layers.0.self_attn`), no dropout.
     pub fn new(p: &nn::Path<'_>, dim: i64, heads: i64) -> Self {
+        Self::with_dropout(p, dim, heads, 0.0)
+    }
+
+    /// [`MultiheadAttention::new`] with `dropout` on the attention weights in training.
+    pub fn with_dropout(p: &nn::Path<'_>, dim: i64, heads: i64, dropout: f64) -> Self {
         MultiheadAttention {
             in_proj_weight: p.var(
                 "in_proj_weight",
@@ -38,6 +52,7 @@ impl MultiheadAttention {
             in_proj_bias: p.zeros("in_proj_bias", &[3 * dim]),
             out_proj: nn::linear(p / "out_proj", dim, dim, Default::default()),
             heads,
+            dropout,
         }
     }
 
@@ -63,6 +78,18 @@ impl MultiheadAttention {
         value: &Tensor,
         key_padding_mask: Option<&Tensor>,
     ) -> Tensor {
+        self.forward_t(query, key, value, key_padding_mask, false)
+    }
+
+    /// [`MultiheadAttention::forward_masked`] in training (`train`: attention dropout) or not.
+    pub fn forward_t(
+        &self,
+        query: &Tensor,
+        key: &Tensor,
+        value: &Tensor,
+        key_padding_mask: Option<&Tensor>,
+        train: bool,
+    ) -> Tensor {
         let attend = key_padding_mask.map(|pad| {
             let (b, s) = pad.size2().expect("(B, S) key padding mask");
             pad.logical_not().view([b, 1, 1, s])
@@ -87,7 +114,7 @@ impl MultiheadAttention {
             &self.split_heads(&k),
             &self.split_heads(&v),
             attend.as_ref(),
-            0.0,
+            if train { self.dropout } else { 0.0 },
             false,
             None,
             false,
@@ -98,12 +125,13 @@ impl MultiheadAttention {
     }
 }
 
-/// The feed-forward block `linear2(activation(linear1(x)))`.
+/// The feed-forward block `linear2(dropout(activation(linear1(x))))`.
 #[derive(Debug)]
 struct FeedForward {
     linear1: nn::Linear,
     linear2: nn::Linear,
     activation: Activation,
+    dropout: f64,
 }
 
 impl FeedForward {
@@ -122,22 +150,28 @@ impl FeedForward {
                 Default::default(),
             ),
             activation: c.feedforward_activation,
+            dropout: c.dropout,
         }
     }
 
     /// (B, S, D) -> (B, S, D).
-    fn forward(&self, x: &Tensor) -> Tensor {
+    fn forward_t(&self, x: &Tensor, train: bool) -> Tensor {
         let h = self.linear1.forward(x);
         let h = match self.activation {
             Activation::Relu => h.relu(),
             Activation::Gelu => h.gelu("none"),
         };
-        self.linear2.forward(&h)
+        self.linear2.forward(&h.dropout(self.dropout, train))
     }
 }
 
 fn layer_norm(p: nn::Path<'_>, dim: i64) -> nn::LayerNorm {
     nn::layer_norm(p, vec![dim], Default::default())
+}
+
+/// `nn.MultiheadAttention` of layer config `c` under `p`.
+fn attention(p: nn::Path<'_>, c: &ActConfig) -> MultiheadAttention {
+    MultiheadAttention::with_dropout(&p, c.dim_model, c.n_heads, c.dropout)
 }
 
 fn add_pos(x: &Tensor, pos: Option<&Tensor>) -> Tensor {
@@ -155,17 +189,20 @@ pub struct EncoderLayer {
     norm1: nn::LayerNorm,
     norm2: nn::LayerNorm,
     pre_norm: bool,
+    /// `dropout1` and `dropout2`'s probability (training only).
+    dropout: f64,
 }
 
 impl EncoderLayer {
     /// Parameters under `p` (e.g. `model.encoder.layers.0`).
     pub fn new(p: &nn::Path<'_>, c: &ActConfig) -> Self {
         EncoderLayer {
-            self_attn: MultiheadAttention::new(&(p / "self_attn"), c.dim_model, c.n_heads),
+            self_attn: attention(p / "self_attn", c),
             ff: FeedForward::new(p, c),
             norm1: layer_norm(p / "norm1", c.dim_model),
             norm2: layer_norm(p / "norm2", c.dim_model),
             pre_norm: c.pre_norm,
+            dropout: c.dropout,
         }
     }
 
@@ -181,6 +218,18 @@ impl EncoderLayer {
         pos: Option<&Tensor>,
         key_padding_mask: Option<&Tensor>,
     ) -> Tensor {
+        self.forward_t(x, pos, key_padding_mask, false)
+    }
+
+    /// [`EncoderLayer::forward_masked`] in training (`train`: dropout) or not.
+    pub fn forward_t(
+        &self,
+        x: &Tensor,
+        pos: Option<&Tensor>,
+        key_padding_mask: Option<&Tensor>,
+        train: bool,
+    ) -> Tensor {
+        let p = self.dropout;
         let skip = x;
         let normed;
         let x_in = if self.pre_norm {
@@ -193,7 +242,8 @@ impl EncoderLayer {
         let x = skip
             + self
                 .self_attn
-                .forward_masked(&qk, &qk, x_in, key_padding_mask);
+                .forward_t(&qk, &qk, x_in, key_padding_mask, train)
+                .dropout(p, train);
         let (skip, h) = if self.pre_norm {
             let h = self.norm2.forward(&x);
             (x, h)
@@ -201,7 +251,7 @@ impl EncoderLayer {
             let x = self.norm1.forward(&x);
             (x.shallow_clone(), x)
         };
-        let x = skip + self.ff.forward(&h);
+        let x = skip + self.ff.forward_t(&h, train).dropout(p, train);
         if self.pre_norm {
             x
         } else {
@@ -243,8 +293,19 @@ impl Encoder {
         pos: Option<&Tensor>,
         key_padding_mask: Option<&Tensor>,
     ) -> Tensor {
+        self.forward_t(x, pos, key_padding_mask, false)
+    }
+
+    /// [`Encoder::forward_masked`] in training (`train`: dropout) or not.
+    pub fn forward_t(
+        &self,
+        x: &Tensor,
+        pos: Option<&Tensor>,
+        key_padding_mask: Option<&Tensor>,
+        train: bool,
+    ) -> Tensor {
         let x = self.layers.iter().fold(x.shallow_clone(), |x, l| {
-            l.forward_masked(&x, pos, key_padding_mask)
+            l.forward_t(&x, pos, key_padding_mask, train)
         });
         match &self.norm {
             Some(n) => n.forward(&x),
@@ -264,23 +325,22 @@ pub struct DecoderLayer {
     norm2: nn::LayerNorm,
     norm3: nn::LayerNorm,
     pre_norm: bool,
+    /// `dropout1`, `dropout2` and `dropout3`'s probability (training only).
+    dropout: f64,
 }
 
 impl DecoderLayer {
     /// Parameters under `p` (e.g. `model.decoder.layers.0`).
     pub fn new(p: &nn::Path<'_>, c: &ActConfig) -> Self {
         DecoderLayer {
-            self_attn: MultiheadAttention::new(&(p / "self_attn"), c.dim_model, c.n_heads),
-            multihead_attn: MultiheadAttention::new(
-                &(p / "multihead_attn"),
-                c.dim_model,
-                c.n_heads,
-            ),
+            self_attn: attention(p / "self_attn", c),
+            multihead_attn: attention(p / "multihead_attn", c),
             ff: FeedForward::new(p, c),
             norm1: layer_norm(p / "norm1", c.dim_model),
             norm2: layer_norm(p / "norm2", c.dim_model),
             norm3: layer_norm(p / "norm3", c.dim_model),
             pre_norm: c.pre_norm,
+            dropout: c.dropout,
         }
     }
 
@@ -293,6 +353,19 @@ impl DecoderLayer {
         pos: Option<&Tensor>,
         memory_pos: Option<&Tensor>,
     ) -> Tensor {
+        self.forward_t(x, memory, pos, memory_pos, false)
+    }
+
+    /// [`DecoderLayer::forward`] in training (`train`: dropout) or not.
+    pub fn forward_t(
+        &self,
+        x: &Tensor,
+        memory: &Tensor,
+        pos: Option<&Tensor>,
+        memory_pos: Option<&Tensor>,
+        train: bool,
+    ) -> Tensor {
+        let p = self.dropout;
         // Self-attention.
         let h = if self.pre_norm {
             self.norm1.forward(x)
@@ -300,7 +373,10 @@ impl DecoderLayer {
             x.shallow_clone()
         };
         let qk = add_pos(&h, pos);
-        let x = x + self.self_attn.forward(&qk, &qk, &h);
+        let x = x + self
+            .self_attn
+            .forward_t(&qk, &qk, &h, None, train)
+            .dropout(p, train);
         // Cross-attention.
         let (skip, h) = if self.pre_norm {
             let h = self.norm2.forward(&x);
@@ -312,7 +388,14 @@ impl DecoderLayer {
         let x = skip
             + self
                 .multihead_attn
-                .forward(&add_pos(&h, pos), &add_pos(memory, memory_pos), memory);
+                .forward_t(
+                    &add_pos(&h, pos),
+                    &add_pos(memory, memory_pos),
+                    memory,
+                    None,
+                    train,
+                )
+                .dropout(p, train);
         // Feed-forward.
         let (skip, h) = if self.pre_norm {
             let h = self.norm3.forward(&x);
@@ -321,7 +404,7 @@ impl DecoderLayer {
             let x = self.norm2.forward(&x);
             (x.shallow_clone(), x)
         };
-        let x = skip + self.ff.forward(&h);
+        let x = skip + self.ff.forward_t(&h, train).dropout(p, train);
         if self.pre_norm {
             x
         } else {
@@ -358,8 +441,20 @@ impl Decoder {
         pos: Option<&Tensor>,
         memory_pos: Option<&Tensor>,
     ) -> Tensor {
+        self.forward_t(x, memory, pos, memory_pos, false)
+    }
+
+    /// [`Decoder::forward`] in training (`train`: dropout) or not.
+    pub fn forward_t(
+        &self,
+        x: &Tensor,
+        memory: &Tensor,
+        pos: Option<&Tensor>,
+        memory_pos: Option<&Tensor>,
+        train: bool,
+    ) -> Tensor {
         let x = self.layers.iter().fold(x.shallow_clone(), |x, l| {
-            l.forward(&x, memory, pos, memory_pos)
+            l.forward_t(&x, memory, pos, memory_pos, train)
         });
         self.norm.forward(&x)
     }

@@ -411,6 +411,9 @@ impl VcaConfig {
             latent_dim: self.latent_dim,
             n_vae_encoder_layers: self.n_vae_encoder_layers,
             kl_weight: self.kl_weight,
+            // VCA trains without dropout (the paper's recipe as this trainer runs it); its
+            // forward passes are eval mode anyway.
+            dropout: 0.0,
             ..ActConfig::default()
         }
     }
