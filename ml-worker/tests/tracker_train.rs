@@ -75,6 +75,18 @@ fn clips_learnt_by_the_trainer_are_tracked_by_the_stream() {
     let mut tracker = Tracker::new(t.inference_copy().unwrap(), 1);
     let ious = clip_ious(&mut tracker, &train[0]).unwrap();
     assert!(ious[0] >= 0.8, "click-frame IoU {}", ious[0]);
+    // Validation counts the clicked frame, so clips of one frame (single-frame training
+    // runs validate on such clips) measure it rather than nothing.
+    let single: Vec<Clip> = train
+        .iter()
+        .map(|c| Clip {
+            frames: c.frames[..1].to_vec(),
+            masks: c.masks[..1].to_vec(),
+            ..c.clone()
+        })
+        .collect();
+    let one_frame = t.validate(&single).unwrap();
+    assert!(one_frame >= 0.8, "single-frame validation {one_frame}");
 
     // The checkpoint loads as converted official weights load, and tracks alike.
     let dir = tempfile::tempdir().unwrap();

@@ -272,16 +272,19 @@ impl TrackerTrainer {
         Ok(loss)
     }
 
-    /// Mean IoU over `clips` of the streaming tracker with the current weights (each clip's
-    /// frames after its click, [`clip_ious`]), recorded in the state at the current step.
+    /// Mean IoU over `clips` of the streaming tracker with the current weights (every frame
+    /// of each clip, [`clip_ious`]: the clicked frame's mask, then the tracked ones),
+    /// recorded in the state at the current step. The clicked frame counts because its mask
+    /// is the tracker's own prediction from a click, not a given mask; with clips of one
+    /// frame it is all there is to measure.
     pub fn validate(&mut self, clips: &[Clip]) -> Result<f64, TrackerTrainError> {
         let mut tracker = Tracker::new(self.inference_copy()?, 1);
         let mut sum = 0.0;
         let mut n = 0usize;
         for clip in clips {
             let ious = clip_ious(&mut tracker, clip)?;
-            sum += ious.iter().skip(1).sum::<f64>();
-            n += ious.len().saturating_sub(1);
+            sum += ious.iter().sum::<f64>();
+            n += ious.len();
         }
         let miou = if n == 0 { 0.0 } else { sum / n as f64 };
         self.state.validation.push((self.state.step, miou));
