@@ -21,7 +21,7 @@ use super::augment;
 use super::dataset::{Dataset, DatasetError, Sample, check_sample};
 use super::optim::AdamW;
 use crate::device::DeviceRequest;
-use crate::policy::act::model::load_state_dict;
+use crate::policy::act::model::{kl_to_standard_normal, load_state_dict, masked_l1};
 use crate::policy::vca::config::{VcaConfig, VcaConfigError};
 use crate::policy::vca::model::{ModelInputs, Vca, trunk_prefixes};
 use crate::policy::vca::normalize::{MeanStdAccumulator, NormStats};
@@ -598,10 +598,9 @@ impl Trainer {
         Ok(self.batch(data, idx)?.inputs)
     }
 
-    /// Masked L1 between `pred` and the batch's actions, (scalar).
+    /// Masked L1 between `pred` and the batch's actions (ACT's term), (scalar).
     fn l1(pred: &Tensor, b: &Batch) -> Tensor {
-        let real = b.is_pad.logical_not().unsqueeze(-1).to_kind(Kind::Float);
-        ((pred - &b.actions).abs() * real).mean(Kind::Float)
+        masked_l1(pred, &b.actions, &b.is_pad)
     }
 
     /// Where the steps taken so far in this process spent their time.
@@ -641,9 +640,7 @@ impl Trainer {
         let inputs = b.inputs.as_inputs();
         let out = self.model.forward_train(&inputs, &b.actions, &b.is_pad);
         let l1 = Self::l1(&out.actions, &b);
-        let kl = ((&out.log_sigma_x2 + 1.0 - out.mu.square() - out.log_sigma_x2.exp()) * -0.5)
-            .sum_dim_intlist(-1, false, Kind::Float)
-            .mean(Kind::Float);
+        let kl = kl_to_standard_normal(&out.mu, &out.log_sigma_x2);
         let base = &l1 + &kl * self.config.kl_weight;
         let handover = out.handover_logits.as_ref().map(|logits| {
             let real = b.is_pad.logical_not().to_kind(Kind::Float);

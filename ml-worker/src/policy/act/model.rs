@@ -116,6 +116,26 @@ pub struct ActLoss {
     pub kld: f64,
 }
 
+/// ACT's reconstruction term: `|actions - pred|` (both (B, K, A)) with the actions that
+/// `action_is_pad` (B, K) marks as padding zeroed, averaged over every element, padding
+/// included (as LeRobot averages), (scalar).
+pub fn masked_l1(pred: &Tensor, actions: &Tensor, action_is_pad: &Tensor) -> Tensor {
+    let real = action_is_pad
+        .to_kind(Kind::Bool)
+        .logical_not()
+        .unsqueeze(-1)
+        .to_kind(Kind::Float);
+    ((actions - pred).abs() * real).mean(Kind::Float)
+}
+
+/// ACT's KL term: the divergence of the posterior (mu, log sigma^2), each (B, L), from the
+/// standard normal, summed over the latent and averaged over the batch, (scalar).
+pub fn kl_to_standard_normal(mu: &Tensor, log_sigma_x2: &Tensor) -> Tensor {
+    ((log_sigma_x2 + 1.0 - mu.square() - log_sigma_x2.exp()) * -0.5)
+        .sum_dim_intlist(-1, false, Kind::Float)
+        .mean(Kind::Float)
+}
+
 /// `ACTPolicy.forward`'s loss of `out` against the normalised target chunk `actions` (B, K, A)
 /// with `action_is_pad` (B, K), `true` for padding.
 pub fn act_loss(
@@ -124,17 +144,10 @@ pub fn act_loss(
     action_is_pad: &Tensor,
     kl_weight: f64,
 ) -> ActLoss {
-    let real = action_is_pad
-        .to_kind(Kind::Bool)
-        .logical_not()
-        .unsqueeze(-1)
-        .to_kind(Kind::Float);
-    let l1 = ((actions - &out.actions).abs() * real).mean(Kind::Float);
+    let l1 = masked_l1(&out.actions, actions, action_is_pad);
     let (loss, kld) = match &out.posterior {
         Some((mu, log_sigma_x2)) => {
-            let kld = ((log_sigma_x2 + 1.0 - mu.pow_tensor_scalar(2) - log_sigma_x2.exp()) * -0.5)
-                .sum_dim_intlist(-1, false, Kind::Float)
-                .mean(Kind::Float);
+            let kld = kl_to_standard_normal(mu, log_sigma_x2);
             (&l1 + &kld * kl_weight, kld.double_value(&[]))
         }
         None => (l1.shallow_clone(), 0.0),
