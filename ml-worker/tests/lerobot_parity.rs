@@ -10,6 +10,9 @@
 //! - `variant`: two cameras 3x64x64, pre-norm (final encoder norm), GELU, resnet34, 1 encoder
 //!   layer, 2 decoder layers, no CVAE, min/max state normalisation.
 //!
+//! A policy made here (`LerobotAct::from_parts`: a network of ours with statistics as a trainer
+//! computes them) saves to a folder LeRobot loads and runs to the same actions.
+//!
 //! Training (`lerobot_act.py train`): one training pass of both cases as LeRobot's trainer runs
 //! it (train mode, a normalised batch with padded actions, the CVAE noise fixed, dropout 0 so
 //! that it is exact) gives LeRobot's loss terms and every parameter's gradient, and our
@@ -129,8 +132,6 @@ fn the_cases_cover_what_they_claim() {
 #[test]
 fn lerobot_loads_what_we_save_and_gives_the_same_actions() {
     let Some(dir) = oracle() else { return };
-    let python = lerobot_python().unwrap();
-    let script = oracle_script();
     for case in CASES {
         let io_in = dir.join(case).join("io.safetensors");
         let policy = LerobotAct::load(&dir.join(case).join("policy"), Device::Cpu).unwrap();
@@ -142,24 +143,9 @@ fn lerobot_loads_what_we_save_and_gives_the_same_actions() {
         let obs = observation(&io(&dir.join(case)));
         let ours = again.predict_action_chunk(&obs).unwrap();
         // LeRobot reads it too.
-        let io_out = out.path().join("actions.safetensors");
-        let run = Command::new(&python)
-            .arg(&script)
-            .arg("run")
-            .args([&saved, &io_in, &io_out])
-            .output()
-            .unwrap();
-        assert!(
-            run.status.success(),
-            "{}",
-            String::from_utf8_lossy(&run.stderr)
-        );
-        let theirs: HashMap<String, Tensor> = Tensor::read_safetensors(&io_out)
-            .unwrap()
-            .into_iter()
-            .collect();
+        let theirs = lerobot_actions(&saved, &io_in);
         let original = &io(&dir.join(case))["actions"];
-        for (who, a) in [("ours", &ours), ("lerobot", &theirs["actions"])] {
+        for (who, a) in [("ours", &ours), ("lerobot", &theirs)] {
             let d = (a - original).abs().max().double_value(&[]);
             assert!(d <= 1e-4, "{case}: {who} on our export differs by {d:e}");
         }
@@ -329,6 +315,73 @@ fn dropout_acts_in_training_only() {
         assert!(d > 1e-3, "dropout 0.1 in training changed nothing: {d:e}");
         assert!((&t1 - &e1).abs().max().double_value(&[]) > 1e-3);
     });
+}
+
+/// LeRobot's actions (`lerobot_act.py run`) for the observation of `io_in` from the policy
+/// folder `policy`.
+fn lerobot_actions(policy: &Path, io_in: &Path) -> Tensor {
+    let out = tempfile::tempdir().unwrap();
+    let io_out = out.path().join("actions.safetensors");
+    let run = Command::new(lerobot_python().unwrap())
+        .arg(oracle_script())
+        .arg("run")
+        .args([policy, io_in, &io_out])
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    Tensor::read_safetensors(&io_out)
+        .unwrap()
+        .into_iter()
+        .find(|(k, _)| k == "actions")
+        .unwrap()
+        .1
+}
+
+#[test]
+fn a_policy_made_here_saves_for_lerobot_with_the_same_actions() {
+    let Some(dir) = oracle() else { return };
+    let case = dir.join("small");
+    let config = ActConfig::from_json_file(&case.join("policy/config.json")).unwrap();
+    tch::manual_seed(31);
+    let (vs, act) = new_lerobot_act(&config, Device::Cpu);
+    // Statistics as a trainer computes them, none of them trivial.
+    let vector =
+        |n: i64, at: f64, spread: f64| Tensor::rand([n], (Kind::Float, Device::Cpu)) * spread + at;
+    let stats = vec![
+        ("observation.state.mean".to_owned(), vector(14, -0.5, 1.0)),
+        ("observation.state.std".to_owned(), vector(14, 0.5, 1.0)),
+        (
+            "observation.images.top.mean".to_owned(),
+            vector(3, 0.4, 0.2).view([3, 1, 1]),
+        ),
+        (
+            "observation.images.top.std".to_owned(),
+            vector(3, 0.2, 0.1).view([3, 1, 1]),
+        ),
+        ("action.mean".to_owned(), vector(14, -1.0, 2.0)),
+        ("action.std".to_owned(), vector(14, 0.5, 1.5)),
+    ];
+    let ours = LerobotAct::from_parts(config, vs, act, stats).unwrap();
+    let io_in = case.join("io.safetensors");
+    let obs = observation(&io(&case));
+    let predicted = ours.predict_action_chunk(&obs).unwrap();
+    let out = tempfile::tempdir().unwrap();
+    let saved = out.path().join("policy");
+    ours.save(&saved).unwrap();
+    let theirs = lerobot_actions(&saved, &io_in);
+    let d = (&predicted - &theirs).abs().max().double_value(&[]);
+    let scale = theirs.abs().mean(None).double_value(&[]);
+    eprintln!("a policy made here, in LeRobot: max diff {d:.3e} (mean |a| {scale:.3})");
+    assert!(scale > 0.1, "degenerate actions");
+    assert!(d <= 1e-4, "LeRobot's actions differ by {d:e}");
+    // And we read back what we wrote.
+    let again = LerobotAct::load(&saved, Device::Cpu).unwrap();
+    let reread = again.predict_action_chunk(&obs).unwrap();
+    assert!((&reread - &predicted).abs().max().double_value(&[]) <= 1e-6);
 }
 
 /// Writes a copy of the policy folder whose model.safetensors went through `edit`.

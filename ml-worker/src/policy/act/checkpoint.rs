@@ -435,6 +435,53 @@ impl LerobotAct {
         })
     }
 
+    /// A policy from a network made here, e.g. trained by this crate: `vs` holds `model` under
+    /// `model` (as [`new_lerobot_act`] builds it), `stats` are LeRobot's flat statistics
+    /// (`"<feature>.<stat>"`: `observation.state.mean` (S), `observation.images.<camera>.std`
+    /// (3, 1, 1), `action.mean` (A), ...) for the config's `normalization_mapping`. The
+    /// preprocessor normalises the input and output features, the postprocessor unnormalises
+    /// the action, as LeRobot's `make_act_pre_post_processors` sets them up; [`LerobotAct::save`]
+    /// then writes a directory LeRobot loads.
+    pub fn from_parts(
+        config: ActConfig,
+        vs: nn::VarStore,
+        model: Act,
+        stats: Vec<(String, Tensor)>,
+    ) -> Result<Self, CheckpointError> {
+        let device = vs.device();
+        let norm_map: Vec<(String, String)> = config
+            .normalization_mapping
+            .iter()
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect();
+        let every = Features(
+            config
+                .input_features
+                .0
+                .iter()
+                .chain(&config.output_features.0)
+                .cloned()
+                .collect(),
+        );
+        let copy = || stats.iter().map(|(k, t)| (k.clone(), t.copy())).collect();
+        let normalizer = Normalizer::new(&every, &norm_map, default_eps(), copy(), device)?;
+        let unnormalizer = Normalizer::new(
+            &config.output_features,
+            &norm_map,
+            default_eps(),
+            copy(),
+            device,
+        )?;
+        Ok(LerobotAct {
+            config,
+            vs,
+            model,
+            rename_map: BTreeMap::new(),
+            normalizer,
+            unnormalizer,
+        })
+    }
+
     /// The policy's config.
     pub fn config(&self) -> &ActConfig {
         &self.config
