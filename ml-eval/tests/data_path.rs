@@ -340,7 +340,7 @@ fn the_trainers_inputs_equal_the_evals_at_every_probed_tick() {
         .iter()
         .map(|&t| trainer.inputs(&data, &[t as usize]).unwrap())
         .collect();
-    let policy = trainer.into_policy();
+    let policy = trainer.into_policy().unwrap();
     for ((tick, obs), train) in seen.iter().zip(&train_inputs) {
         let sample = data.get(*tick as usize).unwrap();
         for (cam, img) in config.cameras.iter().zip(&sample.images) {

@@ -7,7 +7,9 @@
 //! dimensions, and a truncated episode is skipped by name while training goes on. Frames of
 //! another size are resized as vca-ml resizes live frames; a camera the episodes do not record
 //! is an error that names it and what was recorded; another robot's state (`Proprio.num_arms` 0)
-//! trains a model of that proprio size.
+//! trains a model of that proprio size. `--model act-lerobot` trains LeRobot's ACT on the same
+//! recordings into a LeRobot policy folder, which LeRobot 0.4.4 itself loads and runs to our
+//! actions.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -21,6 +23,8 @@ use vca_ml_worker::train::{
 use vca_protocol::msg::*;
 use vca_protocol::{AnyMessage, DecodeLimits, Keys, rle, version};
 use vca_recorder::{Event, Recorder, RecorderConfig, WriterOptions};
+
+mod lerobot_common;
 
 const ROBOT: &str = "testbot";
 const CAMERA: &str = "overhead";
@@ -601,6 +605,144 @@ fn vca_train_fits_the_named_model_to_the_robot_and_its_recordings() {
         stderr.contains("\"head\"") && stderr.contains(&format!("robot's cameras: {CAMERA}")),
         "{stderr}"
     );
+}
+
+#[test]
+fn vca_train_trains_lerobot_s_act_into_a_folder_lerobot_runs_to_our_actions() {
+    use tch::{Device, Kind, Tensor};
+    use vca_ml_worker::policy::act::LerobotAct;
+
+    let dir = tempfile::tempdir().unwrap();
+    let episodes = dir.path().join("episodes");
+    std::fs::create_dir(&episodes).unwrap();
+    record(&episodes, 3, 40);
+    let robot = dir.path().join("robot.toml");
+    std::fs::write(
+        &robot,
+        format!("[[camera]]\nname = \"{CAMERA}\"\nwidth = 40\nheight = 40\n"),
+    )
+    .unwrap();
+    let out = dir.path().join("act");
+    let run = vca_train(&[
+        "--episodes",
+        episodes.to_str().unwrap(),
+        "--robot",
+        robot.to_str().unwrap(),
+        "--model",
+        "act-lerobot",
+        "--resolution",
+        "32x24",
+        "--out",
+        out.to_str().unwrap(),
+        "--steps",
+        "3",
+        "--batch-size",
+        "2",
+        "--lr",
+        "1e-5",
+        "--val-every",
+        "3",
+        "--quiet",
+    ]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        run.status.success(),
+        "vca-train --model act-lerobot failed:\n{stderr}"
+    );
+    assert!(
+        stderr.contains("act-lerobot fitted to the robot"),
+        "{stderr}"
+    );
+    for f in [
+        "config.json",
+        "model.safetensors",
+        "policy_preprocessor.json",
+        "policy_postprocessor.json",
+        "optimizer.safetensors",
+        "train_state.json",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    // Ours: the robot's camera at the chosen size, the recorded proprio and actions.
+    let policy = LerobotAct::load(&out, Device::Cpu).unwrap();
+    let c = policy.config();
+    let mut features: Vec<(&str, Vec<i64>)> = c
+        .input_features
+        .0
+        .iter()
+        .map(|(k, f)| (k.as_str(), f.shape.clone()))
+        .collect();
+    features.sort();
+    assert_eq!(
+        features,
+        [
+            ("observation.images.overhead", vec![3, 24, 32]),
+            ("observation.state", vec![10])
+        ]
+    );
+    assert_eq!((c.action_dim(), c.dropout), (2, 0.1));
+    tch::manual_seed(3);
+    let obs = [
+        (
+            "observation.state".to_owned(),
+            Tensor::rand([1, 10], (Kind::Float, Device::Cpu)),
+        ),
+        (
+            "observation.images.overhead".to_owned(),
+            Tensor::rand([1, 3, 24, 32], (Kind::Float, Device::Cpu)),
+        ),
+    ];
+    let ours = policy
+        .predict_action_chunk(
+            &obs.iter()
+                .map(|(k, t)| (k.clone(), t.shallow_clone()))
+                .collect(),
+        )
+        .unwrap();
+    assert_eq!(ours.size(), [1, 100, 2]);
+    // LeRobot loads the folder and gives the same actions.
+    let Some(python) = lerobot_common::lerobot_python() else {
+        return;
+    };
+    let io_in = dir.path().join("io.safetensors");
+    let named: Vec<(String, Tensor)> = obs
+        .iter()
+        .map(|(k, t)| (format!("obs/{k}"), t.shallow_clone()))
+        .collect();
+    Tensor::write_safetensors(&named, &io_in).unwrap();
+    let io_out = dir.path().join("actions.safetensors");
+    let lerobot = Command::new(python)
+        .arg(lerobot_common::script())
+        .arg("run")
+        .args([&out, &io_in, &io_out])
+        .output()
+        .unwrap();
+    assert!(
+        lerobot.status.success(),
+        "LeRobot could not run the folder:\n{}",
+        String::from_utf8_lossy(&lerobot.stderr)
+    );
+    let theirs = Tensor::read_safetensors(&io_out)
+        .unwrap()
+        .into_iter()
+        .find(|(k, _)| k == "actions")
+        .unwrap()
+        .1;
+    let d = (&ours - &theirs).abs().max().double_value(&[]);
+    eprintln!("act-lerobot trained by vca-train, in LeRobot: max diff {d:.3e}");
+    assert!(d <= 1e-4, "LeRobot's actions differ by {d:e}");
+    // A resume is refused by name rather than misread as a VCA run.
+    let again = vca_train(&[
+        "--episodes",
+        episodes.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--resume",
+        "--quiet",
+    ]);
+    assert!(!again.status.success());
+    let stderr = String::from_utf8_lossy(&again.stderr);
+    assert!(stderr.contains("act-lerobot run"), "{stderr}");
 }
 
 #[test]

@@ -44,7 +44,7 @@ fn train_and_score(name: &str, score_untrained: bool) -> (f64, f64) {
     };
     let before = if score_untrained {
         let untrained = Trainer::new(config.clone(), train.clone(), &data).unwrap();
-        task.accuracy(&untrained.into_policy(), EVAL_SCENES, 99)
+        task.accuracy(&untrained.into_policy().unwrap(), EVAL_SCENES, 99)
             .unwrap()
     } else {
         f64::NAN
@@ -54,7 +54,7 @@ fn train_and_score(name: &str, score_untrained: bool) -> (f64, f64) {
     let (first, last) = (state.history[0].l1, state.history.last().unwrap().l1);
     let val = state.val_history.last().unwrap().1;
     let after = task
-        .accuracy(&trainer.into_policy(), EVAL_SCENES, 99)
+        .accuracy(&trainer.into_policy().unwrap(), EVAL_SCENES, 99)
         .unwrap();
     println!(
         "{name}: accuracy_untrained {before:.3} accuracy_trained {after:.3} (chance {CHANCE:.3}) \

@@ -1,8 +1,9 @@
 //! The trainer: reproducible from the seed, exact resume, validation loss going down, idle
 //! ticks per model kind, the backbone learning rate group, pretrained trunks from a file, the
-//! step's phase times.
+//! step's phase times; LeRobot's ACT trained on the same batches.
 
 use tch::{Device, Tensor, nn};
+use vca_ml_worker::policy::act::ActConfig;
 use vca_ml_worker::policy::act::backbone::ResNet;
 use vca_ml_worker::policy::act::config::VisionBackbone;
 use vca_ml_worker::policy::vca::{EncoderKind, VcaConfig};
@@ -99,8 +100,8 @@ fn resume_continues_exactly_as_the_uninterrupted_run() {
     resumed.run(&data, None, false).unwrap();
     assert_eq!(losses(&resumed), losses(&whole), "bitwise the same curve");
     // The final weights too.
-    let p1 = whole.into_policy();
-    let p2 = resumed.into_policy();
+    let p1 = whole.into_policy().unwrap();
+    let p2 = resumed.into_policy().unwrap();
     let (v1, v2) = (p1.var_store().variables(), p2.var_store().variables());
     for (k, t) in &v1 {
         assert!(t.equal(&v2[k]), "{k}");
@@ -189,6 +190,70 @@ fn validation_loss_goes_down_on_synthetic_data() {
     let after = t.state().val_history.last().unwrap().1;
     println!("val_l1 before {before:.4} after {after:.4}");
     assert!(after < 0.8 * before, "validation L1 {before} -> {after}");
+}
+
+#[test]
+fn lerobot_s_act_trains_on_the_same_batches_with_its_backbone_apart() {
+    let (config, data, train) = setup("vca-nomask-small");
+    let small = ActConfig {
+        chunk_size: config.chunk_size as usize,
+        n_action_steps: config.chunk_size as usize,
+        dim_model: 32,
+        n_heads: 4,
+        dim_feedforward: 64,
+        n_encoder_layers: 1,
+        n_vae_encoder_layers: 1,
+        latent_dim: 8,
+        ..ActConfig::lerobot_default()
+    };
+    let cam = &config.cameras[0];
+    let act = small
+        .fitted(
+            &[(cam.name.clone(), cam.width, cam.height)],
+            config.proprio_dim,
+            config.action_dim,
+        )
+        .unwrap();
+    let train = TrainConfig {
+        steps: 60,
+        batch_size: 16,
+        val_every: 60,
+        ..train
+    };
+    let mut t = Trainer::new_act(act, "cpu", train, &data).unwrap();
+    let groups = t.optimizer().groups();
+    assert_eq!(groups.len(), 2);
+    assert!(
+        groups[1]
+            .names
+            .iter()
+            .all(|n| n.starts_with("model.backbone."))
+    );
+    assert!(
+        !groups[0]
+            .names
+            .iter()
+            .any(|n| n.starts_with("model.backbone."))
+    );
+    assert!(
+        groups[0]
+            .names
+            .iter()
+            .any(|n| n.starts_with("model.vae_encoder"))
+    );
+    let before = t.validate(&data).unwrap().unwrap();
+    t.run(&data, None, false).unwrap();
+    let after = t.state().val_history.last().unwrap().1;
+    println!("act-lerobot val_l1 before {before:.4} after {after:.4}");
+    assert!(after < 0.8 * before, "validation L1 {before} -> {after}");
+    assert!(
+        t.state()
+            .history
+            .iter()
+            .all(|l| l.kl.is_finite() && l.kl >= 0.0)
+    );
+    // It is a LeRobot policy, not a VCA one.
+    assert!(matches!(t.into_policy(), Err(TrainError::Unsupported(_))));
 }
 
 #[test]
@@ -331,7 +396,7 @@ fn a_fine_tune_starts_from_the_checkpoint_s_weights_and_statistics_under_its_own
             .unwrap()
             .into_iter()
             .collect();
-    let policy = tuned.into_policy();
+    let policy = tuned.into_policy().unwrap();
     let vars = policy.var_store().variables();
     assert_eq!(vars.len(), saved.len());
     for (k, t) in &vars {

@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
+use vca_ml_worker::policy::act::ActConfig;
 use vca_ml_worker::policy::vca::VcaConfig;
 use vca_ml_worker::policy::vca::policy::CONFIG_FILE;
 use vca_ml_worker::service::config::MlConfig;
@@ -11,12 +12,21 @@ use vca_ml_worker::train::dataset::sample_bytes;
 use vca_ml_worker::train::episodes::recorded_dims;
 use vca_ml_worker::train::synthetic::MaskTask;
 use vca_ml_worker::train::{
-    Dataset, EpisodeDataset, EpisodeOptions, LrDecay, TrainConfig, Trainer, VecDataset,
+    Dataset, EpisodeDataset, EpisodeOptions, LrDecay, TrainConfig, Trainer, VecDataset, act_layout,
 };
 
 /// Train a VCA policy (`vca`, `vca-nomask`, `vca-small`, `vca-nomask-small`, or a config
 /// file) and write a checkpoint directory (config.json, model.safetensors, stats.json,
 /// optimizer.safetensors, train_state.json; see docs/vca-checkpoint.md).
+///
+/// `--model act-lerobot --robot robot.toml --episodes DIR` trains LeRobot's ACT instead
+/// (LeRobot's architecture and defaults, its dropout, the robot's cameras at their configured
+/// size or `--resolution`, `observation.state` the recorded proprio) and writes a LeRobot
+/// policy folder (config.json, model.safetensors, the two processors with the statistics,
+/// plus optimizer.safetensors and train_state.json) that LeRobot's `ACTPolicy.from_pretrained`
+/// and vca-ml (`[ml] policy_checkpoint`, `lerobot_state = "proprio"`) load. LeRobot's own
+/// optimiser preset is `--lr 1e-5 --backbone-lr 1e-5 --weight-decay 1e-4 --batch-size 8`.
+/// Trained in one go (no --resume or --init-from yet).
 ///
 /// The model fitted to a robot: `--robot robot.toml` takes the views from the robot config's
 /// cameras (names and order; the mask on the tracker's camera, `[ml] tracker_camera`) and the
@@ -212,6 +222,94 @@ fn fitted(
     Ok(config)
 }
 
+/// `--model act-lerobot`: LeRobot's ACT fitted to the robot and the episodes, trained and
+/// written as a LeRobot policy folder.
+fn train_act(args: &Args) -> Result<()> {
+    let (Some(robot), Some(dir)) = (&args.robot, &args.episodes) else {
+        bail!("--model act-lerobot trains on --episodes DIR for --robot ROBOT_TOML (its cameras)");
+    };
+    if args.resume || args.init_from.is_some() {
+        bail!(
+            "--model act-lerobot: --resume and --init-from are not supported yet; train it in one go"
+        );
+    }
+    let ml = MlConfig::load(robot)?;
+    let cameras: Vec<(String, i64, i64)> = ml
+        .cameras
+        .iter()
+        .map(|c| {
+            let (w, h) = args.resolution.unwrap_or((c.width, c.height));
+            (c.name.clone(), i64::from(w), i64::from(h))
+        })
+        .collect();
+    let (proprio, action) =
+        recorded_dims(dir).with_context(|| format!("reading the episodes of {}", dir.display()))?;
+    let act = ActConfig::lerobot_default()
+        .fitted(&cameras, proprio as i64, action as i64)
+        .with_context(|| format!("fitting act-lerobot to {}", robot.display()))?;
+    let layout = act_layout(&act)?;
+    tracing::info!(
+        robot = %robot.display(),
+        cameras = %cameras.iter().map(|c| format!("{}:{}x{}", c.0, c.1, c.2)).collect::<Vec<_>>().join(","),
+        proprio,
+        action,
+        "act-lerobot fitted to the robot"
+    );
+    let options = EpisodeOptions {
+        mask_class: args.mask_class,
+        max_image_age_ns: args.max_image_age_ms.saturating_mul(1_000_000),
+        ..EpisodeOptions::default()
+    };
+    let data = EpisodeDataset::open(dir, &layout, &options)
+        .with_context(|| format!("reading the episodes of {}", dir.display()))?;
+    let train = train_config(args)?;
+    let device = args.device.as_deref().unwrap_or("auto");
+    let mut trainer = Trainer::new_act(act, device, train, &data)?;
+    trainer.run(&data, Some(&args.out), !args.quiet)?;
+    if let Some((step, v)) = trainer.state().val_history.last() {
+        println!("val_l1 {v:.6} at step {step}");
+    }
+    println!(
+        "checkpoint {} (a LeRobot policy folder)",
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// The training settings of the command line (a new run).
+fn train_config(args: &Args) -> Result<TrainConfig> {
+    let steps = args.steps.unwrap_or(TrainConfig::default().steps);
+    if let Some(from) = args.lr_decay_from
+        && from >= steps
+    {
+        bail!("--lr-decay-from {from}: expected a step before --steps ({steps})");
+    }
+    Ok(TrainConfig {
+        steps,
+        batch_size: args.batch_size,
+        lr: args.lr,
+        backbone_lr: args.backbone_lr,
+        weight_decay: args.weight_decay,
+        grad_clip_norm: args.grad_clip,
+        shift_pixels: args.shift_pixels,
+        onset_ticks: args.onset_ticks,
+        onset_repeat: args.onset_repeat,
+        lr_decay: args.lr_decay_from.map(|from| LrDecay { from, to: steps }),
+        seed: args.seed,
+        keep_idle: match (args.keep_idle, args.drop_idle) {
+            (true, _) => Some(true),
+            (_, true) => Some(false),
+            _ => None,
+        },
+        val_fraction: args.val_fraction,
+        val_every: args.val_every,
+        checkpoint_every: args.checkpoint_every,
+        pretrained_image_backbone: args.pretrained_image_backbone.clone(),
+        pretrained_mask_backbone: args.pretrained_mask_backbone.clone(),
+        ..TrainConfig::default()
+    })
+}
+
 /// A model configuration file (JSON).
 fn read_config(p: &Path) -> Result<VcaConfig> {
     serde_json::from_str(
@@ -230,6 +328,12 @@ fn main() -> Result<()> {
     let args = Args::parse();
     if args.threads > 0 {
         tch::set_num_threads(args.threads);
+    }
+    if args.config == "act-lerobot" {
+        return train_act(&args);
+    }
+    if args.resume {
+        Trainer::check_resumable(&args.out)?;
     }
     let resumed_config = args.out.join(CONFIG_FILE);
     // A resumed run or a fine-tune reads its data for the checkpoint's config (the one it
@@ -302,36 +406,7 @@ fn main() -> Result<()> {
         })
         .with_context(|| format!("resuming {}", args.out.display()))?
     } else {
-        let steps = args.steps.unwrap_or(TrainConfig::default().steps);
-        if let Some(from) = args.lr_decay_from
-            && from >= steps
-        {
-            bail!("--lr-decay-from {from}: expected a step before --steps ({steps})");
-        }
-        let train = TrainConfig {
-            steps,
-            batch_size: args.batch_size,
-            lr: args.lr,
-            backbone_lr: args.backbone_lr,
-            weight_decay: args.weight_decay,
-            grad_clip_norm: args.grad_clip,
-            shift_pixels: args.shift_pixels,
-            onset_ticks: args.onset_ticks,
-            onset_repeat: args.onset_repeat,
-            lr_decay: args.lr_decay_from.map(|from| LrDecay { from, to: steps }),
-            seed: args.seed,
-            keep_idle: match (args.keep_idle, args.drop_idle) {
-                (true, _) => Some(true),
-                (_, true) => Some(false),
-                _ => None,
-            },
-            val_fraction: args.val_fraction,
-            val_every: args.val_every,
-            checkpoint_every: args.checkpoint_every,
-            pretrained_image_backbone: args.pretrained_image_backbone.clone(),
-            pretrained_mask_backbone: args.pretrained_mask_backbone.clone(),
-            ..TrainConfig::default()
-        };
+        let train = train_config(&args)?;
         match &args.init_from {
             Some(from) => Trainer::fine_tune(from, config, train, data)
                 .with_context(|| format!("fine-tuning {}", from.display()))?,

@@ -15,6 +15,6 @@ pub mod trainer;
 pub use dataset::{Dataset, DatasetError, Sample, SampleMeta, Strided, VecDataset};
 pub use episodes::{EpisodeDataset, EpisodeError, EpisodeOptions};
 pub use trainer::{
-    LrDecay, StepLosses, StepPhases, TrainConfig, TrainError, TrainState, Trainer, differing_keys,
-    lr_factor, schedule_keeps_past,
+    LrDecay, StepLosses, StepPhases, TrainConfig, TrainError, TrainState, Trainer, act_layout,
+    differing_keys, lr_factor, schedule_keeps_past,
 };

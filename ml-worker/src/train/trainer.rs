@@ -2,6 +2,12 @@
 //! backbone learning rate, weight decay and gradient clipping; normalisation statistics from
 //! the training split; validation loss; checkpoints and exact resume.
 //!
+//! Two networks train here on the same batches: VCA (and its vanilla baseline), saved as a
+//! VCA checkpoint, and LeRobot's ACT (`act-lerobot`, [`Trainer::new_act`]): its training pass
+//! as LeRobot's (dropout, the CVAE posterior of the padded chunk), `get_optim_params`' groups,
+//! saved as a LeRobot policy folder (the statistics as its processors) that LeRobot and vca-ml
+//! load. An `act-lerobot` run is trained in one go (no resume or fine-tune yet).
+//!
 //! Reproducibility: the initial weights come from libtorch's generator seeded with `seed`; the
 //! batch of step `s` is drawn by a `StdRng` seeded from (`seed`, `s`), and the CVAE noise of
 //! step `s` from libtorch's generator reseeded from (`seed`, `s`). A run therefore depends on
@@ -21,7 +27,12 @@ use super::augment;
 use super::dataset::{Dataset, DatasetError, Sample, check_sample};
 use super::optim::AdamW;
 use crate::device::DeviceRequest;
-use crate::policy::act::model::{kl_to_standard_normal, load_state_dict, masked_l1};
+use crate::policy::act::ActConfig;
+use crate::policy::act::checkpoint::{CheckpointError, processors, write_policy_dir};
+use crate::policy::act::config::{ACTION, OBS_STATE};
+use crate::policy::act::model::{
+    Act, ActInputs, act_loss, kl_to_standard_normal, load_state_dict, masked_l1,
+};
 use crate::policy::vca::config::{VcaConfig, VcaConfigError};
 use crate::policy::vca::model::{ModelInputs, Vca, trunk_prefixes};
 use crate::policy::vca::normalize::{MeanStdAccumulator, NormStats};
@@ -319,6 +330,12 @@ pub enum TrainError {
     /// libtorch failed.
     #[error("libtorch: {0}")]
     Torch(#[from] TchError),
+    /// Writing a LeRobot policy folder failed, or its configuration does not fit.
+    #[error(transparent)]
+    Lerobot(#[from] CheckpointError),
+    /// What this run's network does not do.
+    #[error("{0}")]
+    Unsupported(String),
     /// A fine-tune's model config differs from its checkpoint's (other than the device).
     #[error("fine-tuning {path}: the model config differs from the checkpoint's ({what})")]
     FineTuneConfig {
@@ -351,14 +368,24 @@ struct Batch {
     is_pad: Tensor,
 }
 
+/// The network a run trains.
+#[derive(Debug)]
+enum Net {
+    /// VCA or its vanilla baseline, saved as a VCA checkpoint.
+    Vca(Vca),
+    /// LeRobot's ACT, saved as a LeRobot policy folder.
+    Act { act: Act, config: Box<ActConfig> },
+}
+
 /// The trainer: model, optimiser, statistics, split and history.
 #[derive(Debug)]
 pub struct Trainer {
+    /// The data's layout (cameras, sizes, proprio, actions, chunk) and, for VCA, the model.
     config: VcaConfig,
     train: TrainConfig,
     device: Device,
     vs: nn::VarStore,
-    model: Vca,
+    net: Net,
     opt: AdamW,
     stats: NormStats,
     train_idx: Vec<usize>,
@@ -379,19 +406,51 @@ impl Trainer {
         config.validate()?;
         let (train_idx, val_idx) = split(&config, &train, data)?;
         let stats = compute_stats(&config, data, &train_idx)?;
-        let mut t = Self::build(config, train, stats, train_idx, val_idx, data)?;
+        let mut t = Self::build(config, None, train, stats, train_idx, val_idx, data)?;
         if let Some(p) = t.train.pretrained_image_backbone.clone() {
             load_pretrained(&t.vs, &trunk_prefixes(&t.config).0, &p, false)?;
         }
         if let Some(p) = t.train.pretrained_mask_backbone.clone() {
             load_pretrained(&t.vs, &trunk_prefixes(&t.config).1, &p, true)?;
         }
-        t.opt = optimizer(&t.vs, &t.config, &t.train);
+        t.opt = optimizer(&t.vs, &t.net, &t.config, &t.train);
+        Ok(t)
+    }
+
+    /// A new run of LeRobot's ACT with `act`'s architecture and features (cameras
+    /// `observation.images.<camera>` of (3, H, W), `observation.state`, `action`) on `device`
+    /// (`auto`, `cpu`, `cuda`, `cuda:N`), on `data` laid out as those features say
+    /// ([`act_layout`]); `pretrained_image_backbone` loads into its ResNet. Its checkpoints are
+    /// LeRobot policy folders ([`Trainer::save`]).
+    pub fn new_act(
+        act: ActConfig,
+        device: &str,
+        train: TrainConfig,
+        data: &dyn Dataset,
+    ) -> Result<Self, TrainError> {
+        act.validate().map_err(CheckpointError::from)?;
+        let config = VcaConfig {
+            device: device.to_owned(),
+            ..act_layout(&act)?
+        };
+        if train.pretrained_mask_backbone.is_some() {
+            return Err(TrainError::Unsupported(
+                "act-lerobot has no mask encoder: no mask backbone to load".into(),
+            ));
+        }
+        let (train_idx, val_idx) = split(&config, &train, data)?;
+        let stats = compute_stats(&config, data, &train_idx)?;
+        let mut t = Self::build(config, Some(act), train, stats, train_idx, val_idx, data)?;
+        if let Some(p) = t.train.pretrained_image_backbone.clone() {
+            load_pretrained(&t.vs, &["model.backbone.".to_owned()], &p, false)?;
+        }
+        t.opt = optimizer(&t.vs, &t.net, &t.config, &t.train);
         Ok(t)
     }
 
     fn build(
         config: VcaConfig,
+        act: Option<ActConfig>,
         train: TrainConfig,
         stats: NormStats,
         train_idx: Vec<usize>,
@@ -406,8 +465,14 @@ impl Trainer {
             .map_err(VcaCheckpointError::from)?;
         tch::manual_seed(train.seed as i64);
         let vs = nn::VarStore::new(device);
-        let model = Vca::new(&vs.root(), &config);
-        let opt = optimizer(&vs, &config, &train);
+        let net = match act {
+            None => Net::Vca(Vca::new(&vs.root(), &config)),
+            Some(c) => Net::Act {
+                act: Act::new(&(vs.root() / "model"), &c),
+                config: Box::new(c),
+            },
+        };
+        let opt = optimizer(&vs, &net, &config, &train);
         Ok(Trainer {
             state: TrainState {
                 train: train.clone(),
@@ -419,7 +484,7 @@ impl Trainer {
             train,
             device,
             vs,
-            model,
+            net,
             opt,
             stats,
             train_idx,
@@ -457,7 +522,7 @@ impl Trainer {
         check_stats(&config, &stats)?;
         train.init_from = Some(from.to_owned());
         let (train_idx, val_idx) = split(&config, &train, data)?;
-        let t = Self::build(config, train, stats, train_idx, val_idx, data)?;
+        let t = Self::build(config, None, train, stats, train_idx, val_idx, data)?;
         load_state_dict(&t.vs, Tensor::read_safetensors(from.join(WEIGHTS_FILE))?)
             .map_err(VcaCheckpointError::from)?;
         Ok(t)
@@ -471,6 +536,7 @@ impl Trainer {
         data: &dyn Dataset,
         next: impl FnOnce(&mut TrainConfig),
     ) -> Result<Self, TrainError> {
+        Self::check_resumable(dir)?;
         let config: VcaConfig = read_json(&dir.join(CONFIG_FILE))?;
         config.validate()?;
         let stats: NormStats = read_json(&dir.join(STATS_FILE))?;
@@ -486,7 +552,15 @@ impl Trainer {
             });
         }
         let (train_idx, val_idx) = split(&config, &state.train, data)?;
-        let mut t = Self::build(config, state.train.clone(), stats, train_idx, val_idx, data)?;
+        let mut t = Self::build(
+            config,
+            None,
+            state.train.clone(),
+            stats,
+            train_idx,
+            val_idx,
+            data,
+        )?;
         load_state_dict(&t.vs, Tensor::read_safetensors(dir.join(WEIGHTS_FILE))?)
             .map_err(VcaCheckpointError::from)?;
         t.opt
@@ -499,10 +573,33 @@ impl Trainer {
         Ok(t)
     }
 
-    /// Writes a training checkpoint: the model checkpoint plus `optimizer.safetensors` and
-    /// `train_state.json`.
+    /// Whether [`Trainer::resume`] can continue the run in `dir`: not an `act-lerobot` run (a
+    /// LeRobot policy folder), which is trained in one go for now.
+    pub fn check_resumable(dir: &Path) -> Result<(), TrainError> {
+        if dir
+            .join(crate::policy::act::checkpoint::PREPROCESSOR_FILE)
+            .exists()
+        {
+            return Err(TrainError::Unsupported(format!(
+                "{} is an act-lerobot run (a LeRobot policy folder): resuming one is not \
+                 supported yet; train it in one go",
+                dir.display()
+            )));
+        }
+        Ok(())
+    }
+
+    /// Writes a training checkpoint: the model checkpoint (VCA's, or for `act-lerobot` a
+    /// LeRobot policy folder) plus `optimizer.safetensors` and `train_state.json`.
     pub fn save(&self, dir: &Path) -> Result<(), TrainError> {
-        save_checkpoint(dir, &self.config, &self.vs, &self.stats)?;
+        match &self.net {
+            Net::Vca(_) => save_checkpoint(dir, &self.config, &self.vs, &self.stats)?,
+            Net::Act { config, .. } => {
+                let (pre, post) =
+                    processors(config, lerobot_stats(config, &self.stats), Device::Cpu)?;
+                write_policy_dir(dir, config, &self.vs, [&pre, &post], &Default::default())?;
+            }
+        }
         let state = self.opt.state();
         let named: Vec<(&str, Tensor)> = state
             .iter()
@@ -538,9 +635,20 @@ impl Trainer {
         &self.opt
     }
 
-    /// The trained policy, for inference.
-    pub fn into_policy(self) -> VcaPolicy {
-        VcaPolicy::from_parts(self.config, self.vs, self.model, self.stats)
+    /// The trained VCA policy, for inference (an `act-lerobot` run is a LeRobot policy:
+    /// [`Trainer::save`] it and load the folder).
+    pub fn into_policy(self) -> Result<VcaPolicy, TrainError> {
+        match self.net {
+            Net::Vca(model) => Ok(VcaPolicy::from_parts(
+                self.config,
+                self.vs,
+                model,
+                self.stats,
+            )),
+            Net::Act { .. } => Err(TrainError::Unsupported(
+                "an act-lerobot run is a LeRobot policy: save it and load the folder".into(),
+            )),
+        }
     }
 
     fn batch(&self, data: &dyn Dataset, idx: &[usize]) -> Result<Batch, TrainError> {
@@ -637,12 +745,27 @@ impl Trainer {
         );
         lap(&mut phases.augment_ms);
         tch::manual_seed((mix >> 1) as i64);
-        let inputs = b.inputs.as_inputs();
-        let out = self.model.forward_train(&inputs, &b.actions, &b.is_pad);
-        let l1 = Self::l1(&out.actions, &b);
-        let kl = kl_to_standard_normal(&out.mu, &out.log_sigma_x2);
-        let base = &l1 + &kl * self.config.kl_weight;
-        let handover = out.handover_logits.as_ref().map(|logits| {
+        let (l1, kl, base, handover_logits) = match &self.net {
+            Net::Vca(model) => {
+                let out = model.forward_train(&b.inputs.as_inputs(), &b.actions, &b.is_pad);
+                let l1 = Self::l1(&out.actions, &b);
+                let kl = kl_to_standard_normal(&out.mu, &out.log_sigma_x2);
+                let base = &l1 + &kl * self.config.kl_weight;
+                (l1, kl, base, out.handover_logits)
+            }
+            Net::Act { act, config } => {
+                let noise = Tensor::randn(
+                    [idx.len() as i64, config.latent_dim],
+                    (Kind::Float, self.device),
+                );
+                let inputs = act_inputs(&b.inputs);
+                let out = act.forward_train(&inputs, &b.actions, &b.is_pad, &noise, true);
+                let terms = act_loss(&out, &b.actions, &b.is_pad, config.kl_weight);
+                let kl = Tensor::from(terms.kld as f32);
+                (Self::l1(&out.actions, &b), kl, terms.loss, None)
+            }
+        };
+        let handover = handover_logits.as_ref().map(|logits| {
             let real = b.is_pad.logical_not().to_kind(Kind::Float);
             let bce = logits.binary_cross_entropy_with_logits::<Tensor>(
                 &b.handover,
@@ -693,7 +816,10 @@ impl Trainer {
         let (mut sum, mut n) = (0.0, 0usize);
         for chunk in idx.chunks(self.train.batch_size.max(1)) {
             let b = self.batch(data, chunk)?;
-            let pred = self.model.forward(&b.inputs.as_inputs(), None);
+            let pred = match &self.net {
+                Net::Vca(model) => model.forward(&b.inputs.as_inputs(), None),
+                Net::Act { act, .. } => act.forward(&act_inputs(&b.inputs)),
+            };
             sum += Self::l1(&pred, &b).double_value(&[]) * chunk.len() as f64;
             n += chunk.len();
         }
@@ -867,9 +993,17 @@ fn compute_stats(
     })
 }
 
-/// AdamW over the trainable variables: the trunks at `backbone_lr`, the rest at `lr`, both
-/// with `weight_decay`.
-fn optimizer(vs: &nn::VarStore, config: &VcaConfig, train: &TrainConfig) -> AdamW {
+/// AdamW over the trainable variables: the trunks (ACT's backbone) at `backbone_lr`, the rest
+/// at `lr`, both with `weight_decay`.
+fn optimizer(vs: &nn::VarStore, net: &Net, config: &VcaConfig, train: &TrainConfig) -> AdamW {
+    let [rest_lr, backbone_lr] = group_lrs(train);
+    if let Net::Act { .. } = net {
+        let [rest, backbone] = Act::optim_groups(vs);
+        return AdamW::new(vec![
+            (rest, rest_lr, train.weight_decay),
+            (backbone, backbone_lr, train.weight_decay),
+        ]);
+    }
     let (img, mask) = trunk_prefixes(config);
     let (mut backbone, mut rest) = (Vec::new(), Vec::new());
     for (name, t) in vs.variables() {
@@ -886,11 +1020,77 @@ fn optimizer(vs: &nn::VarStore, config: &VcaConfig, train: &TrainConfig) -> Adam
             rest.push((name, t));
         }
     }
-    let [rest_lr, backbone_lr] = group_lrs(train);
     AdamW::new(vec![
         (rest, rest_lr, train.weight_decay),
         (backbone, backbone_lr, train.weight_decay),
     ])
+}
+
+/// ACT's inputs from a batch's (the proprio is `observation.state`; no masks).
+fn act_inputs(inputs: &ModelInputs) -> ActInputs<'_> {
+    ActInputs {
+        state: Some(&inputs.proprio),
+        env_state: None,
+        images: inputs.images.iter().collect(),
+    }
+}
+
+/// The data layout of an ACT run ([`Trainer::new_act`]; what its dataset reads): one unmasked
+/// view per image feature
+/// (`observation.images.<camera>`, (3, H, W)), the state and action sizes and the chunk of
+/// `act`; the rest is vca-nomask-small's (unused by ACT).
+pub fn act_layout(act: &ActConfig) -> Result<VcaConfig, TrainError> {
+    let bad = |m: String| TrainError::Unsupported(format!("act-lerobot: {m}"));
+    let cameras = act
+        .image_features()
+        .map(
+            |(key, f)| match (key.strip_prefix("observation.images."), f.shape.as_slice()) {
+                (Some(name), [3, h, w]) => Ok(crate::policy::vca::config::CameraConfig {
+                    name: name.to_owned(),
+                    height: *h,
+                    width: *w,
+                    masked: false,
+                }),
+                _ => Err(bad(format!(
+                    "image feature {key} {:?} is not observation.images.<camera> of (3, H, W)",
+                    f.shape
+                ))),
+            },
+        )
+        .collect::<Result<Vec<_>, _>>()?;
+    let proprio_dim = act.state_dim().ok_or_else(|| {
+        bad(format!(
+            "no {OBS_STATE} feature: the trainer feeds it the recorded proprio"
+        ))
+    })?;
+    let layout = VcaConfig {
+        name: "act-lerobot".into(),
+        cameras,
+        proprio_dim,
+        action_dim: act.action_dim(),
+        chunk_size: act.chunk_size as i64,
+        kl_weight: act.kl_weight,
+        handover_head: false,
+        ..VcaConfig::named("vca-nomask-small")?
+    };
+    layout.validate()?;
+    Ok(layout)
+}
+
+/// The statistics as LeRobot's processors store them: `observation.images.<camera>.{mean,std}`
+/// (3, 1, 1), `observation.state.{mean,std}`, `action.{mean,std}`.
+fn lerobot_stats(act: &ActConfig, stats: &NormStats) -> Vec<(String, Tensor)> {
+    let t = |v: &[f32]| Tensor::from_slice(v);
+    let mut out = Vec::new();
+    for ((key, _), s) in act.image_features().zip(&stats.images) {
+        out.push((format!("{key}.mean"), t(&s.mean).view([3, 1, 1])));
+        out.push((format!("{key}.std"), t(&s.std).view([3, 1, 1])));
+    }
+    for (key, s) in [(OBS_STATE, &stats.proprio), (ACTION, &stats.action)] {
+        out.push((format!("{key}.mean"), t(&s.mean)));
+        out.push((format!("{key}.std"), t(&s.std)));
+    }
+    out
 }
 
 /// The optimiser groups' set learning rates, in their order: everything but the trunks, then

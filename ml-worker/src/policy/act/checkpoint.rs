@@ -331,6 +331,118 @@ impl Normalizer {
     }
 }
 
+/// The normaliser and unnormaliser LeRobot's `make_act_pre_post_processors` sets up for
+/// `config` with `stats` (flat, `"<feature>.<stat>"`): the preprocessor normalises the input
+/// and output features, the postprocessor unnormalises the output ones, both by the config's
+/// `normalization_mapping`.
+pub fn processors(
+    config: &ActConfig,
+    stats: Vec<(String, Tensor)>,
+    device: Device,
+) -> Result<(Normalizer, Normalizer), CheckpointError> {
+    let norm_map: Vec<(String, String)> = config
+        .normalization_mapping
+        .iter()
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
+    let every = Features(
+        config
+            .input_features
+            .0
+            .iter()
+            .chain(&config.output_features.0)
+            .cloned()
+            .collect(),
+    );
+    let copy = || stats.iter().map(|(k, t)| (k.clone(), t.copy())).collect();
+    Ok((
+        Normalizer::new(&every, &norm_map, default_eps(), copy(), device)?,
+        Normalizer::new(
+            &config.output_features,
+            &norm_map,
+            default_eps(),
+            copy(),
+            device,
+        )?,
+    ))
+}
+
+/// Writes a LeRobot ACT policy folder as LeRobot 0.4's `save_pretrained` lays it out (see
+/// [`LerobotAct::save`]): `config`, the variables of `vs` (LeRobot's keys, under `model`), the
+/// preprocessor with `normalizers[0]` and the postprocessor with `normalizers[1]`.
+pub fn write_policy_dir(
+    dir: &Path,
+    config: &ActConfig,
+    vs: &nn::VarStore,
+    normalizers: [&Normalizer; 2],
+    rename_map: &BTreeMap<String, String>,
+) -> Result<(), CheckpointError> {
+    let [pre, post] = normalizers;
+    let io = |path: PathBuf| move |source| CheckpointError::Io { path, source };
+    std::fs::create_dir_all(dir).map_err(io(dir.to_path_buf()))?;
+    let write_json = |name: &str, value: &serde_json::Value| {
+        let path = dir.join(name);
+        let text = serde_json::to_string_pretty(value).map_err(|source| CheckpointError::Json {
+            path: path.clone(),
+            source,
+        })?;
+        std::fs::write(&path, text).map_err(io(path))
+    };
+    let write_tensors = |name: &str, tensors: &[(String, Tensor)]| {
+        let path = dir.join(name);
+        let cpu: Vec<(String, Tensor)> = tensors
+            .iter()
+            .map(|(k, t)| (k.clone(), t.to_device(Device::Cpu).contiguous()))
+            .collect();
+        Tensor::write_safetensors(&cpu, &path)
+            .map_err(|source| CheckpointError::Safetensors { path, source })
+    };
+    let config = serde_json::to_value(&config).map_err(|source| CheckpointError::Json {
+        path: dir.join(CONFIG_FILE),
+        source,
+    })?;
+    write_json(CONFIG_FILE, &config)?;
+    let mut weights: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
+    weights.sort_by(|a, b| a.0.cmp(&b.0));
+    write_tensors(WEIGHTS_FILE, &weights)?;
+
+    let device_step = serde_json::json!({
+        "registry_name": "device_processor",
+        "config": {"device": "cpu", "float_dtype": null},
+    });
+    let pre_state = "policy_preprocessor_step_3_normalizer_processor.safetensors";
+    write_tensors(pre_state, &pre.stats)?;
+    write_json(
+        PREPROCESSOR_FILE,
+        &serde_json::json!({
+            "name": "policy_preprocessor",
+            "steps": [
+                {"registry_name": "rename_observations_processor",
+                 "config": {"rename_map": rename_map}},
+                {"registry_name": "to_batch_processor", "config": {}},
+                device_step,
+                {"registry_name": "normalizer_processor",
+                 "config": pre.exported_config(),
+                 "state_file": pre_state},
+            ],
+        }),
+    )?;
+    let post_state = "policy_postprocessor_step_0_unnormalizer_processor.safetensors";
+    write_tensors(post_state, &post.stats)?;
+    write_json(
+        POSTPROCESSOR_FILE,
+        &serde_json::json!({
+            "name": "policy_postprocessor",
+            "steps": [
+                {"registry_name": "unnormalizer_processor",
+                 "config": post.exported_config(),
+                 "state_file": post_state},
+                device_step,
+            ],
+        }),
+    )
+}
+
 /// A loaded LeRobot ACT policy: network, input normaliser and output unnormaliser.
 #[derive(Debug)]
 pub struct LerobotAct {
@@ -448,30 +560,7 @@ impl LerobotAct {
         model: Act,
         stats: Vec<(String, Tensor)>,
     ) -> Result<Self, CheckpointError> {
-        let device = vs.device();
-        let norm_map: Vec<(String, String)> = config
-            .normalization_mapping
-            .iter()
-            .map(|(k, v)| (k.clone(), v.clone()))
-            .collect();
-        let every = Features(
-            config
-                .input_features
-                .0
-                .iter()
-                .chain(&config.output_features.0)
-                .cloned()
-                .collect(),
-        );
-        let copy = || stats.iter().map(|(k, t)| (k.clone(), t.copy())).collect();
-        let normalizer = Normalizer::new(&every, &norm_map, default_eps(), copy(), device)?;
-        let unnormalizer = Normalizer::new(
-            &config.output_features,
-            &norm_map,
-            default_eps(),
-            copy(),
-            device,
-        )?;
+        let (normalizer, unnormalizer) = processors(&config, stats, vs.device())?;
         Ok(LerobotAct {
             config,
             vs,
@@ -514,70 +603,12 @@ impl LerobotAct {
     /// defaults), model.safetensors (every variable, LeRobot's keys), the two processor JSONs
     /// and their stats.
     pub fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
-        let io = |path: PathBuf| move |source| CheckpointError::Io { path, source };
-        std::fs::create_dir_all(dir).map_err(io(dir.to_path_buf()))?;
-        let write_json = |name: &str, value: &serde_json::Value| {
-            let path = dir.join(name);
-            let text =
-                serde_json::to_string_pretty(value).map_err(|source| CheckpointError::Json {
-                    path: path.clone(),
-                    source,
-                })?;
-            std::fs::write(&path, text).map_err(io(path))
-        };
-        let write_tensors = |name: &str, tensors: &[(String, Tensor)]| {
-            let path = dir.join(name);
-            let cpu: Vec<(String, Tensor)> = tensors
-                .iter()
-                .map(|(k, t)| (k.clone(), t.to_device(Device::Cpu).contiguous()))
-                .collect();
-            Tensor::write_safetensors(&cpu, &path)
-                .map_err(|source| CheckpointError::Safetensors { path, source })
-        };
-        let config =
-            serde_json::to_value(&self.config).map_err(|source| CheckpointError::Json {
-                path: dir.join(CONFIG_FILE),
-                source,
-            })?;
-        write_json(CONFIG_FILE, &config)?;
-        let mut weights: Vec<(String, Tensor)> = self.vs.variables().into_iter().collect();
-        weights.sort_by(|a, b| a.0.cmp(&b.0));
-        write_tensors(WEIGHTS_FILE, &weights)?;
-
-        let device_step = serde_json::json!({
-            "registry_name": "device_processor",
-            "config": {"device": "cpu", "float_dtype": null},
-        });
-        let pre_state = "policy_preprocessor_step_3_normalizer_processor.safetensors";
-        write_tensors(pre_state, &self.normalizer.stats)?;
-        write_json(
-            PREPROCESSOR_FILE,
-            &serde_json::json!({
-                "name": "policy_preprocessor",
-                "steps": [
-                    {"registry_name": "rename_observations_processor",
-                     "config": {"rename_map": self.rename_map}},
-                    {"registry_name": "to_batch_processor", "config": {}},
-                    device_step,
-                    {"registry_name": "normalizer_processor",
-                     "config": self.normalizer.exported_config(),
-                     "state_file": pre_state},
-                ],
-            }),
-        )?;
-        let post_state = "policy_postprocessor_step_0_unnormalizer_processor.safetensors";
-        write_tensors(post_state, &self.unnormalizer.stats)?;
-        write_json(
-            POSTPROCESSOR_FILE,
-            &serde_json::json!({
-                "name": "policy_postprocessor",
-                "steps": [
-                    {"registry_name": "unnormalizer_processor",
-                     "config": self.unnormalizer.exported_config(),
-                     "state_file": post_state},
-                    device_step,
-                ],
-            }),
+        write_policy_dir(
+            dir,
+            &self.config,
+            &self.vs,
+            [&self.normalizer, &self.unnormalizer],
+            &self.rename_map,
         )
     }
 

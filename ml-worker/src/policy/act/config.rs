@@ -264,6 +264,39 @@ impl ActConfig {
         }
     }
 
+    /// This configuration's architecture with the features of a robot: one image feature
+    /// `observation.images.<camera>` of (3, height, width) per camera of `cameras` (name,
+    /// width, height; in that order), `observation.state` of `state_dim` values and `action`
+    /// of `action_dim`.
+    pub fn fitted(
+        &self,
+        cameras: &[(String, i64, i64)],
+        state_dim: i64,
+        action_dim: i64,
+    ) -> Result<Self, ConfigError> {
+        let feature = |kind, shape| Feature { kind, shape };
+        let mut inputs = vec![(
+            OBS_STATE.to_owned(),
+            feature(FeatureType::State, vec![state_dim]),
+        )];
+        inputs.extend(cameras.iter().map(|(name, w, h)| {
+            (
+                format!("observation.images.{name}"),
+                feature(FeatureType::Visual, vec![3, *h, *w]),
+            )
+        }));
+        let fitted = ActConfig {
+            input_features: Features(inputs),
+            output_features: Features(vec![(
+                ACTION.to_owned(),
+                feature(FeatureType::Action, vec![action_dim]),
+            )]),
+            ..self.clone()
+        };
+        fitted.validate()?;
+        Ok(fitted)
+    }
+
     /// The named configurations: `act-lerobot` ([`ActConfig::lerobot_default`]).
     pub fn named(name: &str) -> Result<Self, ConfigError> {
         match name {
