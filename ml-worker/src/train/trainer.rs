@@ -372,9 +372,16 @@ struct Batch {
 #[derive(Debug)]
 enum Net {
     /// VCA or its vanilla baseline, saved as a VCA checkpoint.
-    Vca(Vca),
+    Vca(Box<Vca>),
     /// LeRobot's ACT, saved as a LeRobot policy folder.
-    Act { act: Act, config: Box<ActConfig> },
+    Act(Box<ActNet>),
+}
+
+/// LeRobot's ACT and its configuration.
+#[derive(Debug)]
+struct ActNet {
+    act: Act,
+    config: ActConfig,
 }
 
 /// The trainer: model, optimiser, statistics, split and history.
@@ -466,11 +473,11 @@ impl Trainer {
         tch::manual_seed(train.seed as i64);
         let vs = nn::VarStore::new(device);
         let net = match act {
-            None => Net::Vca(Vca::new(&vs.root(), &config)),
-            Some(c) => Net::Act {
-                act: Act::new(&(vs.root() / "model"), &c),
-                config: Box::new(c),
-            },
+            None => Net::Vca(Box::new(Vca::new(&vs.root(), &config))),
+            Some(config) => Net::Act(Box::new(ActNet {
+                act: Act::new(&(vs.root() / "model"), &config),
+                config,
+            })),
         };
         let opt = optimizer(&vs, &net, &config, &train);
         Ok(Trainer {
@@ -594,7 +601,8 @@ impl Trainer {
     pub fn save(&self, dir: &Path) -> Result<(), TrainError> {
         match &self.net {
             Net::Vca(_) => save_checkpoint(dir, &self.config, &self.vs, &self.stats)?,
-            Net::Act { config, .. } => {
+            Net::Act(net) => {
+                let config = &net.config;
                 let (pre, post) =
                     processors(config, lerobot_stats(config, &self.stats), Device::Cpu)?;
                 write_policy_dir(dir, config, &self.vs, [&pre, &post], &Default::default())?;
@@ -642,10 +650,10 @@ impl Trainer {
             Net::Vca(model) => Ok(VcaPolicy::from_parts(
                 self.config,
                 self.vs,
-                model,
+                *model,
                 self.stats,
             )),
-            Net::Act { .. } => Err(TrainError::Unsupported(
+            Net::Act(_) => Err(TrainError::Unsupported(
                 "an act-lerobot run is a LeRobot policy: save it and load the folder".into(),
             )),
         }
@@ -753,7 +761,8 @@ impl Trainer {
                 let base = &l1 + &kl * self.config.kl_weight;
                 (l1, kl, base, out.handover_logits)
             }
-            Net::Act { act, config } => {
+            Net::Act(net) => {
+                let (act, config) = (&net.act, &net.config);
                 let noise = Tensor::randn(
                     [idx.len() as i64, config.latent_dim],
                     (Kind::Float, self.device),
@@ -818,7 +827,7 @@ impl Trainer {
             let b = self.batch(data, chunk)?;
             let pred = match &self.net {
                 Net::Vca(model) => model.forward(&b.inputs.as_inputs(), None),
-                Net::Act { act, .. } => act.forward(&act_inputs(&b.inputs)),
+                Net::Act(net) => net.act.forward(&act_inputs(&b.inputs)),
             };
             sum += Self::l1(&pred, &b).double_value(&[]) * chunk.len() as f64;
             n += chunk.len();
@@ -997,7 +1006,7 @@ fn compute_stats(
 /// at `lr`, both with `weight_decay`.
 fn optimizer(vs: &nn::VarStore, net: &Net, config: &VcaConfig, train: &TrainConfig) -> AdamW {
     let [rest_lr, backbone_lr] = group_lrs(train);
-    if let Net::Act { .. } = net {
+    if let Net::Act(_) = net {
         let [rest, backbone] = Act::optim_groups(vs);
         return AdamW::new(vec![
             (rest, rest_lr, train.weight_decay),

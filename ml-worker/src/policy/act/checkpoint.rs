@@ -397,7 +397,7 @@ pub fn write_policy_dir(
         Tensor::write_safetensors(&cpu, &path)
             .map_err(|source| CheckpointError::Safetensors { path, source })
     };
-    let config = serde_json::to_value(&config).map_err(|source| CheckpointError::Json {
+    let config = serde_json::to_value(config).map_err(|source| CheckpointError::Json {
         path: dir.join(CONFIG_FILE),
         source,
     })?;
