@@ -731,18 +731,39 @@ fn vca_train_trains_lerobot_s_act_into_a_folder_lerobot_runs_to_our_actions() {
     let d = (&ours - &theirs).abs().max().double_value(&[]);
     eprintln!("act-lerobot trained by vca-train, in LeRobot: max diff {d:.3e}");
     assert!(d <= 1e-4, "LeRobot's actions differ by {d:e}");
-    // A resume is refused by name rather than misread as a VCA run.
+    // The run resumes as a VCA run does, and is still a folder LeRobot's layout.
     let again = vca_train(&[
         "--episodes",
         episodes.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
         "--resume",
+        "--steps",
+        "5",
         "--quiet",
     ]);
-    assert!(!again.status.success());
     let stderr = String::from_utf8_lossy(&again.stderr);
-    assert!(stderr.contains("act-lerobot run"), "{stderr}");
+    assert!(
+        again.status.success(),
+        "resuming the act-lerobot run:\n{stderr}"
+    );
+    let state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("train_state.json")).unwrap())
+            .unwrap();
+    assert_eq!(state["step"], 5);
+    let resumed = LerobotAct::load(&out, Device::Cpu).unwrap();
+    let moved = (&resumed
+        .predict_action_chunk(
+            &obs.iter()
+                .map(|(k, t)| (k.clone(), t.shallow_clone()))
+                .collect(),
+        )
+        .unwrap()
+        - &ours)
+        .abs()
+        .max()
+        .double_value(&[]);
+    assert!(moved > 0.0, "two more steps changed nothing");
 }
 
 #[test]

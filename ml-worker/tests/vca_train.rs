@@ -254,6 +254,37 @@ fn lerobot_s_act_trains_on_the_same_batches_with_its_backbone_apart() {
     );
     // It is a LeRobot policy, not a VCA one.
     assert!(matches!(t.into_policy(), Err(TrainError::Unsupported(_))));
+
+    // A resumed run continues exactly (dropout and the CVAE noise are drawn per step from
+    // the seed).
+    let short = TrainConfig {
+        steps: 6,
+        val_every: 3,
+        ..TrainConfig::default()
+    };
+    let act_small = || {
+        small
+            .fitted(
+                &[(cam.name.clone(), cam.width, cam.height)],
+                config.proprio_dim,
+                config.action_dim,
+            )
+            .unwrap()
+    };
+    let mut whole = Trainer::new_act(act_small(), "cpu", short.clone(), &data).unwrap();
+    whole.run(&data, None, false).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut first =
+        Trainer::new_act(act_small(), "cpu", TrainConfig { steps: 4, ..short }, &data).unwrap();
+    first.run(&data, Some(dir.path()), false).unwrap();
+    let mut resumed = Trainer::resume(dir.path(), &data, |t| t.steps = 6).unwrap();
+    resumed.run(&data, Some(dir.path()), false).unwrap();
+    assert_eq!(losses(&resumed), losses(&whole));
+    // (The first part validated at its own end, step 4, as well.)
+    assert_eq!(
+        resumed.state().val_history.last(),
+        whole.state().val_history.last()
+    );
 }
 
 #[test]

@@ -26,7 +26,7 @@ use vca_ml_worker::train::{
 /// plus optimizer.safetensors and train_state.json) that LeRobot's `ACTPolicy.from_pretrained`
 /// and vca-ml (`[ml] policy_checkpoint`, `lerobot_state = "proprio"`) load. LeRobot's own
 /// optimiser preset is `--lr 1e-5 --backbone-lr 1e-5 --weight-decay 1e-4 --batch-size 8`.
-/// Trained in one go (no --resume or --init-from yet).
+/// `--resume` continues such a run (`--out` names it; no --init-from yet).
 ///
 /// The model fitted to a robot: `--robot robot.toml` takes the views from the robot config's
 /// cameras (names and order; the mask on the tracker's camera, `[ml] tracker_camera`) and the
@@ -228,10 +228,8 @@ fn train_act(args: &Args) -> Result<()> {
     let (Some(robot), Some(dir)) = (&args.robot, &args.episodes) else {
         bail!("--model act-lerobot trains on --episodes DIR for --robot ROBOT_TOML (its cameras)");
     };
-    if args.resume || args.init_from.is_some() {
-        bail!(
-            "--model act-lerobot: --resume and --init-from are not supported yet; train it in one go"
-        );
+    if args.init_from.is_some() {
+        bail!("--model act-lerobot: --init-from is not supported yet");
     }
     let ml = MlConfig::load(robot)?;
     let cameras: Vec<(String, i64, i64)> = ml
@@ -329,17 +327,17 @@ fn main() -> Result<()> {
     if args.threads > 0 {
         tch::set_num_threads(args.threads);
     }
-    if args.config == "act-lerobot" {
+    if args.config == "act-lerobot" && !args.resume {
         return train_act(&args);
     }
-    if args.resume {
-        Trainer::check_resumable(&args.out)?;
-    }
-    let resumed_config = args.out.join(CONFIG_FILE);
     // A resumed run or a fine-tune reads its data for the checkpoint's config (the one it
     // trains).
     let mut config = match (&args.config_file, &args.init_from) {
-        _ if args.resume => read_config(&resumed_config)?,
+        _ if args.resume => {
+            Trainer::saved_layout(&args.out)
+                .with_context(|| format!("reading the run in {}", args.out.display()))?
+                .0
+        }
         (_, Some(from)) => read_config(&from.join(CONFIG_FILE))?,
         (Some(p), None) => read_config(p)?,
         (None, None) if args.config.ends_with(".json") => read_config(Path::new(&args.config))?,

@@ -6,7 +6,7 @@
 //! VCA checkpoint, and LeRobot's ACT (`act-lerobot`, [`Trainer::new_act`]): its training pass
 //! as LeRobot's (dropout, the CVAE posterior of the padded chunk), `get_optim_params`' groups,
 //! saved as a LeRobot policy folder (the statistics as its processors) that LeRobot and vca-ml
-//! load. An `act-lerobot` run is trained in one go (no resume or fine-tune yet).
+//! load. An `act-lerobot` run resumes as a VCA run does (no fine-tune of one yet).
 //!
 //! Reproducibility: the initial weights come from libtorch's generator seeded with `seed`; the
 //! batch of step `s` is drawn by a `StdRng` seeded from (`seed`, `s`), and the CVAE noise of
@@ -543,9 +543,7 @@ impl Trainer {
         data: &dyn Dataset,
         next: impl FnOnce(&mut TrainConfig),
     ) -> Result<Self, TrainError> {
-        Self::check_resumable(dir)?;
-        let config: VcaConfig = read_json(&dir.join(CONFIG_FILE))?;
-        config.validate()?;
+        let (config, act) = Self::saved_layout(dir)?;
         let stats: NormStats = read_json(&dir.join(STATS_FILE))?;
         check_stats(&config, &stats)?;
         let mut state: TrainState = read_json(&dir.join(TRAIN_STATE_FILE))?;
@@ -561,7 +559,7 @@ impl Trainer {
         let (train_idx, val_idx) = split(&config, &state.train, data)?;
         let mut t = Self::build(
             config,
-            None,
+            act,
             state.train.clone(),
             stats,
             train_idx,
@@ -580,24 +578,26 @@ impl Trainer {
         Ok(t)
     }
 
-    /// Whether [`Trainer::resume`] can continue the run in `dir`: not an `act-lerobot` run (a
-    /// LeRobot policy folder), which is trained in one go for now.
-    pub fn check_resumable(dir: &Path) -> Result<(), TrainError> {
+    /// The data layout of the run saved in `dir` and, for an `act-lerobot` run (a LeRobot
+    /// policy folder), its ACT configuration: what [`Trainer::resume`] continues and what the
+    /// run's dataset must be opened for.
+    pub fn saved_layout(dir: &Path) -> Result<(VcaConfig, Option<ActConfig>), TrainError> {
         if dir
             .join(crate::policy::act::checkpoint::PREPROCESSOR_FILE)
             .exists()
         {
-            return Err(TrainError::Unsupported(format!(
-                "{} is an act-lerobot run (a LeRobot policy folder): resuming one is not \
-                 supported yet; train it in one go",
-                dir.display()
-            )));
+            let act =
+                ActConfig::from_json_file(&dir.join(CONFIG_FILE)).map_err(CheckpointError::from)?;
+            return Ok((act_layout(&act)?, Some(act)));
         }
-        Ok(())
+        let config: VcaConfig = read_json(&dir.join(CONFIG_FILE))?;
+        config.validate()?;
+        Ok((config, None))
     }
 
     /// Writes a training checkpoint: the model checkpoint (VCA's, or for `act-lerobot` a
-    /// LeRobot policy folder) plus `optimizer.safetensors` and `train_state.json`.
+    /// LeRobot policy folder and, for a resume, the statistics as `stats.json` too) plus
+    /// `optimizer.safetensors` and `train_state.json`.
     pub fn save(&self, dir: &Path) -> Result<(), TrainError> {
         match &self.net {
             Net::Vca(_) => save_checkpoint(dir, &self.config, &self.vs, &self.stats)?,
@@ -606,6 +606,7 @@ impl Trainer {
                 let (pre, post) =
                     processors(config, lerobot_stats(config, &self.stats), Device::Cpu)?;
                 write_policy_dir(dir, config, &self.vs, [&pre, &post], &Default::default())?;
+                write_json(&dir.join(STATS_FILE), &self.stats)?;
             }
         }
         let state = self.opt.state();
