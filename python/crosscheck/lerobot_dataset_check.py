@@ -15,7 +15,9 @@ Run with the LeRobot venv's python (python/crosscheck/setup-lerobot-venv), offli
                                  decoded from the video within MIN_PSNR dB of the PNG one (also
                                  through a delta_timestamps query of the previous and this
                                  frame), masks equal; info.json's video info equal to what
-                                 LeRobot's get_video_info reads from each file.
+                                 LeRobot's get_video_info reads from each file; a keyframe
+                                 every 2 frames, as LeRobot's encoder writes them (seeks decode
+                                 from the nearest one).
   make DATASET_ROOT DUMP.json [VCODEC [STATE_DIM [ACTION_DIM]]]
                                  writes a dataset with LeRobotDataset.create / add_frame /
                                  save_episode / finalize (two cameras, a mask as a grey PIL
@@ -125,6 +127,19 @@ def psnr(a: torch.Tensor, b: torch.Tensor) -> float:
     return float("inf") if mse == 0 else 10.0 * np.log10(255.0**2 / mse)
 
 
+GOP = 2  # LeRobot's encode_video_frames default `g`: a keyframe every 2 frames
+
+
+def keyframes(path) -> list[bool]:
+    """Whether each frame of the mp4's video stream is a keyframe (a sync sample a decoder can
+    seek to), in decoding order."""
+    import av
+
+    with av.open(str(path)) as c:
+        s = c.streams.video[0]
+        return [p.is_keyframe for p in c.demux(s) if p.size]
+
+
 def check_video(png_root: str, video_root: str, min_psnr: str) -> None:
     from lerobot.datasets.video_utils import get_video_info
 
@@ -145,6 +160,9 @@ def check_video(png_root: str, video_root: str, min_psnr: str) -> None:
             for field in ("video.height", "video.width", "video.codec", "video.pix_fmt", "video.fps", "video.channels"):
                 if got[field] != want[field]:
                     fail(f"{path}: {field} {got[field]!r}, info.json says {want[field]!r}")
+            keys = keyframes(path)
+            if keys[::GOP] != [True] * len(keys[::GOP]):
+                fail(f"{path}: keyframes {[int(k) for k in keys]}, LeRobot's encoding has one every {GOP} frames")
     delta = {k: [-1 / vid.fps, 0.0] for k in cams}
     delta["action"] = [0.0, 1 / vid.fps]
     chunked = LeRobotDataset(REPO_ID, root=video_root, delta_timestamps=delta)

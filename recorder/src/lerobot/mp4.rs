@@ -141,7 +141,14 @@ impl VideoWriter {
         let mut opts = ffmpeg::Dictionary::new();
         opts.set("crf", &options.crf.to_string());
         match chosen {
-            VideoCodec::Av1 => opts.set("preset", &AV1_PRESET.to_string()),
+            VideoCodec::Av1 => {
+                opts.set("preset", &AV1_PRESET.to_string());
+                // Each of the gop's intra frames a key frame (closed GOP), as PyAV's SVT-AV1
+                // writes them for LeRobot: Debian's SVT-AV1 1.4 otherwise makes them forward
+                // (open-GOP) intra frames, which the mp4 does not mark as sync samples, so a
+                // decoder seeking to a frame decodes the file from its first frame.
+                opts.set("svtav1-params", "irefresh-type=2");
+            }
             VideoCodec::H264 => {
                 opts.set("preset", "medium");
                 // No B-frames: without them a frame's decode time is its presentation time, so
