@@ -192,10 +192,11 @@ fn validation_loss_goes_down_on_synthetic_data() {
     assert!(after < 0.8 * before, "validation L1 {before} -> {after}");
 }
 
-#[test]
-fn lerobot_s_act_trains_on_the_same_batches_with_its_backbone_apart() {
-    let (config, data, train) = setup("vca-nomask-small");
-    let small = ActConfig {
+/// LeRobot's ACT architecture, small (D = 32, one layer each), fitted to `config`'s data
+/// (its first camera, proprio and actions, chunk).
+fn small_act(config: &VcaConfig) -> ActConfig {
+    let cam = &config.cameras[0];
+    ActConfig {
         chunk_size: config.chunk_size as usize,
         n_action_steps: config.chunk_size as usize,
         dim_model: 32,
@@ -205,15 +206,19 @@ fn lerobot_s_act_trains_on_the_same_batches_with_its_backbone_apart() {
         n_vae_encoder_layers: 1,
         latent_dim: 8,
         ..ActConfig::lerobot_default()
-    };
-    let cam = &config.cameras[0];
-    let act = small
-        .fitted(
-            &[(cam.name.clone(), cam.width, cam.height)],
-            config.proprio_dim,
-            config.action_dim,
-        )
-        .unwrap();
+    }
+    .fitted(
+        &[(cam.name.clone(), cam.width, cam.height)],
+        config.proprio_dim,
+        config.action_dim,
+    )
+    .unwrap()
+}
+
+#[test]
+fn lerobot_s_act_trains_on_the_same_batches_with_its_backbone_apart() {
+    let (config, data, train) = setup("vca-nomask-small");
+    let act = small_act(&config);
     let train = TrainConfig {
         steps: 60,
         batch_size: 16,
@@ -262,15 +267,7 @@ fn lerobot_s_act_trains_on_the_same_batches_with_its_backbone_apart() {
         val_every: 3,
         ..TrainConfig::default()
     };
-    let act_small = || {
-        small
-            .fitted(
-                &[(cam.name.clone(), cam.width, cam.height)],
-                config.proprio_dim,
-                config.action_dim,
-            )
-            .unwrap()
-    };
+    let act_small = || small_act(&config);
     let mut whole = Trainer::new_act(act_small(), "cpu", short.clone(), &data).unwrap();
     whole.run(&data, None, false).unwrap();
     let dir = tempfile::tempdir().unwrap();
@@ -398,6 +395,28 @@ fn pretrained_resnet_weights_load_from_a_local_file() {
         false,
     );
     assert!(matches!(err, Err(TrainError::Pretrained { .. })));
+    // LeRobot's ACT (`vca-train --model act-lerobot --pretrained-image-backbone`): into its
+    // ResNet, as the saved LeRobot folder shows.
+    let (nomask, data, train) = setup("vca-nomask-small");
+    let t = Trainer::new_act(
+        small_act(&nomask),
+        "cpu",
+        TrainConfig {
+            pretrained_image_backbone: Some(path.clone()),
+            ..train
+        },
+        &data,
+    )
+    .unwrap();
+    let out = tempfile::tempdir().unwrap();
+    t.save(out.path()).unwrap();
+    let saved: std::collections::HashMap<String, Tensor> =
+        Tensor::read_safetensors(out.path().join("model.safetensors"))
+            .unwrap()
+            .into_iter()
+            .collect();
+    assert!(saved["model.backbone.layer3.1.conv2.weight"].equal(&file["layer3.1.conv2.weight"]));
+    assert!(saved["model.backbone.bn1.running_var"].equal(&file["bn1.running_var"]));
 }
 
 /// `Trainer::fine_tune` (`vca-train --init-from`): a new run from a finished one's weights and
