@@ -222,9 +222,9 @@ fn fitted(
     Ok(config)
 }
 
-/// `--model act-lerobot`: LeRobot's ACT fitted to the robot and the episodes, trained and
-/// written as a LeRobot policy folder.
-fn train_act(args: &Args) -> Result<()> {
+/// `--model act-lerobot`: LeRobot's ACT fitted to the robot's cameras (at their configured
+/// size or `--resolution`) and the recorded proprio and action sizes.
+fn fitted_act(args: &Args) -> Result<ActConfig> {
     let (Some(robot), Some(dir)) = (&args.robot, &args.episodes) else {
         bail!("--model act-lerobot trains on --episodes DIR for --robot ROBOT_TOML (its cameras)");
     };
@@ -245,7 +245,6 @@ fn train_act(args: &Args) -> Result<()> {
     let act = ActConfig::lerobot_default()
         .fitted(&cameras, proprio as i64, action as i64)
         .with_context(|| format!("fitting act-lerobot to {}", robot.display()))?;
-    let layout = act_layout(&act)?;
     tracing::info!(
         robot = %robot.display(),
         cameras = %cameras.iter().map(|c| format!("{}:{}x{}", c.0, c.1, c.2)).collect::<Vec<_>>().join(","),
@@ -253,25 +252,7 @@ fn train_act(args: &Args) -> Result<()> {
         action,
         "act-lerobot fitted to the robot"
     );
-    let options = EpisodeOptions {
-        mask_class: args.mask_class,
-        max_image_age_ns: args.max_image_age_ms.saturating_mul(1_000_000),
-        ..EpisodeOptions::default()
-    };
-    let data = EpisodeDataset::open(dir, &layout, &options)
-        .with_context(|| format!("reading the episodes of {}", dir.display()))?;
-    let train = train_config(args)?;
-    let device = args.device.as_deref().unwrap_or("auto");
-    let mut trainer = Trainer::new_act(act, device, train, &data)?;
-    trainer.run(&data, Some(&args.out), !args.quiet)?;
-    if let Some((step, v)) = trainer.state().val_history.last() {
-        println!("val_l1 {v:.6} at step {step}");
-    }
-    println!(
-        "checkpoint {} (a LeRobot policy folder)",
-        args.out.display()
-    );
-    Ok(())
+    Ok(act)
 }
 
 /// The training settings of the command line (a new run).
@@ -327,23 +308,29 @@ fn main() -> Result<()> {
     if args.threads > 0 {
         tch::set_num_threads(args.threads);
     }
-    if args.config == "act-lerobot" && !args.resume {
-        return train_act(&args);
-    }
+    // A new act-lerobot run: the data laid out as its features say.
+    let act = if args.config == "act-lerobot" && !args.resume {
+        Some(fitted_act(&args)?)
+    } else {
+        None
+    };
     // A resumed run or a fine-tune reads its data for the checkpoint's config (the one it
     // trains).
-    let mut config = match (&args.config_file, &args.init_from) {
+    let mut config = match (&act, &args.config_file, &args.init_from) {
+        (Some(act), _, _) => act_layout(act)?,
         _ if args.resume => {
             Trainer::saved_layout(&args.out)
                 .with_context(|| format!("reading the run in {}", args.out.display()))?
                 .0
         }
-        (_, Some(from)) => read_config(&from.join(CONFIG_FILE))?,
-        (Some(p), None) => read_config(p)?,
-        (None, None) if args.config.ends_with(".json") => read_config(Path::new(&args.config))?,
-        (None, None) => VcaConfig::named(&args.config)?,
+        (None, _, Some(from)) => read_config(&from.join(CONFIG_FILE))?,
+        (None, Some(p), None) => read_config(p)?,
+        (None, None, None) if args.config.ends_with(".json") => {
+            read_config(Path::new(&args.config))?
+        }
+        (None, None, None) => VcaConfig::named(&args.config)?,
     };
-    if let (Some(robot), Some(dir)) = (&args.robot, &args.episodes) {
+    if let (None, Some(robot), Some(dir)) = (&act, &args.robot, &args.episodes) {
         config = fitted(&config, robot, dir, args.resolution)?;
     }
     if let Some(d) = &args.device {
@@ -405,10 +392,14 @@ fn main() -> Result<()> {
         .with_context(|| format!("resuming {}", args.out.display()))?
     } else {
         let train = train_config(&args)?;
-        match &args.init_from {
-            Some(from) => Trainer::fine_tune(from, config, train, data)
+        match (act, &args.init_from) {
+            (Some(act), _) => {
+                let device = args.device.as_deref().unwrap_or("auto");
+                Trainer::new_act(act, device, train, data)?
+            }
+            (None, Some(from)) => Trainer::fine_tune(from, config, train, data)
                 .with_context(|| format!("fine-tuning {}", from.display()))?,
-            None => Trainer::new(config, train, data)?,
+            (None, None) => Trainer::new(config, train, data)?,
         }
     };
     let (tr, val) = trainer.split();
